@@ -1,0 +1,10 @@
+# Source this file: puts .venv on PATH and points ROS 2 at the message definitions in the venv.
+_tmd_root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+_tmd_venv=${TMD_VENV:-$_tmd_root/.venv}
+case "$_tmd_venv" in /*) ;; *) _tmd_venv=$_tmd_root/$_tmd_venv ;; esac
+export VIRTUAL_ENV=$_tmd_venv
+export PATH=$_tmd_venv/bin:$PATH
+export AMENT_PREFIX_PATH=$_tmd_venv${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}
+export RMW_IMPLEMENTATION=${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}
+export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
+unset _tmd_root _tmd_venv

@@ -1,0 +1,44 @@
+"""Parameter parsing: every bad input is a ParameterError that names the key, value and rule."""
+import pytest
+
+from tmd_control.params import ParameterError, config_from_dict, load_yaml
+
+PLANT = dict(m1=10.0, m2=0.2, k1=10.0, k2=3.0, c1=10.0, c2=2.0)
+DESIGN = dict(r1=1.0, r2=1e-3, c1a=50.0)
+
+
+@pytest.mark.parametrize("plant, match", [
+    ({**PLANT, "m2": 0.0}, r"plant.m2 = 0: must be > 0"),
+    ({**PLANT, "k1": float("inf")}, r"plant.k1 = inf: must be finite"),
+    ({**PLANT, "c2": True}, r"plant.c2 = True \(bool\): expected a number"),
+    ({**PLANT, "beta1": -1.0}, r"plant.beta1 = -1: must be >= 0"),
+    ({k: v for k, v in PLANT.items() if k != "k2"}, r"missing parameter\(s\) \['k2'\]"),
+    ({**PLANT, "mass": 3}, r"unknown parameter\(s\) \['mass'\]"),
+])
+def test_bad_plant(plant, match):
+    with pytest.raises(ParameterError, match=match):
+        config_from_dict({"plant": plant, "design": DESIGN})
+
+
+def test_bad_design_and_control():
+    with pytest.raises(ParameterError, match=r"use_recommended is false, so \['c4a', 'k1a'\] must be given"):
+        config_from_dict({"plant": PLANT, "design": {**DESIGN, "use_recommended": False}})
+    with pytest.raises(ParameterError, match=r"control.delay_steps = -1"):
+        config_from_dict({"plant": PLANT, "design": DESIGN, "control": {"delay_steps": -1}})
+    with pytest.raises(ParameterError, match=r"control.law = 'lqr'"):
+        config_from_dict({"plant": PLANT, "design": DESIGN, "control": {"law": "lqr"}})
+    # NaN for c4a/k1a means unset (the ROS default), so recommended values apply
+    c = config_from_dict({"plant": PLANT, "design": {**DESIGN, "c4a": float("nan")}})
+    assert c.design.c4a is None
+
+
+def test_yaml_layouts(tmp_path):
+    p = tmp_path / "c.yaml"
+    p.write_text("/**:\n  ros__parameters:\n    plant: {m1: 1}\n")
+    assert load_yaml(str(p)) == {"plant": {"m1": 1}}
+    p.write_text("other_node:\n  ros__parameters: {}\n")
+    with pytest.raises(ParameterError, match="no 'tmd_controller' section"):
+        load_yaml(str(p))
+    p.write_text("a: [unclosed\n")
+    with pytest.raises(ParameterError, match="is not valid YAML"):
+        load_yaml(str(p))

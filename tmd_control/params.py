@@ -1,0 +1,212 @@
+"""Parameter sets of the plant, the IDA-PBC design and the control loop (no ROS imports).
+
+One place turns plain dicts (from a ROS YAML parameter file or from ROS parameters)
+into frozen dataclasses, and checks each value's type and range. Design conditions of
+the paper (Cd > 0, ...) are checked later, in :mod:`tmd_control.design`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any, Mapping
+
+
+class ParameterError(ValueError):
+    """A parameter is missing, of the wrong type, non-finite or out of range."""
+
+
+def _number(section: str, key: str, value: Any) -> float:
+    """Return ``value`` as a finite float or raise ParameterError naming it."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(
+            f"{section}.{key} = {value!r} ({type(value).__name__}): expected a number; "
+            f"write it as a plain number in the YAML file, e.g. {key}: 1.0")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ParameterError(f"{section}.{key} = {value}: must be finite; give a real number")
+    return value
+
+
+def _positive(section: str, key: str, value: Any) -> float:
+    value = _number(section, key, value)
+    if value <= 0.0:
+        raise ParameterError(f"{section}.{key} = {value:g}: must be > 0 (a physical "
+                             f"{'mass' if key.startswith('m') else 'coefficient'}); give a positive value")
+    return value
+
+
+def _nonnegative(section: str, key: str, value: Any) -> float:
+    value = _number(section, key, value)
+    if value < 0.0:
+        raise ParameterError(f"{section}.{key} = {value:g}: must be >= 0; give 0 for a linear spring")
+    return value
+
+
+def _check_keys(section: str, data: Mapping[str, Any], allowed: set[str], required: set[str]) -> None:
+    if not isinstance(data, Mapping):
+        raise ParameterError(f"{section}: expected a mapping of parameters, got {type(data).__name__}")
+    unknown = sorted(set(data) - allowed)
+    if unknown:
+        raise ParameterError(f"{section}: unknown parameter(s) {unknown}; allowed are {sorted(allowed)}")
+    missing = sorted(required - set(data))
+    if missing:
+        raise ParameterError(f"{section}: missing parameter(s) {missing}; add them to the YAML file")
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """The 2-DOF plant of Figure 4 (spec Section 1), SI units."""
+
+    m1: float  #: main mass [kg]
+    m2: float  #: TMD mass [kg]
+    k1: float  #: floor-to-main-mass spring [N/m]
+    k2: float  #: main-mass-to-TMD spring [N/m]
+    c1: float  #: floor-to-main-mass damper [N s/m]
+    c2: float  #: main-mass-to-TMD damper [N s/m]
+    beta1: float = 0.0  #: cubic term of spring 1 [N/m^3] (Section 5)
+    beta2: float = 0.0  #: cubic term of spring 2 [N/m^3] (Section 5)
+
+    @property
+    def cubic(self) -> bool:
+        """True when either spring has a cubic term (Section 5, Theorem 2)."""
+        return self.beta1 > 0.0 or self.beta2 > 0.0
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "PlantParams":
+        names = {f.name for f in fields(cls)}
+        _check_keys("plant", data, names, {"m1", "m2", "k1", "k2", "c1", "c2"})
+        values = {k: _positive("plant", k, data[k]) for k in ("m1", "m2", "k1", "k2", "c1", "c2")}
+        for k in ("beta1", "beta2"):
+            values[k] = _nonnegative("plant", k, data.get(k, 0.0))
+        return cls(**values)
+
+
+@dataclass(frozen=True)
+class DesignParams:
+    """Free parameters of the desired skyhook system (spec Section 2).
+
+    With ``use_recommended`` c4a = -c2 r1 (26) and k1a = k1/r1 (29) are filled in by
+    :func:`tmd_control.design.derive`; then c4a and k1a here are None.
+    """
+
+    r1: float  #: m1a/m1, desired-to-actual main mass ratio (> 0)
+    r2: float  #: m2a/m2, desired-to-actual TMD mass ratio (> 0)
+    c1a: float  #: desired floor damper [N s/m]
+    c4a: float | None = None  #: desired TMD skyhook damper [N s/m], may be negative
+    k1a: float | None = None  #: desired floor spring [N/m] (> 0)
+    beta1a: float = 0.0  #: desired cubic term of spring 1 [N/m^3] (> 0 in the cubic case)
+    use_recommended: bool = True  #: set c4a = -c2 r1 (26) and k1a = k1/r1 (29)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "DesignParams":
+        names = {f.name for f in fields(cls)}
+        _check_keys("design", data, names, {"r1", "r2", "c1a"})
+        rec = data.get("use_recommended", True)
+        if not isinstance(rec, bool):
+            raise ParameterError(f"design.use_recommended = {rec!r}: expected true or false")
+        values: dict[str, Any] = {"use_recommended": rec}
+        for k in ("r1", "r2", "c1a"):
+            values[k] = _number("design", k, data[k])
+        for k in ("c4a", "k1a"):
+            v = data.get(k)
+            if v is None or (isinstance(v, float) and math.isnan(v)):
+                values[k] = None  # unset (a ROS parameter left at its NaN default)
+            else:
+                values[k] = _number("design", k, v)
+        values["beta1a"] = _number("design", "beta1a", data.get("beta1a", 0.0))
+        if not rec:
+            missing = [k for k in ("c4a", "k1a") if values[k] is None]
+            if missing:
+                raise ParameterError(
+                    f"design: use_recommended is false, so {missing} must be given; "
+                    f"set them or set use_recommended: true")
+        return cls(**values)
+
+
+LAWS = ("ida_pbc", "passive", "pd", "skyhook")
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    """The sampled control loop: rate, delay, limits and which law runs."""
+
+    rate_hz: float = 1000.0  #: control rate [Hz]
+    delay_steps: int = 1  #: whole samples between the sensor sample and the force it produces
+    force_limit: float = 100.0  #: actuator saturation |u| <= force_limit [N]
+    law: str = "ida_pbc"  #: one of LAWS
+    kp: float = 0.0  #: relative PD stiffness [N/m] (law 'pd')
+    kd: float = 0.0  #: relative PD damping [N s/m] (law 'pd')
+    c_sky: float = 0.0  #: ideal skyhook damper [N s/m] (law 'skyhook', simulation only)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "ControlParams":
+        names = {f.name for f in fields(cls)}
+        # other control.* keys (mode, sensor_timeout, ...) belong to the node, not to the design
+        data = {k: v for k, v in data.items() if k in names}
+        _check_keys("control", data, names, set())
+        values: dict[str, Any] = {}
+        if "rate_hz" in data:
+            values["rate_hz"] = _positive("control", "rate_hz", data["rate_hz"])
+        if "delay_steps" in data:
+            d = data["delay_steps"]
+            if isinstance(d, bool) or not isinstance(d, int) or d < 0:
+                raise ParameterError(f"control.delay_steps = {d!r}: expected a whole number >= 0")
+            values["delay_steps"] = d
+        if "force_limit" in data:
+            values["force_limit"] = _positive("control", "force_limit", data["force_limit"])
+        if "law" in data:
+            if data["law"] not in LAWS:
+                raise ParameterError(f"control.law = {data['law']!r}: expected one of {list(LAWS)}")
+            values["law"] = data["law"]
+        for k in ("kp", "kd", "c_sky"):
+            if k in data:
+                values[k] = _nonnegative("control", k, data[k])
+        return cls(**values)
+
+
+@dataclass(frozen=True)
+class Config:
+    """Everything one controller parameter file describes."""
+
+    plant: PlantParams
+    design: DesignParams
+    control: ControlParams
+
+
+def config_from_dict(params: Mapping[str, Any]) -> Config:
+    """Build a Config from the ``ros__parameters`` mapping (sections plant, design, control)."""
+    if not isinstance(params, Mapping):
+        raise ParameterError(f"parameters: expected a mapping, got {type(params).__name__}")
+    for section in ("plant", "design"):
+        if section not in params:
+            raise ParameterError(f"missing section '{section}' in ros__parameters; "
+                                 f"see config/controller.yaml for the layout")
+    return Config(PlantParams.from_dict(params["plant"]),
+                  DesignParams.from_dict(params["design"]),
+                  ControlParams.from_dict(params.get("control", {}) or {}))
+
+
+def load_yaml(path: str, node_name: str = "tmd_controller") -> dict:
+    """Read a ROS 2 parameter file and return ``node_name``'s ``ros__parameters`` mapping.
+
+    Accepts ``node_name``, ``/node_name`` or the wildcard ``/**`` as the top-level key.
+    """
+    import yaml  # local import: the pure core stays importable without PyYAML
+
+    try:
+        with open(path, encoding="utf-8") as f:
+            doc = yaml.safe_load(f)
+    except OSError as e:
+        raise ParameterError(f"cannot read parameter file {path!r}: {e.strerror}") from None
+    except yaml.YAMLError as e:
+        raise ParameterError(f"parameter file {path!r} is not valid YAML: {e}") from None
+    if not isinstance(doc, dict):
+        raise ParameterError(f"parameter file {path!r}: expected a mapping with a '{node_name}' key")
+    for key in (node_name, "/" + node_name, "/**"):
+        if key in doc:
+            section = doc[key]
+            if not isinstance(section, dict) or "ros__parameters" not in section:
+                raise ParameterError(f"parameter file {path!r}: '{key}' has no 'ros__parameters'")
+            return section["ros__parameters"] or {}
+    raise ParameterError(f"parameter file {path!r}: no '{node_name}' section (found {sorted(doc)}); "
+                         f"the file must look like '{node_name}: ros__parameters: ...'")

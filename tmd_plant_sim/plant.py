@@ -1,0 +1,268 @@
+"""The nonlinear 2-DOF plant (spec Section 1), its integrator and an offline closed loop.
+
+State x = (x1, x2, p1, p2): relative displacements x_i = z_i - z0 and absolute momenta
+p_i = m_i ż_i. Inputs: actuator force u (held between control samples), force
+disturbance F(t) and floor motion z0(t) with its velocity v0 = ż0(t). No ROS imports.
+
+    ẋ1 = p1/m1 - v0,   ẋ2 = p2/m2 - v0,   δ = x2 - x1
+    ṗ1 = -k1 x1 - β1 x1³ + k2 δ + β2 δ³ - c1 ẋ1 + c2 δ̇ + u + F
+    ṗ2 = -k2 δ - β2 δ³ - c2 δ̇
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from tmd_control import model
+from tmd_control.law import Law, saturate
+from tmd_control.params import PlantParams
+from tmd_control.sampled import zoh_discretise
+
+from .disturbances import Profile, Zero
+
+RK4_STABILITY = 2.785  #: RK4 is stable for |hλ| <= 2.785 on the negative real axis
+RK4_ACCURACY = 0.5  #: automatic sub-steps keep |hλ| below this
+STATE_LIMIT = 1e6  #: |state| beyond this is divergence, not a result
+
+
+class StepSizeError(ValueError):
+    """A fixed integration step that would be numerically unstable for this plant/loop."""
+
+
+class DivergenceError(RuntimeError):
+    """The simulated state became non-finite or absurdly large."""
+
+
+def rhs(p: PlantParams, x1: float, x2: float, p1: float, p2: float, u: float, F: float,
+        v0: float) -> tuple[float, float, float, float]:
+    """Time derivative of the plant state (9)-(13) with cubic springs (30)."""
+    v1 = p1 / p.m1 - v0
+    v2 = p2 / p.m2 - v0
+    d = x2 - x1
+    s2 = p.k2 * d + p.beta2 * d * d * d + p.c2 * (v2 - v1)  # force of spring 2 + damper 2 on m1
+    dp1 = -p.k1 * x1 - p.beta1 * x1 * x1 * x1 - p.c1 * v1 + s2 + u + F
+    return v1, v2, dp1, -s2
+
+
+def hamiltonian(p: PlantParams, x1: float, x2: float, p1: float, p2: float) -> float:
+    """Plant energy H (30): ¼(β1 x1⁴ + β2 δ⁴) + ½(k1 x1² + k2 δ² + p1²/m1 + p2²/m2)."""
+    d = x2 - x1
+    return (0.25 * (p.beta1 * x1 ** 4 + p.beta2 * d ** 4)
+            + 0.5 * (p.k1 * x1 ** 2 + p.k2 * d ** 2 + p1 ** 2 / p.m1 + p2 ** 2 / p.m2))
+
+
+def local_jacobian(p: PlantParams, x1: float, x2: float) -> np.ndarray:
+    """Jacobian of the plant at (x1, x2) with u held: linear A with local stiffnesses k + 3βx²."""
+    d = x2 - x1
+    local = PlantParams(p.m1, p.m2, p.k1 + 3 * p.beta1 * x1 * x1, p.k2 + 3 * p.beta2 * d * d, p.c1, p.c2)
+    return model.plant_matrices(local)[0]
+
+
+def max_eigen_modulus(A: np.ndarray) -> float:
+    """Largest |λ| of A [rad/s]."""
+    return float(np.max(np.abs(np.linalg.eigvals(A))))
+
+
+def substeps_for(h: float, lam: float, substeps: int | None, what: str) -> int:
+    """Sub-steps per period: checked if given (refuse an unstable step), else automatic."""
+    if substeps is None:
+        return max(1, math.ceil(h * lam / RK4_ACCURACY))
+    if substeps < 1:
+        raise StepSizeError(f"substeps = {substeps}: must be >= 1")
+    if (h / substeps) * lam > RK4_STABILITY:
+        need = math.ceil(h * lam / RK4_STABILITY)
+        raise StepSizeError(
+            f"RK4 step {h / substeps:.3g} s with |λ|max = {lam:.4g} rad/s of the {what} gives "
+            f"h|λ| = {h / substeps * lam:.3g} > {RK4_STABILITY} (unstable); use substeps >= {need} "
+            f"or leave substeps unset to choose them automatically")
+    return substeps
+
+
+class PlantIntegrator:
+    """The plant advanced one control period at a time with the force held (ZOH).
+
+    ``integrator`` 'rk4' (any plant) or 'exact' (linear plant only: e^{A h} with u, F and
+    v0 held over each sub-step, F and v0 taken at the sub-step's midpoint).
+    """
+
+    def __init__(self, plant: PlantParams, period: float, floor: Profile | None = None,
+                 force: Profile | None = None, x0=(0.0, 0.0, 0.0, 0.0), substeps: int | None = None,
+                 integrator: str = "rk4", t0: float = 0.0):
+        if integrator not in ("rk4", "exact"):
+            raise ValueError(f"integrator = {integrator!r}: expected rk4 or exact")
+        if integrator == "exact" and plant.cubic:
+            raise ValueError("integrator 'exact' is for the linear plant; use rk4 with cubic springs")
+        self.plant, self.period, self.integrator = plant, period, integrator
+        self.floor = floor or Zero()
+        self.force = force or Zero()
+        self.state = tuple(float(v) for v in x0)
+        self.t = t0
+        self._given_substeps = substeps
+        self._lam0 = max_eigen_modulus(model.plant_matrices(plant)[0])
+        self.substeps = substeps_for(period, self._lam0, substeps, "open-loop plant")
+        if integrator == "exact":
+            A, b, d = model.plant_matrices(plant)
+            self._Ad, Bd = zoh_discretise(A, np.column_stack([b, d]), period / self.substeps)
+            self._Bu, self._Bv = Bd[:, 0], Bd[:, 1]
+
+    def measure(self) -> tuple[float, float, float, float]:
+        """Relative (x1, x2, ẋ1, ẋ2) now, as the sensors see them."""
+        x1, x2, p1, p2 = self.state
+        v0 = self.floor.rate(self.t)
+        return x1, x2, p1 / self.plant.m1 - v0, p2 / self.plant.m2 - v0
+
+    def absolute(self) -> tuple[float, float, float, float, float, float]:
+        """(z0, z1, z2, ż0, ż1, ż2) now."""
+        x1, x2, p1, p2 = self.state
+        z0, v0 = self.floor.value(self.t), self.floor.rate(self.t)
+        return z0, x1 + z0, x2 + z0, v0, p1 / self.plant.m1, p2 / self.plant.m2
+
+    def _n_sub(self) -> int:
+        if not self.plant.cubic:
+            return self.substeps
+        lam = max_eigen_modulus(local_jacobian(self.plant, self.state[0], self.state[1]))
+        return substeps_for(self.period, max(lam, self._lam0), self._given_substeps, "plant (local)")
+
+    def advance(self, u: float) -> tuple[float, float, float, float]:
+        """Integrate one period with u held; returns the new state."""
+        n = self._n_sub()
+        h = self.period / n
+        x = self.state
+        t = self.t
+        for i in range(n):
+            ti = self.t + i * h
+            x = self._rk4(x, ti, h, u) if self.integrator == "rk4" else self._exact(x, ti, h, u)
+        self.t = t + self.period
+        if not all(math.isfinite(v) and abs(v) < STATE_LIMIT for v in x):
+            raise DivergenceError(f"plant state diverged at t = {self.t:.6g} s: state = {x}; "
+                                  f"check the design's sampled-data stability and the force limit")
+        self.state = x
+        return x
+
+    def _rk4(self, x, t, h, u):
+        p, fl, fo = self.plant, self.floor, self.force
+        th = t + 0.5 * h
+        v0a, v0b, v0c = fl.rate(t), fl.rate(th), fl.rate(t + h)
+        Fa, Fb, Fc = fo.value(t), fo.value(th), fo.value(t + h)
+        k1 = rhs(p, *x, u, Fa, v0a)
+        k2 = rhs(p, *(x[i] + 0.5 * h * k1[i] for i in range(4)), u, Fb, v0b)
+        k3 = rhs(p, *(x[i] + 0.5 * h * k2[i] for i in range(4)), u, Fb, v0b)
+        k4 = rhs(p, *(x[i] + h * k3[i] for i in range(4)), u, Fc, v0c)
+        return tuple(x[i] + h / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) for i in range(4))
+
+    def _exact(self, x, t, h, u):
+        th = t + 0.5 * h
+        F, v0 = self.force.value(th), self.floor.rate(th)
+        return tuple(self._Ad @ np.asarray(x) + self._Bu * (u + F) + self._Bv * v0)
+
+
+@dataclass
+class SimResult:
+    """Offline closed-loop run, sampled at the control instants t_k = k Ts."""
+
+    t: np.ndarray  #: sample times [s]
+    state: np.ndarray  #: (N, 4) plant state (x1, x2, p1, p2) at t_k
+    z0: np.ndarray  #: floor displacement [m]
+    v0: np.ndarray  #: floor velocity [m/s]
+    F: np.ndarray  #: force disturbance at t_k [N]
+    u: np.ndarray  #: force applied over [t_k, t_k+1) [N]
+    u_cmd: np.ndarray  #: force computed from the sample at t_k [N]
+    saturated: np.ndarray  #: the computed force hit the limit
+    plant: PlantParams
+
+    @property
+    def x1(self) -> np.ndarray:
+        return self.state[:, 0]
+
+    @property
+    def x2(self) -> np.ndarray:
+        return self.state[:, 1]
+
+    @property
+    def z1(self) -> np.ndarray:
+        """Absolute main-mass displacement y = x1 + z0 (11)."""
+        return self.state[:, 0] + self.z0
+
+    @property
+    def delta(self) -> np.ndarray:
+        """TMD stroke δ = x2 - x1."""
+        return self.state[:, 1] - self.state[:, 0]
+
+    @property
+    def v1(self) -> np.ndarray:
+        """Relative velocity ẋ1 = p1/m1 - v0."""
+        return self.state[:, 2] / self.plant.m1 - self.v0
+
+    @property
+    def v2(self) -> np.ndarray:
+        return self.state[:, 3] / self.plant.m2 - self.v0
+
+
+def simulate(plant: PlantParams, law: Law, rate_hz: float, duration: float, *,
+             delay_steps: int = 0, floor: Profile | None = None, force: Profile | None = None,
+             x0=(0.0, 0.0, 0.0, 0.0), substeps: int | None = None, integrator: str = "rk4",
+             force_limit: float = math.inf, progress: Callable[[float], None] | None = None
+             ) -> SimResult:
+    """Closed loop offline: sample at rate_hz, saturate at force_limit, apply the force
+    delay_steps samples later, held (ZOH)."""
+    Ts = 1.0 / rate_hz
+    n = int(round(duration * rate_hz))
+    sim = PlantIntegrator(plant, Ts, floor, force, x0, substeps, integrator)
+    state = np.empty((n + 1, 4))
+    z0 = np.empty(n + 1)
+    v0 = np.empty(n + 1)
+    F = np.empty(n + 1)
+    u_app = np.zeros(n + 1)
+    u_cmd = np.zeros(n + 1)
+    sat = np.zeros(n + 1, dtype=bool)
+    for k in range(n + 1):
+        sim.t = k * Ts  # no drift from repeated addition
+        state[k] = sim.state
+        z0[k], _, _, v0[k], z1dot, _ = sim.absolute()
+        F[k] = sim.force.value(sim.t)
+        x1, x2, v1, v2 = sim.measure()
+        u_cmd[k], sat[k] = saturate(law(x1, x2, v1, v2, z1dot), force_limit)
+        u_app[k] = u_cmd[k - delay_steps] if k >= delay_steps else 0.0
+        if k < n:
+            sim.advance(u_app[k])
+            if progress and k % 1000 == 0:
+                progress(k / n)
+    return SimResult(np.arange(n + 1) * Ts, state, z0, v0, F, u_app, u_cmd, sat, plant)
+
+
+def simulate_continuous(plant: PlantParams, law: Law, duration: float, h: float, *,
+                        floor: Profile | None = None, force: Profile | None = None,
+                        x0=(0.0, 0.0, 0.0, 0.0), Kx: np.ndarray | None = None,
+                        check_step: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """The continuous closed loop (law evaluated in every RK4 stage), fixed step h.
+
+    The step is checked against the stiffness of the closed loop (``Kx`` its linear
+    state gain): an unstable step is refused with StepSizeError. Returns (t, state).
+    """
+    fl, fo = floor or Zero(), force or Zero()
+    if check_step and Kx is not None:
+        A_cl = model.closed_loop_matrices(plant, Kx, 0.0)[0]
+        substeps_for(h, max_eigen_modulus(A_cl), 1, "continuous closed loop")
+    m1, m2 = plant.m1, plant.m2
+
+    def f(t, x):
+        v0 = fl.rate(t)
+        u = law(x[0], x[1], x[2] / m1 - v0, x[3] / m2 - v0, x[2] / m1)
+        return rhs(plant, *x, u, fo.value(t), v0)
+
+    n = int(round(duration / h))
+    out = np.empty((n + 1, 4))
+    x = tuple(float(v) for v in x0)
+    out[0] = x
+    for k in range(n):
+        t = k * h
+        k1 = f(t, x)
+        k2 = f(t + h / 2, tuple(x[i] + h / 2 * k1[i] for i in range(4)))
+        k3 = f(t + h / 2, tuple(x[i] + h / 2 * k2[i] for i in range(4)))
+        k4 = f(t + h, tuple(x[i] + h * k3[i] for i in range(4)))
+        x = tuple(x[i] + h / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) for i in range(4))
+        out[k + 1] = x
+    return np.arange(n + 1) * h, out
