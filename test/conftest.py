@@ -1,10 +1,19 @@
 """Shared fixtures: the paper's plant and designs, written out from the paper (Section 4.4)."""
 import os
+import sys
 
-import pytest
-from hypothesis import settings
+# ROS isolation for this test session (before anything imports rclpy): localhost only,
+# a domain of its own, message definitions from this environment.
+os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+if sys.prefix not in os.environ.get("AMENT_PREFIX_PATH", "").split(":"):
+    os.environ["AMENT_PREFIX_PATH"] = ":".join(p for p in (sys.prefix, os.environ.get("AMENT_PREFIX_PATH")) if p)
 
-from tmd_control.params import config_from_dict
+import pytest  # noqa: E402
+from hypothesis import settings  # noqa: E402
+
+from tmd_control.params import config_from_dict  # noqa: E402
 
 settings.register_profile("ci", max_examples=60, deadline=None)
 settings.load_profile("ci")

@@ -201,7 +201,7 @@ def test_shipped_paper_cases_validate_at_their_rate(config_dir, name):
 
 def test_continuous_poles_equal_roots_of_hand_polynomial():
     """Denominator under (26), (29): m1 m2 s^4 + a3 s^3 + a2 s^2 + a1 s + a0 (derived by hand)."""
-    m1, m2, k1, k2, c1, c2 = 10, 0.2, 10, 3, 10, 2
+    m1, m2, k1, k2, c2 = 10, 0.2, 10, 3, 2
     r1, r2, c1a = 2.0, 1e-3, 50.0
     a = [m1 * m2, m2 * c1a + m1 * c2 + (2 + r1 / r2) * m2 * c2,
          c1a * c2 + k1 * m2 + k2 * m1 + r1 / r2 * k2 * m2, c1a * k2 + c2 * k1, k1 * k2]

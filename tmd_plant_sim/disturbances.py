@@ -146,6 +146,7 @@ class SumOfCosines(Profile):
         self.w = 2 * np.pi * np.asarray(freqs, dtype=float)
         self.phi = np.asarray(phases, dtype=float)
         self.t0, self.fade = t0, fade_in
+        self._cache: dict[float, tuple[float, float]] = {}
         # a fade-in keeps the floor continuous when the sum is nonzero at t0
         self.continuous = fade_in > 0 or abs(float(np.sum(self.a * np.cos(self.phi)))) < 1e-15
 
@@ -154,15 +155,26 @@ class SumOfCosines(Profile):
         arg = np.multiply.outer(tau, self.w) + self.phi
         return np.cos(arg) @ self.a, -(np.sin(arg) @ (self.a * self.w)), tau
 
-    def value(self, t):
-        v, _, tau = self._raw(t)
-        env, _ = self._envelope(tau)
-        return _out(v * env, t)
-
-    def rate(self, t):
+    def _both(self, t):
+        """(value, rate) at t; scalar times are cached (RK4 asks for each time several times)."""
+        if np.ndim(t) == 0:
+            hit = self._cache.get(t)
+            if hit is not None:
+                return hit
         v, dv, tau = self._raw(t)
         env, denv = self._envelope(tau)
-        return _out(dv * env + v * denv, t)
+        out = (_out(v * env, t), _out(dv * env + v * denv, t))
+        if np.ndim(t) == 0:
+            if len(self._cache) > 8:
+                self._cache.clear()
+            self._cache[t] = out
+        return out
+
+    def value(self, t):
+        return self._both(t)[0]
+
+    def rate(self, t):
+        return self._both(t)[1]
 
     def _envelope(self, tau):
         if self.fade > 0:

@@ -1,0 +1,16 @@
+# Simulated plant: the paper's plant (k2 = 3) under floor noise and force pulses.
+tmd_plant_sim:
+  ros__parameters:
+    plant: {m1: 10.0, m2: 0.2, k1: 10.0, k2: 3.0, c1: 10.0, c2: 2.0, beta1: 0.0, beta2: 0.0}
+    sim:
+      mode: realtime
+      rate_hz: 1000.0
+      duration: 0.0          # 0 = until stopped
+      command_timeout: 1.0
+      integrator: rk4
+      seed: 1
+    disturbance:
+      floor: "{type: noise, rms: 0.005, f_min: 0.2, f_max: 5.0}"
+      force: "{type: pulse, amplitude: 20.0, width: 0.1, period: 5.0, count: 1000, t0: 1.0, shape: half_sine}"
+    sensor: {noise_position: 0.0, noise_velocity: 0.0, delay_steps: 0}
+    actuator: {force_limit: 0.0, time_constant: 0.0, delay_steps: 0}

@@ -1,0 +1,129 @@
+"""Helpers for the ROS tests: an isolated rclpy context, a spinning executor, child processes."""
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import yaml
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def flatten(d: dict, prefix: str = "") -> dict:
+    """{'plant': {'m1': 1}} → {'plant.m1': 1}."""
+    out = {}
+    for k, v in d.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, name + "."))
+        else:
+            out[name] = v
+    return out
+
+
+def yaml_params(path: str, node: str) -> dict:
+    with open(path) as f:
+        return flatten(yaml.safe_load(f)[node]["ros__parameters"])
+
+
+def overrides(values: dict):
+    from rclpy.parameter import Parameter
+
+    return [Parameter(k, value=v) for k, v in values.items()]
+
+
+class Ros:
+    """An rclpy Context of its own with a SingleThreadedExecutor spinning in a thread."""
+
+    def __init__(self):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.nodes = []
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        from rclpy.executors import ExternalShutdownException
+
+        try:
+            self.executor.spin()
+        except (ExternalShutdownException, Exception):
+            pass
+
+    def add(self, node):
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        return node
+
+    def close(self):
+        import rclpy
+
+        for n in self.nodes:
+            if hasattr(n, "stop_and_zero"):
+                n.stop_and_zero()
+        self.executor.shutdown(timeout_sec=1.0)
+        self._thread.join(2.0)
+        for n in self.nodes:
+            n.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def wait_for(pred, timeout: float = 5.0, step: float = 0.005) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(step)
+    return pred()
+
+
+def executable(name: str) -> str:
+    """The installed console script next to this Python (what a user runs)."""
+    path = os.path.join(os.path.dirname(sys.executable), name)
+    if os.path.exists(path):
+        return path
+    found = shutil.which(name)
+    if not found:
+        raise RuntimeError(f"executable {name!r} not installed: pip install -e . first")
+    return found
+
+
+class Proc:
+    """A child process in its own process group, killed at close whatever happens."""
+
+    def __init__(self, args: list[str], log_path: str):
+        self.log_path = log_path
+        self.log = open(log_path, "w")
+        self.p = subprocess.Popen(args, stdout=self.log, stderr=subprocess.STDOUT, cwd=ROOT,
+                                  start_new_session=True)
+
+    def wait(self, timeout: float) -> int:
+        return self.p.wait(timeout)
+
+    def interrupt(self):
+        if self.p.poll() is None:
+            self.p.send_signal(signal.SIGINT)
+
+    def text(self) -> str:
+        self.log.flush()
+        with open(self.log_path) as f:
+            return f.read()
+
+    def close(self):
+        if self.p.poll() is None:
+            try:
+                os.killpg(self.p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            self.p.wait(5)
+        self.log.close()

@@ -1,0 +1,202 @@
+"""The controller node in-process: its own Context and executor, plain pytest."""
+import math
+import threading
+import time
+
+import pytest
+from geometry_msgs.msg import WrenchStamped
+from rclpy.lifecycle import TransitionCallbackReturn
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+from ros_helpers import ROOT, Ros, overrides, wait_for, yaml_params
+
+pytestmark = pytest.mark.timeout(60)
+
+CONFIG = yaml_params(f"{ROOT}/config/controller.yaml", "tmd_controller")
+
+
+@pytest.fixture
+def ros():
+    r = Ros()
+    yield r
+    r.close()
+
+
+def make_controller(ros, **extra):
+    from tmd_control.controller_node import ControllerNode
+
+    node = ControllerNode(context=ros.context, parameter_overrides=overrides({**CONFIG, **extra}))
+    return ros.add(node)
+
+
+class Rig:
+    """A test node that plays the sensors and records the forces."""
+
+    def __init__(self, ros):
+        from rclpy.node import Node
+
+        self.node = ros.add(Node("fake_rig", context=ros.context))
+        self.pub_d = self.node.create_publisher(JointState, "relative_displacement", 10)
+        self.pub_v = self.node.create_publisher(JointState, "relative_velocity", 10)
+        self.forces = []  # (stamp_ns, u, receive time)
+        self.node.create_subscription(WrenchStamped, "actuator_force", self._on, 100)
+
+    def _on(self, m):
+        self.forces.append((m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec, m.wrench.force.x,
+                            time.monotonic()))
+
+    def send(self, stamp_ns, x, v, names=("main_mass", "tmd"), vnames=None):
+        d = JointState(name=list(names), position=list(x))
+        d.header.stamp.sec, d.header.stamp.nanosec = divmod(stamp_ns, 10 ** 9)
+        w = JointState(name=list(vnames or names), velocity=list(v))
+        w.header.stamp = d.header.stamp
+        self.pub_d.publish(d)
+        self.pub_v.publish(w)
+
+    def connected(self):
+        return self.pub_d.get_subscription_count() > 0 and self.node.count_publishers("actuator_force") > 0
+
+
+def hand_force(x1, x2, v1, v2, r1=1.0, r2=1e-3, c1a=50.0, m=(10, 0.2, 10, 3, 10, 2)):
+    """(28) written out with c4a = -c2 r1, k1a = k1/r1 (the default design)."""
+    m1, m2, k1, k2, c1, c2 = m
+    c4a, k1a = -c2 * r1, k1 / r1
+    d = x2 - x1
+    return (k2 * (r1 / r2 - 1) * d + (k1 - r1 * k1a) * x1
+            + ((1 - r1 / r2) * c2 - 2 * c4a / r2) * (v2 - v1) + (c1 - c1a) * v1)
+
+
+def activate(node):
+    assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+    assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+
+
+def test_valid_yaml_starts_and_publishes_at_rate(ros):
+    node = make_controller(ros)
+    rig = Rig(ros)
+    activate(node)
+    assert wait_for(rig.connected)
+    rig.forces.clear()
+    t0 = time.monotonic()
+    time.sleep(1.0)
+    n = sum(1 for f in list(rig.forces) if f[2] >= t0)
+    assert 900 <= n <= 1020, n  # 1 kHz (missing input: zero force, still at rate)
+    assert all(f[1] == 0.0 for f in rig.forces)  # no sensors yet: passive
+    assert node.core.counters.missing > 0
+
+
+def test_force_equals_the_law_on_the_samples_sent(ros):
+    node = make_controller(ros, **{"control.mode": "lockstep"})
+    rig = Rig(ros)
+    activate(node)
+    assert wait_for(rig.connected)
+    time.sleep(0.2)
+    samples = [(0.01 * i, -0.004 * i + 0.002, 0.03 * math.sin(i), -0.02 * i) for i in range(1, 40)]
+    for i, (x1, x2, v1, v2) in enumerate(samples):
+        rig.send((i + 1) * 1_000_000, (x1, x2), (v1, v2))
+        assert wait_for(lambda: len(rig.forces) >= i + 1, 2.0)
+    for (stamp, u, _), (x1, x2, v1, v2), i in zip(rig.forces, samples, range(len(samples))):
+        assert stamp == (i + 1) * 1_000_000  # stamped with the sensor stamp
+        want = max(-200.0, min(200.0, hand_force(x1, x2, v1, v2)))  # force_limit 200 N
+        assert u == pytest.approx(want, rel=1e-12, abs=1e-12)
+
+
+def test_bad_input_gives_zero_force_and_recovers(ros):
+    node = make_controller(ros, **{"control.sensor_timeout": 0.05})
+    rig = Rig(ros)
+    activate(node)
+    assert wait_for(rig.connected)
+    stop = threading.Event()
+    mode = {"kind": "good"}
+
+    def feeder():
+        k = 0
+        while not stop.is_set():
+            k += 1
+            stamp = time.time_ns()
+            kind = mode["kind"]
+            if kind == "good":
+                rig.send(stamp, (0.01, 0.0), (0.0, 0.0))
+            elif kind == "nan":
+                rig.send(stamp, (math.nan, 0.0), (0.0, 0.0))
+            elif kind == "names":
+                rig.send(stamp, (0.01, 0.0), (0.0, 0.0), names=("a", "b"))
+            elif kind == "length":
+                rig.send(stamp, (0.01,), (0.0, 0.0), names=("main_mass", "tmd"))
+            time.sleep(0.002)
+    th = threading.Thread(target=feeder, daemon=True)
+    th.start()
+    good = hand_force(0.01, 0.0, 0.0, 0.0)  # 2997*(-0.01) = -29.97 N
+
+    def last_force():
+        return rig.forces[-1][1] if rig.forces else None
+    try:
+        for kind in ("good", "nan", "good", "names", "good", "length", "good", "stale", "good"):
+            mode["kind"] = kind
+            want = good if kind == "good" else 0.0
+            assert wait_for(lambda: last_force() is not None and abs(last_force() - want) < 1e-9, 3.0), \
+                (kind, last_force())
+            time.sleep(0.1)
+            assert abs(last_force() - want) < 1e-9, kind  # and it stays there
+    finally:
+        stop.set()
+        th.join(1)
+    c = node.core.counters
+    assert c.bad > 0 and c.stale > 0 and c.ok > 0
+    assert "joint names ['a', 'b']" in c.last_problem or "values for" in c.last_problem or "old" in c.last_problem
+
+
+def test_live_tuning_rejects_invalid_and_applies_valid(ros):
+    node = make_controller(ros, **{"control.mode": "lockstep"})
+    rig = Rig(ros)
+    activate(node)
+    assert wait_for(rig.connected)
+    time.sleep(0.2)
+    old = node.core.active
+    res = node.set_parameters([Parameter("design.r2", value=-1e-3)])[0]
+    assert not res.successful and "r2_positive" in res.reason
+    assert node.core.active is old and node.get_parameter("design.r2").value == 1e-3
+    res = node.set_parameters([Parameter("design.c1a", value=0.001)])[0]  # r2/r1 = 1e-3 > c1a/c2 = 5e-4
+    assert not res.successful and "Cd_positive_definite" in res.reason
+    res = node.set_parameters([Parameter("control.rate_hz", value=500.0)])[0]  # read-only
+    assert not res.successful
+    # accepted: c1a = 60
+    res = node.set_parameters([Parameter("design.c1a", value=60.0)])[0]
+    assert res.successful, res.reason
+    assert node.core.active.design.params.c1a == 60.0
+    rig.send(5_000_000, (0.0, 0.0), (0.05, 0.0))
+    assert wait_for(lambda: len(rig.forces) >= 1)
+    assert rig.forces[-1][1] == pytest.approx(hand_force(0.0, 0.0, 0.05, 0.0, c1a=60.0), rel=1e-12)  # -102.6 N, inside the limit
+
+
+def test_runtime_tuning_can_be_frozen(ros):
+    node = make_controller(ros, **{"tuning.allow_runtime": False})
+    activate(node)
+    res = node.set_parameters([Parameter("design.c1a", value=60.0)])[0]
+    assert not res.successful
+    assert node.core.active.design.params.c1a == 50.0
+
+
+def test_invalid_design_fails_configure(ros):
+    node = make_controller(ros, **{"design.r2": 100.0})  # r2/r1 = 100 > c1a/c2 = 25: (27) fails
+    assert node.trigger_configure() != TransitionCallbackReturn.SUCCESS
+    assert node.core is None
+
+
+def test_design_topic_is_latched(ros):
+    import json
+
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    from std_msgs.msg import String
+
+    node = make_controller(ros)
+    activate(node)
+    late = ros.add(Node("late_listener", context=ros.context))
+    got = []
+    late.create_subscription(String, "design", lambda m: got.append(m.data),
+                             QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    assert wait_for(lambda: got, 5.0)
+    d = json.loads(got[0])
+    assert d["valid"] and d["gains"]["k_delta"] == pytest.approx(2997.0)  # k2 (r1/r2 - 1)

@@ -1,0 +1,184 @@
+"""Both executables started as a user starts them, talking over ROS (plain pytest, no launch)."""
+import time
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import WrenchStamped
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from ros_helpers import ROOT, Proc, Ros, executable, wait_for, yaml_params
+
+pytestmark = pytest.mark.timeout(120)
+CTRL_YAML = f"{ROOT}/config/controller.yaml"
+PLANT_YAML = f"{ROOT}/config/plant.yaml"
+
+
+@pytest.fixture
+def procs(tmp_path):
+    started = []
+
+    def start(name, *args):
+        p = Proc([executable(name), "--ros-args", *args], str(tmp_path / f"{name}_{len(started)}.log"))
+        started.append(p)
+        return p
+    yield start
+    for p in started:
+        p.close()
+
+
+@pytest.fixture
+def ros():
+    r = Ros()
+    yield r
+    r.close()
+
+
+@pytest.mark.parametrize("override, condition", [
+    ("design.r1:=-1.0", "r1_positive"),
+    ("design.r2:=-0.001", "r2_positive"),
+    ("design.r2:=100.0", "Cd_positive_definite"),
+    ("design.r2:=0.0001", "sampled_stable"),  # the paper's r2 at 1 kHz: unstable sampled loop
+    ("plant.beta1:=10.0", "beta1a_positive"),
+])
+def test_invalid_design_is_refused_at_startup(procs, override, condition):
+    p = procs("tmd-controller", "--params-file", CTRL_YAML, "-p", override)
+    assert p.wait(20) == 1
+    out = p.text()
+    assert condition in out and "will not run an invalid design" in out
+    assert "Traceback" not in out
+
+
+def test_bad_parameter_type_is_a_clear_error(procs):
+    p = procs("tmd-controller", "--params-file", CTRL_YAML, "-p", "plant.m1:=ten")
+    assert p.wait(20) == 1
+    out = p.text()
+    assert "plant.m1" in out and "Traceback" not in out
+
+
+def test_sigint_publishes_zero_force_and_exits_quickly(procs, ros):
+    from rclpy.node import Node
+
+    p = procs("tmd-controller", "--params-file", CTRL_YAML)
+    node = ros.add(Node("fake_sensors", context=ros.context))
+    pd = node.create_publisher(JointState, "relative_displacement", 10)
+    pv = node.create_publisher(JointState, "relative_velocity", 10)
+    forces = []
+    node.create_subscription(WrenchStamped, "actuator_force", lambda m: forces.append(m.wrench.force.x), 100)
+    assert wait_for(lambda: node.count_publishers("actuator_force") > 0, 15)
+
+    def send():
+        d = JointState(name=["main_mass", "tmd"], position=[0.01, 0.0])
+        d.header.stamp = node.get_clock().now().to_msg()
+        v = JointState(name=["main_mass", "tmd"], velocity=[0.0, 0.0])
+        v.header.stamp = d.header.stamp
+        pd.publish(d)
+        pv.publish(v)
+    end = time.monotonic() + 10
+    while time.monotonic() < end and not (forces and abs(forces[-1]) > 1.0):
+        send()
+        time.sleep(0.002)
+    assert forces and forces[-1] == pytest.approx(-29.97)  # k_delta δ = 2997 * (-0.01)
+    for _ in range(50):
+        send()
+        time.sleep(0.002)
+    t0 = time.monotonic()
+    p.interrupt()
+    assert p.wait(5) == 0
+    assert time.monotonic() - t0 < 2.0
+    time.sleep(0.3)
+    assert forces[-1] == 0.0  # the passive TMD is the last word
+    assert "terminate called" not in p.text() and "Traceback" not in p.text()
+
+
+def _param_values(schema, path, node, extra=None):
+    values = {p.name: p.default for p in schema}
+    values.update(yaml_params(path, node))
+    values.update(extra or {})
+    return values
+
+
+def test_lockstep_run_equals_offline_simulation(procs, ros):
+    from rclpy.node import Node
+
+    from tmd_control.controller_node import SCHEMA as CS, build_active
+    from tmd_plant_sim.plant_node import SCHEMA as PS, build_rig
+    from tmd_plant_sim.rig import run_lockstep
+
+    duration, rate = 3.0, 1000
+    from rclpy.serialization import deserialize_message
+
+    node = ros.add(Node("truth_listener", context=ros.context))
+    raw = []  # serialized; decoded after the run so the listener never falls behind
+    sub = node.create_subscription(JointState, "ground_truth", raw.append,
+                                   QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+    # the plant waits for a controller before step 0; start the controller only once this
+    # listener is matched too, so it sees step 0
+    plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", "sim.mode:=lockstep",
+                  "-p", f"sim.duration:={duration}")
+    assert wait_for(lambda: sub.get_publisher_count() > 0, 15)
+    ctrl = procs("tmd-controller", "--params-file", CTRL_YAML, "-p", "control.mode:=lockstep")
+    assert plant.wait(60) == 0, plant.text()
+    ctrl.interrupt()
+    assert ctrl.wait(5) == 0
+    assert wait_for(lambda: len(raw) >= duration * rate, 5), len(raw)
+    truth = [(m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec, m.position[1], m.effort[1])
+             for m in (deserialize_message(b, JointState) for b in raw)]
+    assert "0 missed commands" in plant.text(), plant.text()
+    stamps = np.array([t[0] for t in truth])
+    assert np.array_equal(stamps, np.arange(int(duration * rate)) * 1_000_000)
+    z1 = np.array([t[1] for t in truth])
+    # offline: the same Rig and the same law, no ROS
+    pv = _param_values(PS, PLANT_YAML, "tmd_plant_sim", {"sim.mode": "lockstep", "sim.duration": duration})
+    cv = _param_values(CS, CTRL_YAML, "tmd_controller")
+    active = build_active(cv)
+    off = run_lockstep(build_rig(pv), active.law, int(duration * rate), active.force_limit)
+    assert np.max(np.abs(off.z1)) > 1e-3  # something happened
+    assert np.max(np.abs(z1 - off.z1)) <= 1e-12 * np.max(np.abs(off.z1))
+    u = np.array([t[2] for t in truth])
+    assert np.max(np.abs(u[1:] - off.u_applied[:-1])) <= 1e-12 * np.max(np.abs(off.u_applied))
+
+
+def _realtime_rms(procs, ros, law, seconds=6.0):
+    from rclpy.node import Node
+    from rclpy.serialization import deserialize_message
+
+    node = ros.add(Node(f"truth_{law}", context=ros.context))
+    raw = []  # serialized messages: the callback only stores them, decoding comes after the run
+    sub = node.create_subscription(JointState, "ground_truth", raw.append,
+                                   QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+    plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", f"sim.duration:={seconds}")
+    assert wait_for(lambda: sub.get_publisher_count() > 0, 15)  # the plant waits for the controller
+    ctrl = procs("tmd-controller", "--params-file", CTRL_YAML, "-p", f"control.law:={law}")
+    assert plant.wait(seconds + 30) == 0, plant.text()
+    ctrl.interrupt()
+    assert ctrl.wait(5) == 0
+    msgs = [deserialize_message(b, JointState) for b in raw]
+    assert len(msgs) > 0.8 * seconds * 1000, len(msgs)
+    stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in msgs])
+    z = np.array([m.position[1] for m in msgs])
+    z = z[stamps - stamps[0] > 1.0]  # after the first force pulse starts (t = 1 s)
+    ros.executor.remove_node(node)
+    return float(np.sqrt(np.mean(z ** 2)))
+
+
+def test_realtime_run_reduces_vibration_against_passive(procs, ros):
+    passive = _realtime_rms(procs, ros, "passive")
+    ida = _realtime_rms(procs, ros, "ida_pbc")
+    # offline lockstep model of the same runs: 0.0433 m vs 0.0136 m RMS (ratio 0.32)
+    assert passive == pytest.approx(0.0433, rel=0.15)
+    assert ida / passive < 0.5, (ida, passive)
+
+
+def test_plant_reports_divergence_and_bad_disturbance(procs):
+    p = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", "sim.wait_for_controller:=0.0",
+              "-p", "sim.initial_state:=[2000000.0, 0.0, 0.0, 0.0]")
+    assert p.wait(20) == 1
+    assert "diverged" in p.text() and "Traceback" not in p.text()
+    p = procs("tmd-plant-sim", "--params-file", PLANT_YAML,
+              "-p", 'disturbance.floor:="{type: step, amplitude: 0.01}"')
+    assert p.wait(20) == 1
+    assert "floor needs a finite velocity" in p.text() and "Traceback" not in p.text()
+    p = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", "disturbance.floor:={type: step}")
+    assert p.wait(20) == 1
+    assert "quote strings holding braces" in p.text() and "Traceback" not in p.text()

@@ -1,0 +1,64 @@
+"""The fixed-rate loop: rate, overruns skipped (not replayed), clean stop, errors reported."""
+import time
+
+import pytest
+
+from tmd_control.rate_loop import FixedRateLoop, apply_realtime
+
+pytestmark = pytest.mark.timeout(30)
+
+
+def test_rate_and_stop():
+    ticks = []
+    loop = FixedRateLoop(500.0, lambda k, d: ticks.append((k, time.perf_counter())))
+    loop.start()
+    time.sleep(0.5)
+    assert loop.stop(1.0)
+    n = len(ticks)
+    assert 230 <= n <= 252  # 500 Hz for 0.5 s
+    time.sleep(0.05)
+    assert len(ticks) == n  # stopped
+
+
+def test_overruns_are_counted_and_not_replayed():
+    ticks = []
+
+    def tick(k, deadline):
+        ticks.append(k)
+        if k == 10:
+            time.sleep(0.0305)  # about 30 periods of 1 ms
+
+    loop = FixedRateLoop(1000.0, tick)
+    loop.start()
+    time.sleep(0.2)
+    loop.stop()
+    assert loop.stats.overruns >= 1
+    after = ticks[ticks.index(10) + 1]
+    assert after >= 39  # the missed ticks were skipped, not run in a burst
+    i = ticks.index(after)
+    assert ticks[i + 1] == after + 1
+
+
+def test_error_is_reported_and_ends_the_loop():
+    errors = []
+
+    def tick(k, deadline):
+        if k == 3:
+            raise RuntimeError("boom")
+
+    loop = FixedRateLoop(1000.0, tick, on_error=errors.append)
+    loop.start()
+    time.sleep(0.05)
+    assert not loop.running and str(errors[0]) == "boom"
+
+
+def test_return_false_ends_the_loop_normally():
+    loop = FixedRateLoop(1000.0, lambda k, d: k < 5)
+    loop.start()
+    time.sleep(0.05)
+    assert not loop.running and loop.stats.ticks == 5
+
+
+def test_refused_realtime_settings_warn():
+    warnings = apply_realtime(priority=0, cpu=10_000, lock_memory=False)
+    assert warnings and "realtime.cpu = 10000" in warnings[0]

@@ -1,0 +1,52 @@
+"""The rig's sensor and actuator models, by hand."""
+import math
+
+import numpy as np
+import pytest
+
+from conftest import cfg
+from tmd_control.params import ParameterError
+from tmd_plant_sim.plant import PlantIntegrator
+from tmd_plant_sim.rig import ActuatorModel, Rig, SensorModel
+
+
+def test_actuator_delay_and_lag_by_hand():
+    rig = Rig(cfg().plant, 1000.0, actuator=ActuatorModel(force_limit=5.0, time_constant=0.01, delay_steps=2))
+    alpha = 1 - math.exp(-0.001 / 0.01)  # first-order lag per step
+    applied = [rig.advance(u) for u in (10.0, 1.0, 1.0, 1.0)]
+    # delay 2: zeros first; then the 10 N command (lag: alpha*10 = 0.95 N), then 1 N
+    assert applied[0] == 0.0 and applied[1] == 0.0
+    assert applied[2] == pytest.approx(alpha * 10.0)
+    assert applied[3] == pytest.approx(alpha * 10.0 + alpha * (1.0 - alpha * 10.0))
+    sat = Rig(cfg().plant, 1000.0, actuator=ActuatorModel(force_limit=5.0))
+    assert sat.advance(10.0) == 5.0
+
+
+def test_sensor_delay_noise_quantisation():
+    x0 = (0.0123, 0.0, 0.0, 0.0)
+    rig = Rig(cfg().plant, 1000.0, x0=x0, sensor=SensorModel(delay_steps=3, quantization_position=1e-3))
+    first = rig.sample()
+    assert first[0] == pytest.approx(0.012) and first[4] == 0  # quantised to 1 mm
+    truth = PlantIntegrator(cfg().plant, 1e-3, x0=x0)
+    states = [truth.state]
+    for k in range(6):
+        rig.advance(0.0)
+        truth.advance(0.0)
+        states.append(truth.state)
+        s = rig.sample()
+        k_meas = max(0, k + 1 - 3)
+        assert s[4] == k_meas
+        assert s[0] == pytest.approx(round(states[k_meas][0] / 1e-3) * 1e-3, abs=1e-15)
+    noisy = [Rig(cfg().plant, 1000.0, sensor=SensorModel(noise_position=0.01), seed=5).sample()[0]
+             for _ in range(2)]
+    assert noisy[0] == noisy[1] != 0.0  # seeded
+    many = Rig(cfg().plant, 1000.0, sensor=SensorModel(noise_velocity=0.1), seed=1)
+    v = np.array([many.sample()[2] for _ in range(4000)])
+    assert np.std(v) == pytest.approx(0.1, rel=0.05)
+
+
+def test_bad_models_are_refused():
+    with pytest.raises(ParameterError, match="sensor.delay_steps = -1"):
+        SensorModel.from_dict({"delay_steps": -1})
+    with pytest.raises(ParameterError, match="actuator.time_constant"):
+        ActuatorModel.from_dict({"time_constant": float("nan")})

@@ -1,0 +1,171 @@
+"""CDR (XCDR1, little endian) for the two message types of the loop, with no ROS imports.
+
+rclpy's message conversion costs tens of microseconds per message; these encoders and
+decoders take a few, so the 1 kHz loops stay cheap, and they produce exactly the bytes
+a ``raw=True`` subscription delivers (rclpy's ``serialize_message`` appends padding that
+strict readers reject). Layout: a 4-byte encapsulation header (00 01 00 00), then each
+field aligned to its size relative to the end of that header.
+
+    sensor_msgs/JointState:  std_msgs/Header header, string[] name,
+                             float64[] position, float64[] velocity, float64[] effort
+    geometry_msgs/WrenchStamped: std_msgs/Header header, Wrench wrench (6 float64)
+    std_msgs/Header: builtin_interfaces/Time stamp (int32 sec, uint32 nanosec), string frame_id
+"""
+from __future__ import annotations
+
+import struct
+from typing import NamedTuple, Sequence
+
+ENCAPSULATION = b"\x00\x01\x00\x00"  #: CDR_LE
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+
+
+class CdrError(ValueError):
+    """Bytes that are not a well-formed message of the expected type."""
+
+
+def _pad(n: int, align: int) -> int:
+    return (-n) % align
+
+
+class _Writer:
+    def __init__(self):
+        self.parts: list[bytes] = []
+        self.n = 0  # bytes after the encapsulation header
+
+    def raw(self, b: bytes) -> None:
+        self.parts.append(b)
+        self.n += len(b)
+
+    def align(self, a: int) -> None:
+        p = _pad(self.n, a)
+        if p:
+            self.raw(b"\x00" * p)
+
+    def u32(self, v: int) -> None:
+        self.align(4)
+        self.raw(_U32.pack(v))
+
+    def string(self, s: str) -> None:
+        b = s.encode("utf-8") + b"\x00"
+        self.u32(len(b))
+        self.raw(b)
+
+    def doubles(self, values: Sequence[float]) -> None:
+        self.u32(len(values))
+        if values:
+            self.align(8)
+            self.raw(struct.pack(f"<{len(values)}d", *values))
+
+    def header(self, stamp_ns: int, frame_id: str) -> None:
+        sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+        self.align(4)
+        self.raw(_STAMP.pack(sec, nsec))
+        self.string(frame_id)
+
+    def bytes(self) -> bytes:
+        return ENCAPSULATION + b"".join(self.parts)
+
+
+def encode_joint_state(stamp_ns: int, names: Sequence[str], position: Sequence[float] = (),
+                       velocity: Sequence[float] = (), effort: Sequence[float] = (),
+                       frame_id: str = "") -> bytes:
+    """sensor_msgs/msg/JointState as CDR bytes."""
+    w = _Writer()
+    w.header(stamp_ns, frame_id)
+    w.u32(len(names))
+    for n in names:
+        w.string(n)
+    w.doubles(position)
+    w.doubles(velocity)
+    w.doubles(effort)
+    return w.bytes()
+
+
+def encode_wrench_stamped(stamp_ns: int, force: Sequence[float], torque: Sequence[float] = (0.0, 0.0, 0.0),
+                          frame_id: str = "") -> bytes:
+    """geometry_msgs/msg/WrenchStamped as CDR bytes."""
+    w = _Writer()
+    w.header(stamp_ns, frame_id)
+    w.align(8)
+    w.raw(struct.pack("<6d", *force, *torque))
+    return w.bytes()
+
+
+class JointStateData(NamedTuple):
+    stamp_ns: int
+    frame_id: str
+    name: list[str]
+    position: tuple[float, ...]
+    velocity: tuple[float, ...]
+    effort: tuple[float, ...]
+
+
+class _Reader:
+    def __init__(self, data: bytes):
+        if len(data) < 4 or data[1] != 1:
+            raise CdrError(f"not little-endian CDR (encapsulation {data[:4]!r})")
+        self.b = memoryview(data)[4:]
+        self.i = 0
+
+    def align(self, a: int) -> None:
+        self.i += _pad(self.i, a)
+
+    def take(self, n: int) -> memoryview:
+        if self.i + n > len(self.b):
+            raise CdrError(f"message ends at byte {len(self.b)}, field needs {self.i + n}")
+        out = self.b[self.i:self.i + n]
+        self.i += n
+        return out
+
+    def u32(self) -> int:
+        self.align(4)
+        return _U32.unpack(self.take(4))[0]
+
+    def string(self) -> str:
+        n = self.u32()
+        raw = self.take(n)
+        return bytes(raw[:-1]).decode("utf-8", errors="replace") if n else ""
+
+    def doubles(self) -> tuple[float, ...]:
+        n = self.u32()
+        if n > len(self.b):
+            raise CdrError(f"sequence length {n} exceeds the message")
+        if not n:
+            return ()
+        self.align(8)
+        return struct.unpack(f"<{n}d", self.take(8 * n))
+
+    def header(self) -> tuple[int, str]:
+        self.align(4)
+        sec, nsec = _STAMP.unpack(self.take(8))
+        return sec * 1_000_000_000 + nsec, self.string()
+
+
+def decode_joint_state(data: bytes) -> JointStateData:
+    """CDR bytes of a sensor_msgs/msg/JointState (trailing padding allowed)."""
+    r = _Reader(data)
+    stamp, frame = r.header()
+    count = r.u32()
+    if count > len(r.b):
+        raise CdrError(f"name count {count} exceeds the message")
+    names = [r.string() for _ in range(count)]
+    return JointStateData(stamp, frame, names, r.doubles(), r.doubles(), r.doubles())
+
+
+def decode_wrench_stamped(data: bytes) -> tuple[int, str, tuple[float, ...], tuple[float, ...]]:
+    """CDR bytes of a geometry_msgs/msg/WrenchStamped: (stamp_ns, frame_id, force, torque)."""
+    r = _Reader(data)
+    stamp, frame = r.header()
+    r.align(8)
+    v = struct.unpack("<6d", r.take(48))
+    return stamp, frame, v[:3], v[3:]
+
+
+def decode_stamp(data: bytes) -> int:
+    """The header stamp [ns] of any message that starts with a std_msgs/Header."""
+    if len(data) < 12:
+        raise CdrError("too short for a header stamp")
+    sec, nsec = _STAMP.unpack_from(data, 4)
+    return sec * 1_000_000_000 + nsec

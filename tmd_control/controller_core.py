@@ -1,0 +1,118 @@
+"""What the controller node does each tick, without ROS: check samples, run the law, limit.
+
+The node converts messages to :class:`Sample` and calls :meth:`ControllerCore.tick`.
+On stale, missing or bad input the force is zero (the passive TMD is the safe state);
+a non-finite force is never returned. The active design is one immutable object,
+swapped whole between ticks by :meth:`ControllerCore.swap`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+from .design import Design
+from .law import Law, make_law, saturate
+
+JOINTS = ("main_mass", "tmd")  #: joint names of relative_displacement / relative_velocity
+
+
+@dataclass(frozen=True, slots=True)
+class Sample:
+    """One sensor message reduced to floats: (main_mass, tmd) values or why it is unusable."""
+
+    stamp_ns: int  #: header stamp [ns]
+    received: float  #: receive time [s, monotonic clock]
+    a: float = math.nan  #: main_mass value (x1 or ẋ1)
+    b: float = math.nan  #: tmd value (x2 or ẋ2)
+    error: str | None = None  #: None when usable
+
+
+def parse_joints(stamp_ns: int, received: float, names: Sequence[str], values: Sequence[float],
+                 what: str) -> Sample:
+    """Check a JointState's names and ``values`` (position or velocity) and reduce it to a Sample."""
+    names = list(names)
+    if len(values) != len(names):
+        return Sample(stamp_ns, received, error=f"{what}: {len(values)} values for {len(names)} names")
+    try:
+        i, j = names.index(JOINTS[0]), names.index(JOINTS[1])
+    except ValueError:
+        return Sample(stamp_ns, received, error=f"{what}: joint names {names}, expected {list(JOINTS)}")
+    a, b = float(values[i]), float(values[j])
+    if not (math.isfinite(a) and math.isfinite(b)):
+        return Sample(stamp_ns, received, error=f"{what}: non-finite value ({a}, {b})")
+    return Sample(stamp_ns, received, a, b)
+
+
+@dataclass(frozen=True)
+class Active:
+    """The design the loop runs, with its law and limits; replaced whole, never mutated."""
+
+    design: Design
+    law: Law
+    force_limit: float
+    sensor_timeout: float  #: [s] a sample older than this is stale
+    max_stamp_skew: float  #: [s] displacement and velocity stamps must agree this closely
+
+    @classmethod
+    def build(cls, design: Design, sensor_timeout: float, max_stamp_skew: float) -> "Active":
+        return cls(design, make_law(design.control, design.gains), design.control.force_limit,
+                   sensor_timeout, max_stamp_skew)
+
+
+@dataclass
+class Counters:
+    """Per-status tick counts, for diagnostics."""
+
+    ok: int = 0
+    saturated: int = 0
+    stale: int = 0
+    missing: int = 0
+    bad: int = 0
+    skew: int = 0
+    last_problem: str = ""
+    by_status: dict = field(default_factory=dict)
+
+
+class ControllerCore:
+    """Latest samples in, force out."""
+
+    def __init__(self, active: Active):
+        self.active = active
+        self.disp: Sample | None = None
+        self.vel: Sample | None = None
+        self.counters = Counters()
+
+    def swap(self, active: Active) -> None:
+        """Install a new validated design; the next tick uses it (one attribute store: atomic)."""
+        self.active = active
+
+    def tick(self, now: float) -> tuple[float, int | None, str]:
+        """Force for the latest samples at monotonic time ``now``: (u, sensor stamp or None, status)."""
+        act = self.active
+        d, v = self.disp, self.vel
+        c = self.counters
+        if d is None or v is None:
+            c.missing += 1
+            return 0.0, None, "missing"
+        for s in (d, v):
+            if s.error:
+                c.bad += 1
+                c.last_problem = s.error
+                return 0.0, s.stamp_ns, "bad"
+        age = now - min(d.received, v.received)
+        if age > act.sensor_timeout:
+            c.stale += 1
+            c.last_problem = f"newest sample is {age * 1e3:.1f} ms old (> {act.sensor_timeout * 1e3:g} ms)"
+            return 0.0, d.stamp_ns, "stale"
+        if abs(d.stamp_ns - v.stamp_ns) > act.max_stamp_skew * 1e9:
+            c.skew += 1
+            c.last_problem = (f"displacement and velocity stamps differ by "
+                              f"{abs(d.stamp_ns - v.stamp_ns) / 1e6:.3f} ms")
+            return 0.0, d.stamp_ns, "skew"
+        u, sat = saturate(act.law(d.a, d.b, v.a, v.b, math.nan), act.force_limit)
+        if sat:
+            c.saturated += 1
+            return u, d.stamp_ns, "saturated"
+        c.ok += 1
+        return u, d.stamp_ns, "ok"

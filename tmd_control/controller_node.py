@@ -1,0 +1,329 @@
+"""The controller node ``tmd_controller``: a managed node around the core's law.
+
+configure: read parameters, derive and validate the design (refused if any condition
+fails, each one logged). activate: start the fixed-rate loop (realtime) or answer each
+sensor pair (lockstep). Every tick publishes ``actuator_force`` stamped with the sensor
+stamp; bad, stale or missing input gives zero force. Live parameter changes are applied
+only when the whole new design validates. No control math lives here.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import threading
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from . import ros_params as rp
+from . import cdr
+from .controller_core import Active, ControllerCore, Sample, parse_joints
+from .design import make_design
+from .design_cli import design_json
+from .frequency import log_grid
+from .params import ParameterError, config_from_dict
+from .rate_loop import FixedRateLoop
+from .ros_io import PolledSubscription, io_node
+from .ros_run import run_node
+
+SCHEMA = rp.PLANT + rp.DESIGN + rp.CONTROL + rp.REALTIME
+NODE_NAME = "tmd_controller"
+# reliable, with room for a slow reader (a recorder, a test) to catch up without losing samples
+SENSOR_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def sample_from_cdr(raw: bytes, received: float, field: str) -> Sample:
+    """A JointState's bytes → Sample of its ``field`` ('position' or 'velocity')."""
+    topic = "relative_displacement" if field == "position" else "relative_velocity"
+    try:
+        m = cdr.decode_joint_state(raw)
+    except cdr.CdrError as e:
+        return Sample(0, received, error=f"{topic}: undecodable message ({e})")
+    return parse_joints(m.stamp_ns, received, m.name, getattr(m, field), f"{topic}.{field}")
+
+
+def build_active(values: dict) -> Active:
+    """Validated Active from flat parameter values; raises ParameterError listing every failure."""
+    nested = rp.nested(values)
+    control = nested["control"]
+    if control.get("law") == "skyhook":
+        raise ParameterError("control.law = 'skyhook' needs the absolute velocity ż1, which the rig "
+                             "does not measure: it is for simulation only; use ida_pbc")
+    cfg = config_from_dict({"plant": nested["plant"], "design": nested["design"], "control": control})
+    design = make_design(cfg)
+    if not design.valid:
+        raise ParameterError("design refused: " + "; ".join(f"{c.name}: {c.detail}" for c in design.failures))
+    return Active.build(design, float(control["sensor_timeout"]), float(control["max_stamp_skew"]))
+
+
+class ControllerNode(LifecycleNode):
+    """Managed node: derive/validate at configure, run at activate, zero force when stopping."""
+
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        self.declare_parameter("autostart", True, rp.descriptor(
+            rp.P("autostart", True, "configure and activate at start"), True))
+        self.declare_parameter("tuning.allow_runtime", True, rp.descriptor(
+            rp.P("tuning.allow_runtime", True, "false freezes design and limit parameters at run time"), True))
+        self.allow_runtime = bool(self.get_parameter("tuning.allow_runtime").value)
+        rp.declare(self, SCHEMA, frozen=not self.allow_runtime)
+        self.mode = self.get_parameter("control.mode").value
+        self.core: ControllerCore | None = None
+        self.loop: FixedRateLoop | None = None
+        self.active_flag = False
+        self.fatal: str | None = None
+        self.last_lockstep_stamp = -1
+        self.pub_force = self.pub_design = self.pub_diag = None
+        self.subs = []
+        self.io = self.poll_disp = self.poll_vel = None
+        self.diag_timer = None
+        self.t_activated = 0.0
+        self._pub_lock = threading.Lock()
+        self._last_warn = -1e9
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+    # --- lifecycle -------------------------------------------------------------------------
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if self.mode not in ("realtime", "lockstep"):
+            self.get_logger().error(f"control.mode = {self.mode!r}: expected realtime or lockstep")
+            return TransitionCallbackReturn.FAILURE
+        try:
+            active = build_active(rp.collect(self, SCHEMA))
+        except ParameterError as e:
+            for part in str(e).split("; "):
+                self.get_logger().error(part)
+            return TransitionCallbackReturn.FAILURE
+        self.core = ControllerCore(active)
+        self.pub_force = self.create_publisher(WrenchStamped, "actuator_force", SENSOR_QOS)
+        self.pub_design = self.create_publisher(String, "design", LATCHED_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        if self.mode == "realtime":  # the loop polls the sensors itself (see ros_io)
+            self.io = io_node(self)
+            self.poll_disp = PolledSubscription(self.io, JointState, "relative_displacement", SENSOR_QOS)
+            self.poll_vel = PolledSubscription(self.io, JointState, "relative_velocity", SENSOR_QOS)
+        else:  # lockstep: answer each sensor pair as it arrives
+            self.subs = [
+                self.create_subscription(JointState, "relative_displacement", self._on_disp, SENSOR_QOS,
+                                         raw=True),
+                self.create_subscription(JointState, "relative_velocity", self._on_vel, SENSOR_QOS,
+                                         raw=True)]
+        self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
+        self._publish_design()
+        d = active.design
+        self.get_logger().info(
+            f"design valid: r1={d.params.r1:g} r2={d.params.r2:g} c1a={d.params.c1a:g}, "
+            f"{d.control.rate_hz:g} Hz, spectral radius {d.sampled.spectral_radius:.6f}, "
+            f"largest stable delay {d.sampled.max_stable_delay_steps}, law {d.control.law}, mode {self.mode}")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.t_activated = time.monotonic()
+        if self.mode == "realtime":
+            rate = float(self.get_parameter("control.rate_hz").value)
+            self.loop = FixedRateLoop(
+                rate, self._tick, priority=int(self.get_parameter("realtime.priority").value),
+                cpu=int(self.get_parameter("realtime.cpu").value),
+                lock_memory=bool(self.get_parameter("realtime.lock_memory").value),
+                name="tmd_control_loop", on_error=self._loop_failed)
+            for w in self.loop.start():
+                self.get_logger().warning(w)
+        self.active_flag = True
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.stop_and_zero()
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._destroy_interfaces()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.stop_and_zero()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _destroy_interfaces(self) -> None:
+        for s in self.subs:
+            self.destroy_subscription(s)
+        self.subs = []
+        if self.io is not None:
+            self.io.destroy_node()
+            self.io = None
+        if self.diag_timer is not None:
+            self.destroy_timer(self.diag_timer)
+            self.diag_timer = None
+        for name in ("pub_force", "pub_design", "pub_diag"):
+            pub = getattr(self, name)
+            if pub is not None:
+                self.destroy_publisher(pub)
+                setattr(self, name, None)
+        self.core = None
+
+    def stop_and_zero(self) -> None:
+        """Stop the loop, then publish zero force once (the passive TMD)."""
+        self.active_flag = False
+        if self.loop is not None:
+            if not self.loop.stop(1.0):
+                self.get_logger().error("control loop thread did not stop within 1 s")
+            summary = {k: round(v, 3) for k, v in self.loop.stats.summary().items()}
+            if self.core is not None:
+                c = self.core.counters
+                summary.update(stale_input=c.stale, bad_input=c.bad, missing_input=c.missing,
+                               saturated=c.saturated)
+            self.get_logger().info("loop summary: " + json.dumps(summary))
+            self.loop = None
+        if self.pub_force is not None and self.context.ok():
+            self._publish_force(0.0, time.time_ns())
+
+    # --- the loop ----------------------------------------------------------------------------
+    def _tick(self, k: int, deadline: float) -> None:
+        core = self.core
+        if core is None:
+            return
+        now = time.monotonic()
+        raw = self.poll_disp.drain()
+        if raw is not None:
+            core.disp = sample_from_cdr(raw, now, "position")
+        raw = self.poll_vel.drain()
+        if raw is not None:
+            core.vel = sample_from_cdr(raw, now, "velocity")
+        u, stamp, status = core.tick(now)
+        self._publish_force(u, stamp if stamp is not None else time.time_ns())
+        if status not in ("ok", "saturated"):
+            self._warn_zero(status)
+
+    def _warn_zero(self, status: str) -> None:
+        # throttled here: rclpy's own throttle still inspects the caller's frame (file system
+        # calls) on every call, far too slow for a 1 kHz loop
+        now = time.monotonic()
+        if now - self._last_warn >= 1.0:
+            self._last_warn = now
+            self.get_logger().warning(f"zero force: {status} input ({self.core.counters.last_problem})")
+
+    def _loop_failed(self, e: BaseException) -> None:
+        self.fatal = f"control loop failed: {type(e).__name__}: {e}"
+        self.get_logger().error(self.fatal)
+
+    def _publish_force(self, u: float, stamp: int) -> None:
+        if not math.isfinite(u):  # the core never returns one; this is the last guard
+            u = 0.0
+        data = cdr.encode_wrench_stamped(stamp, (float(u), 0.0, 0.0), frame_id="main_mass")
+        with self._pub_lock:
+            if self.pub_force is not None:
+                self.pub_force.publish(data)
+
+    def _on_disp(self, raw: bytes) -> None:
+        if self.core is not None:
+            self.core.disp = sample_from_cdr(raw, time.monotonic(), "position")
+            self._lockstep()
+
+    def _on_vel(self, raw: bytes) -> None:
+        if self.core is not None:
+            self.core.vel = sample_from_cdr(raw, time.monotonic(), "velocity")
+            self._lockstep()
+
+    def _lockstep(self) -> None:
+        """Lockstep: one force per new displacement/velocity pair with equal stamps."""
+        core = self.core
+        if self.mode != "lockstep" or not self.active_flag or core.disp is None or core.vel is None:
+            return
+        s = core.disp.stamp_ns
+        if s != core.vel.stamp_ns or s <= self.last_lockstep_stamp:
+            return
+        self.last_lockstep_stamp = s
+        u, _, status = core.tick(time.monotonic())
+        self._publish_force(u, s)
+        if status not in ("ok", "saturated"):
+            self._warn_zero(status)
+
+    # --- live tuning -------------------------------------------------------------------------
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        names = {p.name for p in params}
+        tunable = {p.name for p in SCHEMA if p.tunable}
+        if not self.allow_runtime and names & tunable:
+            return SetParametersResult(successful=False, reason=(
+                f"tuning.allow_runtime is false: {sorted(names & tunable)} cannot change at run time"))
+        if self.core is None:
+            return SetParametersResult(successful=True)  # validated at configure
+        values = rp.collect(self, SCHEMA)
+        values.update({p.name: p.value for p in params if p.name in values})
+        try:
+            active = build_active(values)
+        except ParameterError as e:
+            self.get_logger().warning(f"parameter change rejected, old gains kept: {e}")
+            return SetParametersResult(successful=False, reason=str(e))
+        self.core.swap(active)
+        self.get_logger().info(f"parameter change accepted: {sorted(names)}")
+        self._publish_design(active)
+        return SetParametersResult(successful=True)
+
+    def _publish_design(self, active: Active | None = None) -> None:
+        active = active or self.core.active
+        if self.pub_design is not None:
+            self.pub_design.publish(String(data=json.dumps(design_json(active.design, log_grid(points=100)))))
+
+    # --- diagnostics -------------------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        if self.pub_diag is None or self.core is None:
+            return
+        c = self.core.counters
+        st = DiagnosticStatus(name=f"{NODE_NAME}: control loop", hardware_id="tmd_rig")
+        values = {"state": "active" if self.active_flag else "inactive", "mode": self.mode,
+                  "ok_ticks": c.ok, "saturated": c.saturated, "stale_input": c.stale,
+                  "missing_input": c.missing, "bad_input": c.bad, "stamp_skew": c.skew,
+                  "last_problem": c.last_problem}
+        if self.loop is not None:
+            try:
+                values.update(self.loop.stats.summary(last=2000))
+            except RuntimeError:
+                pass  # a deque changed under us; next second
+        level = DiagnosticStatus.OK
+        st.message = "running"
+        if self.fatal:
+            level, st.message = DiagnosticStatus.ERROR, self.fatal
+        elif not self.active_flag:
+            level, st.message = DiagnosticStatus.WARN, "inactive: zero force"
+        elif c.stale or c.bad or c.missing or c.skew:
+            level, st.message = DiagnosticStatus.WARN, f"zero force on bad input: {c.last_problem}"
+        st.level = level
+        st.values = [KeyValue(key=k, value=f"{v:.6g}" if isinstance(v, float) else str(v))
+                     for k, v in values.items()]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(arr)
+
+
+class _Controller(ControllerNode):
+    """The process's node: autostart through the lifecycle, stop with zero force."""
+
+    def start(self) -> int:
+        if not self.get_parameter("autostart").value:
+            self.get_logger().info("autostart false: waiting for lifecycle transitions")
+            return 0
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            self.get_logger().error("configuration failed: the controller will not run an invalid design")
+            return 1
+        if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+            self.get_logger().error("activation failed")
+            return 1
+        return 0
+
+    def stop(self) -> None:
+        self.stop_and_zero()
+
+
+def main(argv=None) -> None:
+    sys.exit(run_node(_Controller, argv if argv is not None else sys.argv))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,174 @@
+"""A fixed-rate loop in a dedicated thread with absolute deadlines (no ROS imports).
+
+rclpy timers reach only about 880 Hz at 1 kHz on these machines with ~1.5 ms p99
+jitter; a thread that sleeps to an absolute deadline (minus ``spin_s``) and busy-waits
+the rest holds the rate. A tick that starts more than one period late is an overrun:
+it is counted and the missed ticks are skipped, never replayed in a burst.
+Optional real-time settings: SCHED_FIFO priority, CPU affinity, memory locking; each
+falls back with a warning where the OS refuses it.
+"""
+from __future__ import annotations
+
+import ctypes
+import os
+import threading
+import time
+from typing import Callable
+
+import numpy as np
+
+
+def apply_realtime(priority: int = 0, cpu: int = -1, lock_memory: bool = False) -> list[str]:
+    """Apply the real-time settings to the calling thread; return warnings for those refused."""
+    warnings = []
+    if cpu >= 0:
+        try:
+            os.sched_setaffinity(0, {cpu})
+        except (OSError, ValueError) as e:
+            warnings.append(f"realtime.cpu = {cpu}: affinity refused ({e}); running on any CPU")
+    if priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        except (OSError, PermissionError) as e:
+            warnings.append(f"realtime.priority = {priority}: SCHED_FIFO refused ({e}); "
+                            f"running with the normal scheduler")
+    if lock_memory:
+        try:
+            libc = ctypes.CDLL("libc.so.6", use_errno=True)
+            if libc.mlockall(3) != 0:  # MCL_CURRENT | MCL_FUTURE
+                raise OSError(ctypes.get_errno(), os.strerror(ctypes.get_errno()))
+        except OSError as e:
+            warnings.append(f"realtime.lock_memory: mlockall refused ({e}); memory may page")
+    return warnings
+
+
+class Ring:
+    """A fixed-size float ring buffer: O(1) append from the loop, snapshots for statistics."""
+
+    def __init__(self, size: int):
+        self.buf = np.zeros(size)
+        self.n = 0  #: values appended so far
+
+    def append(self, v: float) -> None:
+        self.buf[self.n % len(self.buf)] = v
+        self.n += 1
+
+    def last(self, count: int | None = None) -> np.ndarray:
+        """The newest ``count`` values (all kept when None), oldest first."""
+        size = len(self.buf)
+        kept = min(self.n, size)
+        count = kept if count is None else min(count, kept)
+        idx = (np.arange(self.n - count, self.n)) % size
+        return self.buf[idx]
+
+    def __len__(self) -> int:
+        return min(self.n, len(self.buf))
+
+
+class LoopStats:
+    """Tick start times and compute times of the last ``window`` ticks, plus counters."""
+
+    def __init__(self, period: float, window: int = 5000):
+        self.period = period
+        self.compute = Ring(window)  # callback duration [s]
+        self.starts = Ring(window)  # tick start times [s, perf_counter]
+        self.ticks = 0
+        self.overruns = 0
+
+    def summary(self, last: int | None = None) -> dict[str, float]:
+        """Achieved rate [Hz], period error p50/p99/max [µs], compute p50/p99/max [µs], counters.
+
+        ``last``: only the newest ticks (cheap enough for 1 Hz diagnostics); None: all kept.
+        """
+        out = {"ticks": float(self.ticks), "overruns": float(self.overruns)}
+        starts = self.starts.last(last)
+        if len(starts) > 1:
+            out["rate_hz"] = (len(starts) - 1) / (starts[-1] - starts[0])
+            err = np.abs(np.diff(starts) - self.period) * 1e6  # |actual - nominal period|
+            out.update(period_err_p50_us=float(np.percentile(err, 50)),
+                       period_err_p99_us=float(np.percentile(err, 99)),
+                       period_err_max_us=float(err.max()))
+        c = self.compute.last(last) * 1e6
+        if len(c):
+            out.update(compute_p50_us=float(np.percentile(c, 50)), compute_p99_us=float(np.percentile(c, 99)),
+                       compute_max_us=float(c.max()))
+        return out
+
+
+class FixedRateLoop:
+    """Call ``tick(k, t_deadline)`` at ``rate_hz`` from a dedicated thread until stopped.
+
+    A tick that returns False ends the loop normally; one that raises ends it and is
+    reported through ``on_error``.
+    """
+
+    def __init__(self, rate_hz: float, tick: Callable[[int, float], None], *, spin_s: float | None = None,
+                 priority: int = 0, cpu: int = -1, lock_memory: bool = False, name: str = "rate_loop",
+                 on_error: Callable[[BaseException], None] | None = None):
+        self.period = 1.0 / rate_hz
+        self.tick = tick
+        # busy-wait the last 300 µs only under SCHED_FIFO: without it, spinning just steals a
+        # core from the other processes of a 2-core rig and buys little
+        self.spin_s = spin_s if spin_s is not None else (300e-6 if priority > 0 else 0.0)
+        self.rt = (priority, cpu, lock_memory)
+        self.stats = LoopStats(self.period, window=max(5000, int(rate_hz * 60)))  # a minute
+        self.warnings: list[str] = []
+        self.on_error = on_error
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._ready = threading.Event()
+
+    def start(self) -> list[str]:
+        """Start the thread; returns the real-time warnings once it applied its settings."""
+        self._thread.start()
+        self._ready.wait(2.0)
+        return self.warnings
+
+    def stop(self, timeout: float = 1.0) -> bool:
+        """Ask the thread to stop and join it; True when it ended in time."""
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout)
+        return not self._thread.is_alive()
+
+    @property
+    def running(self) -> bool:
+        return self._thread.is_alive()
+
+    def _run(self) -> None:
+        self.warnings = apply_realtime(*self.rt)
+        self._ready.set()
+        clock = time.perf_counter
+        period = self.period
+        t0 = clock() + period
+        k = 0
+        st = self.stats
+        while not self._stop.is_set():
+            deadline = t0 + k * period
+            remaining = deadline - clock()
+            if remaining > self.spin_s:
+                self._stop.wait(remaining - self.spin_s)
+                if self._stop.is_set():
+                    break
+            while clock() < deadline:
+                pass
+            start = clock()
+            late = start - deadline
+            if late > period:  # overrun: skip the missed ticks, do not replay them
+                missed = int(late / period)
+                st.overruns += 1
+                k += missed
+                deadline = t0 + k * period
+            st.starts.append(start)
+            try:
+                if self.tick(k, deadline) is False:
+                    self._stop.set()
+                    break
+            except BaseException as e:  # report, then stop: a dead loop must not look alive
+                if self.on_error:
+                    self.on_error(e)
+                self._stop.set()
+                break
+            st.compute.append(clock() - start)
+            st.ticks += 1
+            k += 1

@@ -1,0 +1,38 @@
+"""Subscriptions polled from a fixed-rate loop instead of an executor (ROS layer).
+
+rclpy's executor rebuilds its wait set in Python for every message (about 100 µs each
+here) and holds the GIL while it does, which is what made the 1 kHz loops jitter. A
+fixed-rate loop needs only the newest sample at each tick, so it takes the messages
+itself: the subscriptions live on a hidden helper node (name starting with '_', so
+``ros2 node list`` does not show it) that no executor spins, and ``drain()`` takes every
+waiting message and keeps the newest, as raw CDR bytes.
+"""
+from __future__ import annotations
+
+from rclpy.node import Node
+
+
+class PolledSubscription:
+    """A raw subscription whose messages are taken by ``drain()``, never by an executor."""
+
+    def __init__(self, node: Node, msg_type, topic: str, qos):
+        self.sub = node.create_subscription(msg_type, topic, lambda _: None, qos, raw=True)
+        self.count = 0  #: messages taken so far
+
+    def drain(self) -> bytes | None:
+        """Take all waiting messages; return the newest one's bytes (None if none waited)."""
+        newest = None
+        handle = self.sub.handle
+        with handle:
+            while True:
+                got = handle.take_message(self.sub.msg_type, True)
+                if got is None:
+                    return newest
+                newest = got[0]
+                self.count += 1
+
+
+def io_node(owner: Node, suffix: str = "io") -> Node:
+    """A hidden, unspun node in the owner's context and namespace, for polled subscriptions."""
+    return Node(f"_{owner.get_name()}_{suffix}", namespace=owner.get_namespace(), context=owner.context,
+                start_parameter_services=False, enable_rosout=False)
