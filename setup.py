@@ -33,9 +33,11 @@ setup(
             # ROS executables (`ros2 run tmd_control controller` after colcon build) ...
             "controller = tmd_control.controller_node:main",
             "plant_sim = tmd_plant_sim.plant_node:main",
+            "recorder = tmd_control.recorder_node:main",
             # ... and the same under distinct names on a plain virtual environment's PATH
             "tmd-controller = tmd_control.controller_node:main",
             "tmd-plant-sim = tmd_plant_sim.plant_node:main",
+            "tmd-recorder = tmd_control.recorder_node:main",
         ],
     },
 )

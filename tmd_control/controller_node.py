@@ -182,7 +182,10 @@ class ControllerNode(LifecycleNode):
             self.get_logger().info("loop summary: " + json.dumps(summary))
             self.loop = None
         if self.pub_force is not None and self.context.ok():
-            self._publish_force(0.0, time.time_ns())
+            # lockstep: stamped in simulated time, just after the last step answered
+            stamp = self.last_lockstep_stamp + 1 if self.mode == "lockstep" and self.last_lockstep_stamp >= 0 \
+                else time.time_ns()
+            self._publish_force(0.0, stamp)
 
     # --- the loop ----------------------------------------------------------------------------
     def _tick(self, k: int, deadline: float) -> None:

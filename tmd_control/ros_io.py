@@ -32,6 +32,20 @@ class PolledSubscription:
                 self.count += 1
 
 
+    def take_all(self) -> list[tuple[bytes, dict]]:
+        """Take every waiting message: (bytes, info) with info['received_timestamp'] [ns]."""
+        out = []
+        handle = self.sub.handle
+        with handle:
+            while True:
+                got = handle.take_message(self.sub.msg_type, True)
+                if got is None:
+                    break
+                out.append(got)
+        self.count += len(out)
+        return out
+
+
 def io_node(owner: Node, suffix: str = "io") -> Node:
     """A hidden, unspun node in the owner's context and namespace, for polled subscriptions."""
     return Node(f"_{owner.get_name()}_{suffix}", namespace=owner.get_namespace(), context=owner.context,

@@ -46,6 +46,8 @@ SIM = [
     P("sim.command_timeout", 1.0, "lockstep: wait this long [s, wall] for each force", (0.0, 60.0)),
     P("sim.wait_for_controller", 10.0, "wait this long [s, wall] for a controller to connect before "
       "step 0 (then start anyway, with a warning); 0 = start at once", (0.0, 600.0), read_only=True),
+    P("sim.wait_for_recorder", False, "also wait for a recorder (a second subscriber of the sensors and "
+      "one of ground_truth) before step 0, so a bag holds the run from its start", read_only=True),
     P("sim.integrator", "rk4", "rk4 | exact (linear plant only)", read_only=True),
     P("sim.substeps", 0, "integration sub-steps per period, 0 = automatic from the stiffness", (0, 100000),
       read_only=True),
@@ -135,6 +137,7 @@ class PlantNode(Node):
         self.steps = int(round(self.duration * self.rate)) if self.duration > 0 else None
         self.timeout = float(values["sim.command_timeout"])
         self.wait_connect = float(values["sim.wait_for_controller"])
+        self.wait_recorder = bool(values["sim.wait_for_recorder"])
         self.fatal: str | None = None
         self.finished = False
         self.missed = 0
@@ -234,8 +237,10 @@ class PlantNode(Node):
             force_pub = self.poll_force.sub.get_publisher_count() > 0
         else:
             force_pub = self.count_publishers("actuator_force") > 0
-        return self.pub_disp.get_subscription_count() > 0 and self.pub_vel.get_subscription_count() > 0 \
-            and force_pub
+        readers = 2 if self.wait_recorder else 1
+        recorder = self.pub_truth.get_subscription_count() > 0 if self.wait_recorder else True
+        return (self.pub_disp.get_subscription_count() >= readers and self.pub_vel.get_subscription_count() >= readers
+                and force_pub and recorder)
 
     def _wait_for_controller(self) -> None:
         if self.wait_connect <= 0:
