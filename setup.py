@@ -8,7 +8,7 @@ package_name = "tmd_control"
 setup(
     name=package_name,
     version="0.1.0",
-    packages=["tmd_control", "tmd_plant_sim"],
+    packages=["tmd_control", "tmd_control.tools", "tmd_plant_sim"],
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
@@ -30,6 +30,9 @@ setup(
         "console_scripts": [
             "tmd-design = tmd_control.design_cli:main",
             "tmd-figures = tmd_control.figures:main",
+            "tmd-run = tmd_control.tools.run:main",
+            "tmd-analyze = tmd_control.tools.analyze:main",
+            "tmd-replay = tmd_control.tools.replay:main",
             # ROS executables (`ros2 run tmd_control controller` after colcon build) ...
             "controller = tmd_control.controller_node:main",
             "plant_sim = tmd_plant_sim.plant_node:main",

@@ -58,10 +58,9 @@ class Rig:
         return self.pub_d.get_subscription_count() > 0 and self.node.count_publishers("actuator_force") > 0
 
 
-def hand_force(x1, x2, v1, v2, r1=1.0, r2=1e-3, c1a=50.0, m=(10, 0.2, 10, 3, 10, 2)):
-    """(28) written out with c4a = -c2 r1, k1a = k1/r1 (the default design)."""
+def hand_force(x1, x2, v1, v2, r1=1.0, r2=1e-3, c1a=100.0, c4a=-2.0, k1a=40.0, m=(10, 0.2, 10, 3, 10, 2)):
+    """(28) written out; defaults are config/controller.yaml's design."""
     m1, m2, k1, k2, c1, c2 = m
-    c4a, k1a = -c2 * r1, k1 / r1
     d = x2 - x1
     return (k2 * (r1 / r2 - 1) * d + (k1 - r1 * k1a) * x1
             + ((1 - r1 / r2) * c2 - 2 * c4a / r2) * (v2 - v1) + (c1 - c1a) * v1)
@@ -127,7 +126,7 @@ def test_bad_input_gives_zero_force_and_recovers(ros):
             time.sleep(0.002)
     th = threading.Thread(target=feeder, daemon=True)
     th.start()
-    good = hand_force(0.01, 0.0, 0.0, 0.0)  # 2997*(-0.01) = -29.97 N
+    good = hand_force(0.01, 0.0, 0.0, 0.0)  # 2997*(-0.01) + (10 - 40)*0.01 = -30.27 N
 
     def last_force():
         return rig.forces[-1][1] if rig.forces else None
@@ -157,7 +156,7 @@ def test_live_tuning_rejects_invalid_and_applies_valid(ros):
     res = node.set_parameters([Parameter("design.r2", value=-1e-3)])[0]
     assert not res.successful and "r2_positive" in res.reason
     assert node.core.active is old and node.get_parameter("design.r2").value == 1e-3
-    res = node.set_parameters([Parameter("design.c1a", value=0.001)])[0]  # r2/r1 = 1e-3 > c1a/c2 = 5e-4
+    res = node.set_parameters([Parameter("design.c1a", value=0.001)])[0]  # (25) fails: c1a far too small
     assert not res.successful and "Cd_positive_definite" in res.reason
     res = node.set_parameters([Parameter("control.rate_hz", value=500.0)])[0]  # read-only
     assert not res.successful
@@ -167,7 +166,9 @@ def test_live_tuning_rejects_invalid_and_applies_valid(ros):
     assert node.core.active.design.params.c1a == 60.0
     rig.send(5_000_000, (0.0, 0.0), (0.05, 0.0))
     assert wait_for(lambda: len(rig.forces) >= 1)
-    assert rig.forces[-1][1] == pytest.approx(hand_force(0.0, 0.0, 0.05, 0.0, c1a=60.0), rel=1e-12)  # -102.6 N, inside the limit
+    # c_delta (v2 - v1) + c_x1 v1 = 2002*(-0.05) + (10 - 60)*0.05 = -102.6 N, inside the limit
+    assert rig.forces[-1][1] == pytest.approx(hand_force(0.0, 0.0, 0.05, 0.0, c1a=60.0), rel=1e-12)
+    assert rig.forces[-1][1] == pytest.approx(-102.6)
 
 
 def test_runtime_tuning_can_be_frozen(ros):
@@ -175,11 +176,11 @@ def test_runtime_tuning_can_be_frozen(ros):
     activate(node)
     res = node.set_parameters([Parameter("design.c1a", value=60.0)])[0]
     assert not res.successful
-    assert node.core.active.design.params.c1a == 50.0
+    assert node.core.active.design.params.c1a == 100.0
 
 
 def test_invalid_design_fails_configure(ros):
-    node = make_controller(ros, **{"design.r2": 100.0})  # r2/r1 = 100 > c1a/c2 = 25: (27) fails
+    node = make_controller(ros, **{"design.r2": 100.0})  # det Cd < 0: (25) fails
     assert node.trigger_configure() != TransitionCallbackReturn.SUCCESS
     assert node.core is None
 

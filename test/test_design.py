@@ -184,9 +184,10 @@ def test_shipped_default_is_valid_at_1khz_one_delay(config_dir):
     d = load_design(f"{config_dir}/controller.yaml")
     assert d.control.rate_hz == 1000.0 and d.control.delay_steps == 1
     assert d.valid
-    assert d.sampled.spectral_radius == pytest.approx(_independent_rho(
-        cfg(design=dict(r1=d.params.r1, r2=d.params.r2, c1a=d.params.c1a),
-            control=dict(rate_hz=1000.0)), 1000.0, 1), abs=1e-10)
+    p = d.params
+    same = cfg(design=dict(r1=p.r1, r2=p.r2, c1a=p.c1a, c4a=p.c4a, k1a=p.k1a, use_recommended=False),
+               control=dict(rate_hz=1000.0))
+    assert d.sampled.spectral_radius == pytest.approx(_independent_rho(same, 1000.0, 1), abs=1e-10)
     assert d.sampled.max_stable_delay_steps >= 3
 
 

@@ -14,6 +14,7 @@ SPECS = [
     {"type": "chirp", "amplitude": 1.0, "f0": 0.5, "f1": 8.0, "duration": 3.0},
     {"type": "multisine", "amplitude": 0.2, "f_min": 0.5, "f_max": 5.0, "count": 8},
     {"type": "noise", "rms": 0.1, "f_min": 0.2, "f_max": 5.0, "seed": 4},
+    {"type": "noise", "rms": 0.1, "f_max": 5.0, "seed": 4, "duration": 2.5, "fade_out": 1.0},
     {"type": "iso8608", "road_class": "C", "speed": 10.0, "components": 100, "seed": 1},
     [{"type": "sine", "amplitude": 1.0, "frequency": 1.0}, {"type": "step", "amplitude": 1.0, "rise_time": 1}],
 ]
@@ -31,6 +32,12 @@ def test_rate_is_the_derivative_of_value(spec):
     bad = np.abs(fd - r) > 1e-4 * scale
     assert bad.mean() < 0.005
     assert p.value(1.234) == pytest.approx(float(p.value(np.array([1.234]))[0]))
+
+
+def test_windowed_noise_ends_at_rest():
+    p = dist.make_floor({"type": "noise", "rms": 0.1, "f_max": 5.0, "t0": 1.0, "duration": 3.0, "fade_out": 1.0})
+    assert p.value(4.0) == 0.0 and p.rate(4.0) == 0.0 and p.value(10.0) == 0.0
+    assert abs(p.value(2.5)) > 0 or abs(p.rate(2.5)) > 0
 
 
 def test_impulse_has_the_requested_area():

@@ -78,7 +78,7 @@ def test_sigint_publishes_zero_force_and_exits_quickly(procs, ros):
     while time.monotonic() < end and not (forces and abs(forces[-1]) > 1.0):
         send()
         time.sleep(0.002)
-    assert forces and forces[-1] == pytest.approx(-29.97)  # k_delta δ = 2997 * (-0.01)
+    assert forces and forces[-1] == pytest.approx(-30.27)  # k_delta δ + k_x1 x1 = 2997*(-0.01) - 30*0.01
     for _ in range(50):
         send()
         time.sleep(0.002)
@@ -165,9 +165,10 @@ def _realtime_rms(procs, ros, law, seconds=6.0):
 def test_realtime_run_reduces_vibration_against_passive(procs, ros):
     passive = _realtime_rms(procs, ros, "passive")
     ida = _realtime_rms(procs, ros, "ida_pbc")
-    # offline lockstep model of the same runs: 0.0433 m vs 0.0136 m RMS (ratio 0.32)
-    assert passive == pytest.approx(0.0433, rel=0.15)
-    assert ida / passive < 0.5, (ida, passive)
+    # the offline lockstep model of the same runs (Rig + law, t > 1 s): 0.0401 m vs 0.00588 m RMS
+    # (ratio 0.147); realtime adds a sample of delay and jitter, so allow some room
+    assert passive == pytest.approx(0.0401, rel=0.15)
+    assert ida / passive < 0.3, (ida, passive)
 
 
 def test_plant_reports_divergence_and_bad_disturbance(procs):

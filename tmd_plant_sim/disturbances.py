@@ -141,7 +141,9 @@ class Pulse(Profile):
 class SumOfCosines(Profile):
     """Σ a_i cos(2π f_i (t - t0) + φ_i) for t ≥ t0 (0 before): sine, multisine, noise, road."""
 
-    def __init__(self, amps, freqs, phases, t0: float = 0.0, fade_in: float = 0.0):
+    def __init__(self, amps, freqs, phases, t0: float = 0.0, fade_in: float = 0.0,
+                 t_end: float = math.inf, fade_out: float = 0.0):
+        self.t_end, self.fade_out = t_end, fade_out  # relative to t0; a half-cosine fade to 0
         self.a = np.asarray(amps, dtype=float)
         self.w = 2 * np.pi * np.asarray(freqs, dtype=float)
         self.phi = np.asarray(phases, dtype=float)
@@ -178,9 +180,17 @@ class SumOfCosines(Profile):
 
     def _envelope(self, tau):
         if self.fade > 0:
-            return _smoothstep(tau, 0.0, self.fade)
-        on = np.asarray(tau >= 0, dtype=float)
-        return on, np.zeros_like(on)
+            env, denv = _smoothstep(tau, 0.0, self.fade)
+        else:
+            env = np.asarray(tau >= 0, dtype=float)
+            denv = np.zeros_like(env)
+        if math.isfinite(self.t_end):
+            if self.fade_out > 0:
+                off, doff = _smoothstep(tau, self.t_end - self.fade_out, self.fade_out)
+            else:
+                off, doff = np.asarray(tau >= self.t_end, dtype=float), np.zeros_like(env)
+            env, denv = env * (1 - off), denv * (1 - off) - env * doff
+        return env, denv
 
 
 class Chirp(Profile):
@@ -352,6 +362,17 @@ def _record(spec: Mapping[str, Any]) -> Profile:
     return Recorded(t, disp, vel, t0=_num(spec, "t0", 0.0))
 
 
+def _window(spec: Mapping[str, Any]) -> tuple[float, float]:
+    """Optional end of a continuous profile: (duration after t0, fade_out), with a clear error."""
+    if "duration" not in spec:
+        return math.inf, 0.0
+    dur = _num(spec, "duration", positive=True)
+    fade = _num(spec, "fade_out", min(1.0, dur / 4), nonneg=True)
+    if fade > dur:
+        raise ParameterError(f"disturbance '{spec.get('type')}': fade_out = {fade} exceeds duration = {dur}")
+    return dur, fade
+
+
 def make_profile(spec: Any) -> Profile:
     """Build a profile from its dict (or a list of dicts, summed); None means no disturbance."""
     if spec is None:
@@ -395,7 +416,7 @@ def make_profile(spec: Any) -> Profile:
         k = np.arange(1, n + 1)
         phases = -np.pi * k * (k - 1) / n  # Schroeder phases: low crest factor
         return SumOfCosines(np.full(n, amp * math.sqrt(2.0 / n)), freqs, phases, t0,
-                            _num(spec, "fade_in", 1.0, nonneg=True))
+                            _num(spec, "fade_in", 1.0, nonneg=True), *_window(spec))
     if kind == "noise":
         fmin, fmax = _num(spec, "f_min", 0.1, positive=True), _num(spec, "f_max", positive=True)
         n = int(_num(spec, "components", 400, positive=True))
@@ -403,7 +424,7 @@ def make_profile(spec: Any) -> Profile:
         freqs = fmin + df * (np.arange(n) + rng.uniform(0, 1, n))
         rms = _num(spec, "rms")
         return SumOfCosines(np.full(n, rms * math.sqrt(2.0 / n)), freqs, rng.uniform(0, 2 * np.pi, n),
-                            t0, _num(spec, "fade_in", 1.0, nonneg=True))
+                            t0, _num(spec, "fade_in", 1.0, nonneg=True), *_window(spec))
     if kind == "iso8608":
         gd0 = iso8608_gd0(str(spec.get("road_class", "C")))
         v = _num(spec, "speed", positive=True)
@@ -415,7 +436,7 @@ def make_profile(spec: Any) -> Profile:
         gd = gd0 * (n_i / 0.1) ** -2.0
         amps = np.sqrt(2.0 * gd * dn)  # h(x) = Σ √(2 Gd(n_i) Δn) cos(2π n_i x + φ_i)
         return SumOfCosines(amps, n_i * v, rng.uniform(0, 2 * np.pi, count), t0,
-                            _num(spec, "fade_in", 1.0, nonneg=True))
+                            _num(spec, "fade_in", 1.0, nonneg=True), *_window(spec))
     if kind == "record":
         return _record(spec)
     raise ParameterError(f"disturbance type {kind!r} unknown; expected one of none, step, pulse, "

@@ -1,0 +1,428 @@
+"""tmd-analyze: metrics, empirical frequency response, passivity check, plots and a report.
+
+    tmd-analyze BAG [--compare BAG2 ...] [--json] [--out DIR]
+
+Reads any rosbag2 MCAP (unknown topics ignored, missing ones reported) and writes
+DIR/metrics.json, PNG plots and DIR/report.md (default DIR: BAG/analysis).
+Exit 0 on success, 1 when the bag cannot be read.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+
+import numpy as np
+
+from .. import frequency as fr
+from ..bag import BagError
+from ..design import Design, desired_hamiltonian, make_design
+from ..params import ParameterError, config_from_dict
+from .rundata import RunData, load
+
+
+def design_from_json(d: dict | None) -> Design | None:
+    """Rebuild the recorded design (None when the bag has none or it does not parse)."""
+    if not d:
+        return None
+    try:
+        design = dict(d["design"])
+        control = {k: v for k, v in d.get("control", {}).items() if k in
+                   ("rate_hz", "delay_steps", "force_limit", "law", "kp", "kd", "c_sky")}
+        return make_design(config_from_dict({"plant": d["plant"], "design": design, "control": control}))
+    except (KeyError, TypeError, ParameterError):
+        return None
+
+
+def _stats(x: np.ndarray) -> dict:
+    x = x[np.isfinite(x)]
+    if not len(x):
+        return {"rms": None, "peak": None}
+    return {"rms": float(np.sqrt(np.mean(x ** 2))), "peak": float(np.max(np.abs(x)))}
+
+
+def plant_period(run: RunData) -> float | None:
+    """Plant step [s]: the median spacing of the ground-truth stamps, rounded to 1 µs."""
+    s = run.series.get("ground_truth")
+    if s is None or len(s) < 3:
+        return None
+    return round(float(np.median(np.diff(s.stamp))) * 1e-9, 6)
+
+
+def offline_open_loop(run: RunData, design: Design) -> np.ndarray | None:
+    """z1 of the passive TMD (u = 0) under this bag's recorded floor motion and force."""
+    from tmd_plant_sim.disturbances import Recorded
+    from tmd_plant_sim.plant import simulate
+
+    g, Ts = run.series.get("ground_truth"), plant_period(run)
+    if g is None or Ts is None or len(g) < 10:
+        return None
+    t = np.arange(len(g)) * Ts
+    floor = Recorded(t, g.values["z0"] - g.values["z0"][0], g.values["v0"])
+    if "disturbance_force" in run.series and len(run.series["disturbance_force"]) == len(g):
+        F = run.series["disturbance_force"].values["F"]
+    else:
+        F = np.zeros(len(g))
+    force = Recorded(t, F, np.gradient(F, t))
+    r = simulate(design.plant, lambda *a: 0.0, 1.0 / Ts, t[-1], floor=floor, force=force)
+    return r.z1[:len(g)] + g.values["z0"][0]
+
+
+def timing(run: RunData, design: Design | None) -> dict:
+    """Control-loop timing from the recorded actuator_force: rate, jitter, misses, latency."""
+    s = run.series.get("actuator_force")
+    if s is None or len(s) < 3:
+        return {"available": False}
+    lt = s.log_time.astype(np.float64)
+    d = np.diff(lt) * 1e-9
+    nominal = 1.0 / design.control.rate_hz if design else float(np.median(d))
+    err = np.abs(d - nominal) * 1e6
+    lat = (s.log_time - s.stamp) * 1e-3  # µs: receive time - sensor stamp
+    sim_time = bool(np.all(lat == 0))
+    out = {"available": True, "messages": len(s), "nominal_period_us": nominal * 1e6,
+           "achieved_rate_hz": float((len(s) - 1) / ((lt[-1] - lt[0]) * 1e-9)) if lt[-1] > lt[0] else None,
+           "period_err_p50_us": float(np.percentile(err, 50)), "period_err_p99_us": float(np.percentile(err, 99)),
+           "period_err_max_us": float(err.max()), "deadline_misses": int(np.sum(d > 1.5 * nominal)),
+           "log_time_is_sim_time": sim_time}
+    if not sim_time:
+        out.update(latency_p50_us=float(np.percentile(lat, 50)), latency_p99_us=float(np.percentile(lat, 99)))
+    return out
+
+
+def frf(run: RunData, design: Design | None) -> dict | None:
+    """H1 estimates F → z1 and z0 → z1 with coherence, and the model's predictions."""
+    from scipy.signal import coherence, csd, welch
+
+    g, Ts = run.series.get("ground_truth"), plant_period(run)
+    if g is None or Ts is None or len(g) < 4096:
+        return None
+    fs = 1.0 / Ts
+    nper = int(min(2 ** 14, 2 ** np.floor(np.log2(len(g) / 4))))
+    y = g.values["z1"] - np.mean(g.values["z1"])
+    out = {"fs_hz": fs, "nperseg": nper}
+    inputs = {"F": run.series["disturbance_force"].values["F"] if "disturbance_force" in run.series else None,
+              "z0": g.values["z0"]}
+    for name, x in inputs.items():
+        if x is None or len(x) != len(y) or np.std(x) == 0:
+            continue
+        x = x - np.mean(x)
+        f, Pxx = welch(x, fs, nperseg=nper)
+        _, Pxy = csd(x, y, fs, nperseg=nper)
+        _, coh = coherence(x, y, fs, nperseg=nper)
+        keep = f > 0
+        out[name] = {"f_hz": f[keep].tolist(), "H": (Pxy[keep] / Pxx[keep]), "coherence": coh[keep]}
+    if design is not None and design.poles:
+        for name in ("F", "z0"):
+            if name in out:
+                w = 2 * np.pi * np.array(out[name]["f_hz"])
+                GF, Gz = fr.closed_loop(design, w)
+                sF, sz = fr.sampled_loop(design, w) if design.sampled and design.sampled.stable else (GF * np.nan,) * 2
+                out[name]["continuous"] = GF if name == "F" else Gz
+                out[name]["sampled"] = sF if name == "F" else sz
+                H, coh, pred = out[name]["H"], out[name]["coherence"], out[name]["sampled"]
+                good = (coh > 0.9) & np.isfinite(pred)
+                err = np.abs(fr.db(H[good]) - fr.db(pred[good]))
+                out[name]["agreement"] = {
+                    "bins_with_coherence_over_0.9": int(good.sum()),
+                    "median_abs_error_db": float(np.median(err)) if good.any() else None,
+                    "max_abs_error_db": float(err.max()) if good.any() else None}
+    return out
+
+
+def passivity(run: RunData, design: Design | None) -> dict:
+    """Storage function along the ground truth in unforced parts (F = 0, ż0 = 0 for ≥ 0.5 s).
+
+    IDA-PBC runs use Hd (16)/(31), which Theorems 1-2 make non-increasing in continuous
+    time; other laws use the plant energy H (30).
+    """
+    g, Ts = run.series.get("ground_truth"), plant_period(run)
+    if g is None or design is None or Ts is None:
+        return {"available": False, "reason": "needs ground_truth and a recorded design"}
+    v = g.values
+    x1, x2 = v["z1"] - v["z0"], v["z2"] - v["z0"]
+    p1, p2 = design.plant.m1 * v["v1"], design.plant.m2 * v["v2"]
+    if design.control.law == "ida_pbc":
+        name = "Hd"
+        E = desired_hamiltonian(design.derived, x1, x2, p1, p2)
+    else:
+        from tmd_plant_sim.plant import hamiltonian
+        name = "H"
+        E = hamiltonian(design.plant, x1, x2, p1, p2)
+    F = run.series["disturbance_force"].values["F"] if "disturbance_force" in run.series and \
+        len(run.series["disturbance_force"]) == len(g) else np.zeros(len(g))
+    quiet = (np.abs(F) < 1e-12) & (np.abs(v["v0"]) < 1e-12)
+    segments = []
+    i, n = 0, len(quiet)
+    while i < n:
+        if not quiet[i]:
+            i += 1
+            continue
+        j = i
+        while j < n and quiet[j]:
+            j += 1
+        if (j - i) * Ts >= 0.5:
+            e = E[i:j]
+            inc = np.diff(e)
+            segments.append({"t_start_s": i * Ts, "t_end_s": j * Ts, "start": float(e[0]), "end": float(e[-1]),
+                             "end_over_start": float(e[-1] / e[0]) if e[0] > 0 else None,
+                             "steps_increasing_fraction": float(np.mean(inc > 0)),
+                             "largest_step_increase_relative": float(max(0.0, inc.max()) / e[0]) if e[0] > 0 else None})
+        i = j
+    return {"available": True, "storage": name, "segments": segments, "series": E}
+
+
+def metrics(run: RunData, compares: list[RunData]) -> dict:
+    design = design_from_json(run.design)
+    m: dict = {"bag": run.path, "complete": run.bag.complete, "note": run.bag.note,
+               "missing_topics": run.missing,
+               "message_counts": {t: len(v) for t, v in run.bag.messages.items()}}
+    all_t = [lt for msgs in run.bag.messages.values() for lt, _, _ in msgs]
+    m["duration_s"] = (max(all_t) - min(all_t)) * 1e-9 if all_t else 0.0
+    g = run.series.get("ground_truth")
+    if g is not None:
+        v = g.values
+        m["z1"], m["x1"], m["delta"] = _stats(v["z1"]), _stats(v["z1"] - v["z0"]), _stats(v["z2"] - v["z1"])
+    if "actuator_force" in run.series:
+        u = run.series["actuator_force"].values["u"]
+        m["u"] = _stats(u)
+        if design:
+            m["saturation_fraction"] = float(np.mean(np.abs(u) >= design.control.force_limit * (1 - 1e-12)))
+    m["attenuation"] = {}
+    for other in compares:
+        go = other.series.get("ground_truth")
+        if g is not None and go is not None:
+            a, b = _stats(g.values["z1"])["rms"], _stats(go.values["z1"])["rms"]
+            law = (other.design or {}).get("control", {}).get("law", "?")
+            m["attenuation"][f"vs {os.path.basename(os.path.normpath(other.path))} ({law})"] = {
+                "z1_rms_ratio": a / b, "z1_rms_db": 20 * math.log10(a / b),
+                "z1_peak_ratio": _stats(g.values["z1"])["peak"] / _stats(go.values["z1"])["peak"]}
+    if design is not None and g is not None:
+        ol = offline_open_loop(run, design)
+        if ol is not None:
+            a, b = _stats(g.values["z1"])["rms"], _stats(ol)["rms"]
+            m["attenuation"]["vs offline open-loop simulation of the recorded disturbance"] = {
+                "z1_rms_ratio": a / b, "z1_rms_db": 20 * math.log10(a / b), "open_loop_z1_rms": b}
+    m["timing"] = timing(run, design)
+    m["design"] = {k: run.design[k] for k in ("plant", "design", "control", "derived", "gains", "valid", "sampled")
+                   if k in run.design} if run.design else None
+    m["design_changes"] = max(0, len(run.designs) - 1)
+    return m
+
+
+def _plots(run, compares, design, fdata, pas, outdir) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    g = run.series.get("ground_truth")
+    if g is not None:
+        t = run.t("ground_truth")
+        fig, ax = plt.subplots(4, 1, figsize=(10, 10), sharex=True, dpi=110)
+        law = (run.design or {}).get("control", {}).get("law", "this run")
+        for other in compares:
+            go = other.series.get("ground_truth")
+            if go is not None:
+                olaw = (other.design or {}).get("control", {}).get("law", "compared")
+                ax[0].plot(other.t("ground_truth"), go.values["z1"] * 1e3, lw=0.8, color="gray", label=f"z1, {olaw}")
+        ax[0].plot(t, g.values["z1"] * 1e3, lw=0.9, color="tab:red", label=f"z1, {law}")
+        ax[0].plot(t, g.values["z0"] * 1e3, lw=0.6, color="tab:green", alpha=0.6, label="floor z0")
+        ax[0].set_ylabel("displacement [mm]")
+        ax[0].legend(loc="upper right", fontsize=8)
+        if "actuator_force" in run.series:
+            ax[1].plot(run.t("actuator_force"), run.series["actuator_force"].values["u"], lw=0.6, label="u (actuator)")
+        if "disturbance_force" in run.series:
+            ax[1].plot(run.t("disturbance_force"), run.series["disturbance_force"].values["F"], lw=0.8,
+                       label="F (disturbance)")
+        ax[1].set_ylabel("force [N]")
+        ax[1].legend(loc="upper right", fontsize=8)
+        ax[2].plot(t, (g.values["z2"] - g.values["z1"]) * 1e3, lw=0.7, color="tab:purple")
+        ax[2].set_ylabel("TMD stroke δ [mm]")
+        if pas.get("available"):
+            ax[3].semilogy(t, np.maximum(pas["series"], 1e-30), lw=0.8)
+            for sgm in pas["segments"]:
+                ax[3].axvspan(sgm["t_start_s"], sgm["t_end_s"], color="tab:green", alpha=0.1)
+            ax[3].set_ylabel(f"{pas['storage']} [J] (shaded: unforced)")
+        ax[3].set_xlabel("time [s]")
+        for a in ax:
+            a.grid(alpha=0.3)
+        fig.tight_layout()
+        path = os.path.join(outdir, "time_history.png")
+        fig.savefig(path)
+        plt.close(fig)
+        files.append(path)
+    if fdata:
+        fig, axes = plt.subplots(1, 2, figsize=(12, 5), dpi=110)
+        for ax, (name, label) in zip(axes, (("F", "F → z1 [m/N]"), ("z0", "z0 → z1 [m/m]"))):
+            if name not in fdata:
+                ax.set_title(f"{label}: no excitation recorded")
+                continue
+            d = fdata[name]
+            w = 2 * np.pi * np.array(d["f_hz"])
+            good = d["coherence"] > 0.9
+            ax.semilogx(w, fr.db(d["H"]), ".", ms=2, color="lightgray", label="H1 estimate")
+            ax.semilogx(w[good], fr.db(d["H"][good]), ".", ms=3, color="black", label="H1, coherence > 0.9")
+            if "continuous" in d:
+                ax.semilogx(w, fr.db(d["continuous"]), color="tab:blue", label="model, continuous")
+                ax.semilogx(w, fr.db(d["sampled"]), "--", color="tab:red", label="model, sampled-data")
+            ax.set_title(label)
+            ax.set_xlabel("Angular frequency ω [rad/s]")
+            ax.set_ylabel("Gain [dB]")
+            ax.grid(True, which="both", alpha=0.3)
+            ax.legend(fontsize=8)
+        fig.tight_layout()
+        path = os.path.join(outdir, "frf.png")
+        fig.savefig(path)
+        plt.close(fig)
+        files.append(path)
+    s = run.series.get("actuator_force")
+    if s is not None and len(s) > 10:
+        fig, ax = plt.subplots(1, 2, figsize=(11, 4), dpi=110)
+        d = np.diff(s.log_time) * 1e-3
+        ax[0].hist(d, bins=100, log=True)
+        ax[0].set_xlabel("actuator_force period at the recorder [µs]")
+        ax[0].set_ylabel("count")
+        lat = (s.log_time - s.stamp) * 1e-3
+        if np.any(lat != 0):
+            ax[1].hist(lat, bins=100, log=True, color="tab:orange")
+            ax[1].set_xlabel("sensor stamp → command received [µs]")
+        else:
+            ax[1].text(0.1, 0.5, "simulated time (lockstep):\nno latency to measure", transform=ax[1].transAxes)
+        for a in ax:
+            a.grid(alpha=0.3)
+        fig.tight_layout()
+        path = os.path.join(outdir, "timing.png")
+        fig.savefig(path)
+        plt.close(fig)
+        files.append(path)
+    return files
+
+
+def _fmt(v, unit="", scale=1.0, digits=4):
+    return "n/a" if v is None else f"{v * scale:.{digits}g}{unit}"
+
+
+def write_report(m: dict, fdata, pas, files, outdir) -> str:
+    lines = [f"# Run report: `{m['bag']}`", ""]
+    if not m["complete"]:
+        lines += [f"**The bag was cut short** ({m['note']}); the numbers below cover what was recovered.", ""]
+    if m["missing_topics"]:
+        lines += [f"Missing topics (not analysed): {', '.join(m['missing_topics'])}.", ""]
+    d = m.get("design")
+    if d:
+        c, p = d["control"], d["design"]
+        lines += [f"Law **{c['law']}** at {c['rate_hz']:g} Hz (delay {c['delay_steps']} sample), design r1 = {p['r1']:g}, "
+                  f"r2 = {p['r2']:g}, c1a = {p['c1a']:g}; skyhook c3a = {d['derived']['c3a']:.6g}; "
+                  f"sampled-data spectral radius {d['sampled']['spectral_radius']:.6f}. "
+                  f"Design changes during the run: {m['design_changes']}.", ""]
+    lines += ["## Vibration", "", "| quantity | RMS | peak |", "|---|---|---|"]
+    for k, label, unit, sc in (("z1", "main mass z1", " mm", 1e3), ("x1", "relative x1", " mm", 1e3),
+                               ("delta", "TMD stroke δ", " mm", 1e3), ("u", "actuator force u", " N", 1.0)):
+        if k in m:
+            lines.append(f"| {label} | {_fmt(m[k]['rms'], unit, sc)} | {_fmt(m[k]['peak'], unit, sc)} |")
+    if "saturation_fraction" in m:
+        lines += ["", f"Force at its limit in {m['saturation_fraction'] * 100:.2f} % of the commands."]
+    if m["attenuation"]:
+        lines += ["", "| attenuation of z1 | RMS ratio | RMS [dB] |", "|---|---|---|"]
+        for k, a in m["attenuation"].items():
+            lines.append(f"| {k} | {a['z1_rms_ratio']:.3f} | {a['z1_rms_db']:+.1f} |")
+    t = m["timing"]
+    lines += ["", "## Control-loop timing (from the recorded actuator_force)", ""]
+    if t.get("available"):
+        lines += [f"{t['messages']} commands, achieved {_fmt(t['achieved_rate_hz'], ' Hz')}; period error p50 "
+                  f"{t['period_err_p50_us']:.0f} µs, p99 {t['period_err_p99_us']:.0f} µs, max {t['period_err_max_us']:.0f} µs; "
+                  f"{t['deadline_misses']} periods over 1.5× nominal."]
+        if "latency_p50_us" in t:
+            lines.append(f"Sensor stamp → command at the recorder: p50 {t['latency_p50_us']:.0f} µs, "
+                         f"p99 {t['latency_p99_us']:.0f} µs.")
+        else:
+            lines.append("Simulated time (lockstep): periods are exact by construction; no latency to measure.")
+    else:
+        lines.append("No actuator_force recorded.")
+    lines += ["", "## Frequency response (H1 estimator)", ""]
+    if fdata:
+        for name, label in (("F", "F → z1"), ("z0", "z0 → z1")):
+            if name in fdata and "agreement" in fdata[name]:
+                a = fdata[name]["agreement"]
+                lines.append(f"- {label}: {a['bins_with_coherence_over_0.9']} bins with coherence > 0.9; "
+                             f"|estimate - sampled-data model| median {_fmt(a['median_abs_error_db'], ' dB', digits=2)}, "
+                             f"max {_fmt(a['max_abs_error_db'], ' dB', digits=2)}.")
+    else:
+        lines.append("Too short or no excitation for an estimate.")
+    lines += ["", "## Passivity", ""]
+    if pas.get("available") and pas["segments"]:
+        lines.append(f"Storage {pas['storage']} along the ground truth in the unforced parts (F = 0, ż0 = 0):")
+        lines.append("")
+        lines += ["| from [s] | to [s] | end/start | steps increasing | largest step increase |", "|---|---|---|---|---|"]
+        for s in pas["segments"]:
+            lines.append(f"| {s['t_start_s']:.2f} | {s['t_end_s']:.2f} | {_fmt(s['end_over_start'])} | "
+                         f"{s['steps_increasing_fraction'] * 100:.2f} % | {_fmt(s['largest_step_increase_relative'])} |")
+        lines += ["", "Continuous-time passivity (Theorems 1, 2) says the storage never increases; the sampled loop "
+                  "with ZOH and delay only approximates it, so a small fraction of increasing steps is expected."]
+    else:
+        lines.append("No unforced segment of 0.5 s or more in this run." if pas.get("available") else pas.get("reason", ""))
+    lines += ["", "## Plots", ""] + [f"![{os.path.basename(f)}]({os.path.basename(f)})" for f in files]
+    lines += ["", "## Messages", "", "| topic | count |", "|---|---|"]
+    lines += [f"| {k} | {v} |" for k, v in sorted(m["message_counts"].items())]
+    path = os.path.join(outdir, "report.md")
+    with open(path, "w", encoding="utf-8") as f:
+        f.write("\n".join(lines) + "\n")
+    return path
+
+
+def _jsonable(o):
+    if isinstance(o, dict):
+        return {k: _jsonable(v) for k, v in o.items() if k != "series"}
+    if isinstance(o, (list, tuple)):
+        return [_jsonable(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return None
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return o
+
+
+def analyze(bag: str, compare: list[str] = (), out: str | None = None) -> tuple[dict, str]:
+    """Analyse ``bag`` (against ``compare``); returns (metrics, report path)."""
+    run = load(bag)
+    others = [load(c) for c in compare]
+    out = out or os.path.join(bag if os.path.isdir(bag) else os.path.dirname(bag) or ".", "analysis")
+    os.makedirs(out, exist_ok=True)
+    m = metrics(run, others)
+    design = design_from_json(run.design)
+    fdata = frf(run, design)
+    pas = passivity(run, design)
+    m["frf"] = {k: v.get("agreement") for k, v in (fdata or {}).items() if isinstance(v, dict)}
+    m["passivity"] = {k: v for k, v in pas.items() if k != "series"}
+    files = _plots(run, others, design, fdata, pas, out)
+    with open(os.path.join(out, "metrics.json"), "w", encoding="utf-8") as f:
+        json.dump(_jsonable(m), f, indent=1)
+    return m, write_report(m, fdata, pas, files, out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="tmd-analyze", description=__doc__.splitlines()[0])
+    ap.add_argument("bag", help="bag directory or .mcap file")
+    ap.add_argument("--compare", nargs="+", default=[], metavar="BAG2", help="bags to compare against")
+    ap.add_argument("--json", action="store_true", help="print metrics.json to stdout")
+    ap.add_argument("--out", help="output folder (default BAG/analysis)")
+    args = ap.parse_args(argv)
+    try:
+        m, report = analyze(args.bag, args.compare, args.out)
+    except (BagError, OSError) as e:
+        print(f"tmd-analyze: {e}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(_jsonable(m), indent=1))
+    else:
+        if not m["complete"]:
+            print(f"warning: {m['note']}")
+        print(f"report: {report}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,206 @@
+"""tmd-run: the one-command rig run: plant, controller and recorder, then the analysis.
+
+    tmd-run [SCENARIO.yaml] [--out bags/NAME] [--duration S] [--mode realtime|lockstep]
+            [--compare-passive]
+
+SCENARIO.yaml is one ROS parameter file with a section per node (tmd_controller,
+tmd_plant_sim, tmd_recorder); each process gets the same file. Without a scenario the
+embedded default runs the same seeded disturbance twice, passive TMD then IDA-PBC, and
+writes a comparison report. Every child runs in its own process group and is stopped
+on the way out, on Ctrl-C and when another one fails; its log is kept and the tail of
+a failed one is shown. Exit 0 on success, 1 when a node fails, 130 on Ctrl-C.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import yaml
+
+DEFAULT_SCENARIO = """\
+# tmd-run's default scenario: the paper's plant (k2 = 3), config/controller.yaml's design at 1 kHz,
+# floor noise (5 mm RMS, 0.2-5 Hz) for 12 s and three 20 N force pulses, then 8 s at rest.
+tmd_controller:
+  ros__parameters:
+    plant: {m1: 10.0, m2: 0.2, k1: 10.0, k2: 3.0, c1: 10.0, c2: 2.0, beta1: 0.0, beta2: 0.0}
+    design: {r1: 1.0, r2: 0.001, c1a: 100.0, c4a: -2.0, k1a: 40.0, beta1a: 0.0, use_recommended: false}
+    control: {rate_hz: 1000.0, delay_steps: 1, force_limit: 200.0, law: ida_pbc, mode: realtime}
+tmd_plant_sim:
+  ros__parameters:
+    plant: {m1: 10.0, m2: 0.2, k1: 10.0, k2: 3.0, c1: 10.0, c2: 2.0, beta1: 0.0, beta2: 0.0}
+    sim: {mode: realtime, rate_hz: 1000.0, duration: 20.0, seed: 7, wait_for_recorder: true}
+    disturbance:
+      floor: "{type: noise, rms: 0.005, f_min: 0.2, f_max: 5.0, duration: 12.0, fade_out: 1.0}"
+      force: "{type: pulse, amplitude: 20.0, width: 0.1, t0: 2.0, period: 4.0, count: 3, shape: half_sine}"
+tmd_recorder:
+  ros__parameters:
+    time: wall
+"""
+
+NODES = (("recorder", "tmd_control.recorder_node"), ("controller", "tmd_control.controller_node"),
+         ("plant", "tmd_plant_sim.plant_node"))
+
+
+class RunFailed(RuntimeError):
+    pass
+
+
+class Child:
+    """One node process in its own process group, logging to a file."""
+
+    def __init__(self, name: str, module: str, args: list[str], log_path: str):
+        self.name, self.log_path = name, log_path
+        self.log = open(log_path, "w")
+        self.p = subprocess.Popen([sys.executable, "-u", "-m", module, "--ros-args", *args], stdout=self.log,
+                                  stderr=subprocess.STDOUT, start_new_session=True)
+
+    def text(self) -> str:
+        self.log.flush()
+        with open(self.log_path, encoding="utf-8", errors="replace") as f:
+            return f.read()
+
+    def tail(self, n: int = 15) -> str:
+        return "\n".join("    " + line for line in self.text().splitlines()[-n:])
+
+    def stop(self, timeout: float = 5.0) -> int | None:
+        if self.p.poll() is None:
+            try:
+                os.killpg(self.p.pid, signal.SIGINT)
+                self.p.wait(timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.p.pid, signal.SIGKILL)
+                self.p.wait(5)
+            except ProcessLookupError:
+                pass
+        self.log.close()
+        return self.p.returncode
+
+
+def _wait_for(child: Child, text: str, timeout: float, others: list[Child]) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if text in child.text():
+            return
+        if child.p.poll() is not None:
+            raise RunFailed(f"{child.name} exited with status {child.p.returncode} while starting:\n{child.tail()}")
+        time.sleep(0.05)
+    raise RunFailed(f"{child.name} did not get ready within {timeout:g} s:\n{child.tail()}")
+
+
+def run_once(scenario: str, out: str, label: str, duration: float, extra: dict[str, list[str]],
+             interrupted) -> str:
+    """Run the three nodes for one bag; returns the bag directory."""
+    os.makedirs(os.path.join(out, "logs"), exist_ok=True)
+    bag = os.path.join(out, label)
+    children: list[Child] = []
+    try:
+        args = {"recorder": ["-p", f"out:={bag}"],
+                "controller": [],
+                "plant": ["-p", f"sim.duration:={duration}", "-p", "sim.wait_for_recorder:=true"]}
+        ready = {"recorder": "ready", "controller": "design valid", "plant": "plant sim"}
+        for name, module in NODES:
+            child = Child(name, module, ["--params-file", scenario, *args[name], *extra.get(name, [])],
+                          os.path.join(out, "logs", f"{label}_{name}.log"))
+            children.append(child)
+            _wait_for(child, ready[name], 30.0, children)
+        plant = children[-1]
+        tty = sys.stdout.isatty()
+        t_start = time.monotonic()
+        last = -1
+        while plant.p.poll() is None:
+            if interrupted():
+                raise KeyboardInterrupt
+            for c in children[:-1]:
+                if c.p.poll() is not None:
+                    raise RunFailed(f"{c.name} stopped during the run (status {c.p.returncode}):\n{c.tail()}")
+            el = time.monotonic() - t_start
+            step = 1 if tty else 5  # a live bar on a terminal, a line every 5 s in a log
+            if int(el) // step != last:
+                last = int(el) // step
+                bar = "#" * int(30 * min(1.0, el / duration))
+                line = f"  [{label}] [{bar:<30s}] {min(el, duration):5.1f} / {duration:g} s (wall clock)"
+                print("\r" + line if tty else line, end="" if tty else "\n", flush=True)
+            time.sleep(0.1)
+        if tty:
+            print()
+        if plant.p.returncode != 0:
+            raise RunFailed(f"plant exited with status {plant.p.returncode}:\n{plant.tail()}")
+    finally:
+        codes = {c.name: c.stop() for c in reversed(children)}
+    bad = {k: v for k, v in codes.items() if v not in (0, None)}
+    if bad:
+        tails = "\n".join(f"  {c.name}:\n{c.tail()}" for c in children if c.name in bad)
+        raise RunFailed(f"nodes ended with errors {bad}:\n{tails}")
+    return bag
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="tmd-run", description=__doc__.splitlines()[0])
+    ap.add_argument("scenario", nargs="?", help="ROS parameter file with the three nodes' sections")
+    ap.add_argument("--out", help="output folder (default bags/run_YYYYmmdd_HHMMSS)")
+    ap.add_argument("--duration", type=float, help="simulated seconds per run (default: the scenario's)")
+    ap.add_argument("--mode", choices=("realtime", "lockstep"), help="override the scenario's mode")
+    ap.add_argument("--compare-passive", action="store_true",
+                    help="also run the scenario with control.law passive and compare (always on without SCENARIO)")
+    args = ap.parse_args(argv)
+    out = args.out or os.path.join("bags", time.strftime("run_%Y%m%d_%H%M%S"))
+    if os.path.exists(out) and os.listdir(out):
+        print(f"tmd-run: {out!r} exists and is not empty; choose another --out", file=sys.stderr)
+        return 1
+    os.makedirs(out, exist_ok=True)
+    scenario = os.path.join(out, "scenario.yaml")
+    try:
+        text = open(args.scenario, encoding="utf-8").read() if args.scenario else DEFAULT_SCENARIO
+        doc = yaml.safe_load(text)
+        missing = [n for n in ("tmd_controller", "tmd_plant_sim") if n not in (doc or {})]
+        if missing:
+            raise ValueError(f"no section(s) {missing}")
+    except (OSError, ValueError, yaml.YAMLError) as e:
+        print(f"tmd-run: scenario {args.scenario!r} unusable: {e}", file=sys.stderr)
+        return 1
+    with open(scenario, "w", encoding="utf-8") as f:
+        f.write(text)  # kept beside the bags: what ran
+    sim = doc["tmd_plant_sim"]["ros__parameters"].get("sim", {})
+    duration = args.duration or float(sim.get("duration") or 10.0)
+    mode = args.mode or sim.get("mode", "realtime")
+    extra_mode = {"controller": ["-p", f"control.mode:={mode}"], "plant": ["-p", f"sim.mode:={mode}"],
+                  "recorder": ["-p", f"time:={'sim' if mode == 'lockstep' else 'wall'}"]}
+    compare = args.compare_passive or not args.scenario
+    flag = {"stop": False}
+
+    def on_signal(*_):
+        flag["stop"] = True
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    print(f"tmd-run: {mode} run{'s' if compare else ''} of {duration:g} s, output in {out}")
+    bags = []
+    try:
+        laws = ("passive", "ida_pbc") if compare else (None,)
+        for law in laws:
+            extra = {k: list(v) for k, v in extra_mode.items()}
+            if law:
+                extra["controller"] += ["-p", f"control.law:={law}"]
+            bags.append(run_once(scenario, out, law or "run", duration, extra, lambda: flag["stop"]))
+    except KeyboardInterrupt:
+        print("\ntmd-run: interrupted; every node stopped", file=sys.stderr)
+        return 130
+    except RunFailed as e:
+        print(f"\ntmd-run: {e}", file=sys.stderr)
+        return 1
+    from .analyze import analyze
+
+    print("tmd-run: analysing ...")
+    main_bag, others = bags[-1], bags[:-1]
+    m, report = analyze(main_bag, others, os.path.join(out, "report"))
+    for k, a in m["attenuation"].items():
+        print(f"  z1 RMS {k}: {a['z1_rms_db']:+.1f} dB")
+    print(f"tmd-run: report: {report}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
