@@ -9,7 +9,7 @@ import pytest
 from ros_helpers import ROOT
 
 pytestmark = pytest.mark.timeout(300)
-EXECUTABLES = ("controller", "plant_sim")
+EXECUTABLES = ("controller", "plant_sim", "recorder")
 
 
 def test_colcon_build_installs_the_executables(tmp_path):

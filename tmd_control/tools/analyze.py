@@ -112,7 +112,11 @@ def frf(run: RunData, design: Design | None) -> dict | None:
         _, Pxy = csd(x, y, fs, nperseg=nper)
         _, coh = coherence(x, y, fs, nperseg=nper)
         keep = f > 0
-        out[name] = {"f_hz": f[keep].tolist(), "H": (Pxy[keep] / Pxx[keep]), "coherence": coh[keep]}
+        # bins the input really excites: above 1 % of its peak power and below a fifth of Nyquist
+        # (where holding F over a step, as the sampled model does, is still a fair description)
+        excited = (Pxx[keep] > 1e-2 * Pxx[keep].max()) & (f[keep] < 0.1 * fs)
+        out[name] = {"f_hz": f[keep].tolist(), "H": (Pxy[keep] / Pxx[keep]), "coherence": coh[keep],
+                     "excited": excited}
     if design is not None and design.poles:
         for name in ("F", "z0"):
             if name in out:
@@ -122,10 +126,12 @@ def frf(run: RunData, design: Design | None) -> dict | None:
                 out[name]["continuous"] = GF if name == "F" else Gz
                 out[name]["sampled"] = sF if name == "F" else sz
                 H, coh, pred = out[name]["H"], out[name]["coherence"], out[name]["sampled"]
-                good = (coh > 0.9) & np.isfinite(pred)
+                good = (coh > 0.9) & np.isfinite(pred) & out[name]["excited"]
                 err = np.abs(fr.db(H[good]) - fr.db(pred[good]))
+                f_good = np.array(out[name]["f_hz"])[good]
                 out[name]["agreement"] = {
                     "bins_with_coherence_over_0.9": int(good.sum()),
+                    "band_hz": [float(f_good.min()), float(f_good.max())] if good.any() else None,
                     "median_abs_error_db": float(np.median(err)) if good.any() else None,
                     "max_abs_error_db": float(err.max()) if good.any() else None}
     return out
@@ -242,7 +248,10 @@ def _plots(run, compares, design, fdata, pas, outdir) -> list[str]:
         ax[2].plot(t, (g.values["z2"] - g.values["z1"]) * 1e3, lw=0.7, color="tab:purple")
         ax[2].set_ylabel("TMD stroke δ [mm]")
         if pas.get("available"):
-            ax[3].semilogy(t, np.maximum(pas["series"], 1e-30), lw=0.8)
+            E = pas["series"]
+            top = float(np.nanmax(E)) if np.any(E > 0) else 1.0
+            ax[3].semilogy(t, np.maximum(E, 1e-9 * top), lw=0.8)
+            ax[3].set_ylim(1e-6 * top, 2 * top)
             for sgm in pas["segments"]:
                 ax[3].axvspan(sgm["t_start_s"], sgm["t_end_s"], color="tab:green", alpha=0.1)
             ax[3].set_ylabel(f"{pas['storage']} [J] (shaded: unforced)")
@@ -254,17 +263,17 @@ def _plots(run, compares, design, fdata, pas, outdir) -> list[str]:
         fig.savefig(path)
         plt.close(fig)
         files.append(path)
-    if fdata:
-        fig, axes = plt.subplots(1, 2, figsize=(12, 5), dpi=110)
-        for ax, (name, label) in zip(axes, (("F", "F → z1 [m/N]"), ("z0", "z0 → z1 [m/m]"))):
-            if name not in fdata:
-                ax.set_title(f"{label}: no excitation recorded")
-                continue
+    if fdata and any(k in fdata for k in ("F", "z0")):
+        panels = [(n, lab) for n, lab in (("F", "F → z1 [m/N]"), ("z0", "z0 → z1 [m/m]")) if n in fdata]
+        fig, axes = plt.subplots(1, max(1, len(panels)), figsize=(6 * max(1, len(panels)), 5), dpi=110,
+                                 squeeze=False)
+        for ax, (name, label) in zip(axes[0], panels):
             d = fdata[name]
             w = 2 * np.pi * np.array(d["f_hz"])
-            good = d["coherence"] > 0.9
+            good = (d["coherence"] > 0.9) & d["excited"]
             ax.semilogx(w, fr.db(d["H"]), ".", ms=2, color="lightgray", label="H1 estimate")
-            ax.semilogx(w[good], fr.db(d["H"][good]), ".", ms=3, color="black", label="H1, coherence > 0.9")
+            ax.semilogx(w[good], fr.db(d["H"][good]), ".", ms=3, color="black",
+                        label="H1, excited band, coherence > 0.9")
             if "continuous" in d:
                 ax.semilogx(w, fr.db(d["continuous"]), color="tab:blue", label="model, continuous")
                 ax.semilogx(w, fr.db(d["sampled"]), "--", color="tab:red", label="model, sampled-data")
@@ -347,7 +356,8 @@ def write_report(m: dict, fdata, pas, files, outdir) -> str:
         for name, label in (("F", "F → z1"), ("z0", "z0 → z1")):
             if name in fdata and "agreement" in fdata[name]:
                 a = fdata[name]["agreement"]
-                lines.append(f"- {label}: {a['bins_with_coherence_over_0.9']} bins with coherence > 0.9; "
+                band = f"{a['band_hz'][0]:.3g}-{a['band_hz'][1]:.3g} Hz" if a["band_hz"] else "no band"
+                lines.append(f"- {label}: {a['bins_with_coherence_over_0.9']} excited bins ({band}) with coherence > 0.9; "
                              f"|estimate - sampled-data model| median {_fmt(a['median_abs_error_db'], ' dB', digits=2)}, "
                              f"max {_fmt(a['max_abs_error_db'], ' dB', digits=2)}.")
     else:

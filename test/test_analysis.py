@@ -1,0 +1,119 @@
+"""tmd-analyze and tmd-replay on the shipped reference bag (a lockstep chirp run)."""
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from ros_helpers import ROOT, flatten, yaml_params
+from tmd_control import cdr
+from tmd_control.bag import BagWriter
+
+REF = f"{ROOT}/bags/reference"
+SCENARIO = f"{ROOT}/config/reference.yaml"
+
+
+@pytest.fixture(scope="module")
+def analysed(tmp_path_factory):
+    from tmd_control.tools.analyze import analyze
+
+    out = tmp_path_factory.mktemp("ref")
+    m, report = analyze(REF, out=str(out))
+    return m, report, out
+
+
+def offline(law):
+    """The reference scenario through the Rig and the law, without ROS or the bag."""
+    from tmd_control.controller_node import SCHEMA as CS, build_active
+    from tmd_plant_sim.plant_node import SCHEMA as PS, build_rig
+    from tmd_plant_sim.rig import run_lockstep
+
+    pv = {p.name: p.default for p in PS}
+    pv.update(yaml_params(SCENARIO, "tmd_plant_sim"))
+    cv = {p.name: p.default for p in CS}
+    cv.update(yaml_params(SCENARIO, "tmd_controller"))
+    cv["control.law"] = law
+    a = build_active(cv)
+    return run_lockstep(build_rig(pv), a.law, 6000, a.force_limit)
+
+
+def test_reference_metrics(analysed):
+    m, report, out = analysed
+    assert m["complete"] and m["missing_topics"] == []
+    counts = m["message_counts"]
+    assert counts["/ground_truth"] == counts["/relative_displacement"] == 6000  # 6 s at 1 kHz
+    assert counts["/actuator_force"] == 6001  # one per step, and zero force at stop
+    ida = offline("ida_pbc")
+    assert m["z1"]["rms"] == pytest.approx(np.sqrt(np.mean(ida.z1 ** 2)), rel=1e-9)
+    assert m["u"]["peak"] == pytest.approx(np.max(np.abs(ida.u)), rel=1e-9)
+    # attenuation against the passive TMD under the same chirp, from the offline Rig
+    passive = offline("passive")
+    want = np.sqrt(np.mean(ida.z1 ** 2)) / np.sqrt(np.mean(passive.z1 ** 2))
+    got = m["attenuation"]["vs offline open-loop simulation of the recorded disturbance"]["z1_rms_ratio"]
+    assert got == pytest.approx(want, rel=0.01)
+    t = m["timing"]
+    assert t["log_time_is_sim_time"] and t["achieved_rate_hz"] == pytest.approx(1000.0, rel=1e-3)
+    assert m["design"]["gains"]["k_x1"] == pytest.approx(10 - 40.0)  # k1 - r1 k1a
+    assert json.load(open(out / "metrics.json"))["z1"]["rms"] == m["z1"]["rms"]
+    text = open(report).read()
+    for png in ("time_history.png", "frf.png", "timing.png"):
+        assert f"]({png})" in text and (out / png).stat().st_size > 20000
+
+
+def test_frf_agrees_with_sampled_data_model(analysed):
+    """Stated tolerance: median 1 dB, worst 2 dB, over the excited bins with coherence > 0.9."""
+    a = analysed[0]["frf"]["F"]
+    assert a["bins_with_coherence_over_0.9"] >= 20
+    assert a["band_hz"][0] < 10 and a["band_hz"][1] >= 30  # the chirp sweeps 1-40 Hz
+    assert a["median_abs_error_db"] < 1.0 and a["max_abs_error_db"] < 2.0
+
+
+def test_passivity_in_the_unforced_tail(analysed):
+    p = analysed[0]["passivity"]
+    (seg,) = p["segments"]
+    assert p["storage"] == "Hd" and seg["t_start_s"] == pytest.approx(5.0, abs=0.01)
+    assert seg["end_over_start"] < 1.0 and seg["steps_increasing_fraction"] < 0.01
+
+
+def _replay(*args):
+    return subprocess.run([sys.executable, "-m", "tmd_control.tools.replay", *args], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_replay_reproduces_the_recorded_forces(tmp_path):
+    r = _replay(REF, "--json", "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert res["replayed"] == 6000 and res["max_abs_difference_N"] <= 1e-12
+
+
+def test_replay_with_new_parameters(tmp_path):
+    r = _replay(REF, "--params", f"{ROOT}/config/controller.yaml", "--json", "--out", str(tmp_path))
+    assert r.returncode == 0 and json.loads(r.stdout)["rms_difference_N"] < 1e-12  # same design: same forces
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(open(f"{ROOT}/config/controller.yaml").read().replace("r2: 0.001", "r2: 0.0001"))
+    r = _replay(REF, "--params", str(bad), "--out", str(tmp_path))
+    assert r.returncode == 2 and "INVALID" in r.stdout and "sampled_stable" in r.stderr
+    assert (tmp_path / "replay.png").stat().st_size > 10000
+
+
+def test_analyze_cli_errors_and_foreign_bags(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "tmd_control.tools.analyze", str(tmp_path / "nope")], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1 and "does not exist" in r.stderr and "Traceback" not in r.stderr
+    bag = tmp_path / "foreign"
+    with BagWriter(str(bag)) as w:  # another robot's bag: one of our topics and one unknown
+        w.add_topic("/other_robot/odom_like", "sensor_msgs/msg/JointState")
+        w.add_topic("/ns/relative_displacement", "sensor_msgs/msg/JointState")
+        for k in range(100):
+            w.write("/other_robot/odom_like", cdr.encode_joint_state(k, ["a"], [1.0]), k)
+            w.write("/ns/relative_displacement", cdr.encode_joint_state(k, ["main_mass", "tmd"], [0.1, 0.2]), k)
+    r = subprocess.run([sys.executable, "-m", "tmd_control.tools.analyze", str(bag), "--json", "--out",
+                        str(tmp_path / "an")], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    m = json.loads(r.stdout)
+    assert "ground_truth" in m["missing_topics"] and "relative_displacement" not in m["missing_topics"]
+    assert math.isclose(m["duration_s"], 99e-9)
+    assert flatten({"a": {"b": 1}}) == {"a.b": 1}

@@ -1,0 +1,79 @@
+"""tmd-run as a user runs it: short runs end in a report and leave no process behind."""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from ros_helpers import ROOT
+
+pytestmark = pytest.mark.timeout(240)
+
+
+def leftovers(out) -> list[str]:
+    """Processes whose command line mentions the run's output folder (the nodes get it)."""
+    r = subprocess.run(["ps", "-eo", "pid,args"], capture_output=True, text=True)
+    return [line for line in r.stdout.splitlines() if str(out) in line and "ps -eo" not in line]
+
+
+def tmd_run(*args, timeout=200):
+    return subprocess.run([sys.executable, "-m", "tmd_control.tools.run", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_default_run_gives_a_comparison_report(tmp_path):
+    out = tmp_path / "run"
+    r = tmd_run("--duration", "3", "--out", str(out))
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "report:" in r.stdout and (out / "report" / "report.md").exists()
+    m = json.load(open(out / "report" / "metrics.json"))
+    keys = list(m["attenuation"])
+    assert any("passive" in k for k in keys)
+    for law in ("passive", "ida_pbc"):
+        assert (out / law / "metadata.yaml").exists() and (out / law / f"{law}_0.mcap").exists()
+    assert leftovers(out) == []
+    # the passive run against the offline model of its own recorded disturbance: the ROS rig
+    # and the core's plant agree (ratio 1 up to integration and interpolation error)
+    from tmd_control.tools.analyze import analyze
+
+    mp, _ = analyze(str(out / "passive"), out=str(tmp_path / "p"))
+    ratio = mp["attenuation"]["vs offline open-loop simulation of the recorded disturbance"]["z1_rms_ratio"]
+    assert ratio == pytest.approx(1.0, abs=0.02)
+
+
+def test_failing_node_is_shown_and_nothing_is_left(tmp_path):
+    scenario = tmp_path / "bad.yaml"
+    scenario.write_text(open(f"{ROOT}/config/reference.yaml").read().replace("r2: 0.001", "r2: -0.001"))
+    out = tmp_path / "bad"
+    r = tmd_run(str(scenario), "--out", str(out), timeout=120)
+    assert r.returncode == 1
+    assert "controller exited with status 1" in r.stderr and "r2_positive" in r.stderr
+    assert "Traceback" not in r.stderr and leftovers(out) == []
+    assert os.path.exists(out / "logs")
+
+
+def test_existing_output_is_refused(tmp_path):
+    (tmp_path / "x").mkdir()
+    (tmp_path / "x" / "f").write_text("")
+    r = tmd_run("--out", str(tmp_path / "x"), timeout=30)
+    assert r.returncode == 1 and "exists and is not empty" in r.stderr
+
+
+def test_ctrl_c_stops_every_node(tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "int"
+    p = subprocess.Popen([sys.executable, "-m", "tmd_control.tools.run", "--duration", "30", "--out", str(out)],
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    end = time.monotonic() + 60
+    while time.monotonic() < end and not (out / "passive").exists():
+        time.sleep(0.2)
+    time.sleep(3.0)  # mid-run
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=30)
+    assert p.returncode == 130 and "interrupted" in err
+    time.sleep(0.5)
+    assert leftovers(out) == []
+    assert (out / "passive" / "metadata.yaml").exists()  # the recorder finished its bag on the way out
