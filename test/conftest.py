@@ -32,5 +32,21 @@ def cfg(plant=None, design=None, control=None):
 
 
 @pytest.fixture
+def procs(tmp_path):
+    """Start installed executables as child processes (killed at the end of the test)."""
+    from ros_helpers import Proc, executable
+
+    started = []
+
+    def start(name, *args):
+        p = Proc([executable(name), "--ros-args", *args], str(tmp_path / f"{name}_{len(started)}.log"))
+        started.append(p)
+        return p
+    yield start
+    for p in started:
+        p.close()
+
+
+@pytest.fixture
 def config_dir():
     return os.path.join(ROOT, "config")

@@ -7,24 +7,11 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-from ros_helpers import ROOT, Proc, Ros, executable, wait_for, yaml_params
+from ros_helpers import ROOT, Ros, wait_for, yaml_params
 
 pytestmark = pytest.mark.timeout(120)
 CTRL_YAML = f"{ROOT}/config/controller.yaml"
 PLANT_YAML = f"{ROOT}/config/plant.yaml"
-
-
-@pytest.fixture
-def procs(tmp_path):
-    started = []
-
-    def start(name, *args):
-        p = Proc([executable(name), "--ros-args", *args], str(tmp_path / f"{name}_{len(started)}.log"))
-        started.append(p)
-        return p
-    yield start
-    for p in started:
-        p.close()
 
 
 @pytest.fixture

@@ -7,25 +7,12 @@ from pathlib import Path
 import pytest
 import yaml
 
-from ros_helpers import ROOT, Proc, executable, wait_for
+from ros_helpers import ROOT, wait_for
 from tmd_control.bag import read_bag
 
 pytestmark = pytest.mark.timeout(120)
 CTRL_YAML = f"{ROOT}/config/controller.yaml"
 PLANT_YAML = f"{ROOT}/config/plant.yaml"
-
-
-@pytest.fixture
-def procs(tmp_path):
-    started = []
-
-    def start(name, *args):
-        p = Proc([executable(name), "--ros-args", *args], str(tmp_path / f"{name}_{len(started)}.log"))
-        started.append(p)
-        return p
-    yield start
-    for p in started:
-        p.close()
 
 
 def test_lockstep_recording_loses_nothing(procs, tmp_path):

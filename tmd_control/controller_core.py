@@ -75,13 +75,47 @@ class Counters:
 
 
 class ControllerCore:
-    """Latest samples in, force out."""
+    """Latest samples in, force out.
+
+    Displacement and velocity arrive as two messages; at a tick the newest of one may be
+    a sample ahead of the other. The core keeps the last few good samples of each and
+    uses the newest pair with equal stamps, so that race costs one sample of age, not a
+    zero-force tick.
+    """
+
+    HISTORY = 8  #: good samples kept per topic for pairing
 
     def __init__(self, active: Active):
         self.active = active
         self.disp: Sample | None = None
         self.vel: Sample | None = None
+        self._dh: dict[int, Sample] = {}
+        self._vh: dict[int, Sample] = {}
         self.counters = Counters()
+
+    def put_disp(self, s: Sample) -> None:
+        """A new relative_displacement sample."""
+        self.disp = s
+        self._keep(self._dh, s)
+
+    def put_vel(self, s: Sample) -> None:
+        """A new relative_velocity sample."""
+        self.vel = s
+        self._keep(self._vh, s)
+
+    def _keep(self, hist: dict[int, Sample], s: Sample) -> None:
+        if s.error is None:
+            hist[s.stamp_ns] = s
+            if len(hist) > self.HISTORY:
+                del hist[next(iter(hist))]  # dicts keep insertion order: drop the oldest
+
+    def _pair(self) -> tuple[Sample, Sample] | None:
+        """The newest displacement/velocity pair with equal stamps, if any."""
+        common = self._dh.keys() & self._vh.keys()
+        if not common:
+            return None
+        s = max(common)
+        return self._dh[s], self._vh[s]
 
     def swap(self, active: Active) -> None:
         """Install a new validated design; the next tick uses it (one attribute store: atomic)."""
@@ -100,6 +134,10 @@ class ControllerCore:
                 c.bad += 1
                 c.last_problem = s.error
                 return 0.0, s.stamp_ns, "bad"
+        if d.stamp_ns != v.stamp_ns:
+            pair = self._pair()
+            if pair is not None:
+                d, v = pair
         age = now - min(d.received, v.received)
         if age > act.sensor_timeout:
             c.stale += 1

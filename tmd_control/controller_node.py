@@ -195,10 +195,10 @@ class ControllerNode(LifecycleNode):
         now = time.monotonic()
         raw = self.poll_disp.drain()
         if raw is not None:
-            core.disp = sample_from_cdr(raw, now, "position")
+            core.put_disp(sample_from_cdr(raw, now, "position"))
         raw = self.poll_vel.drain()
         if raw is not None:
-            core.vel = sample_from_cdr(raw, now, "velocity")
+            core.put_vel(sample_from_cdr(raw, now, "velocity"))
         u, stamp, status = core.tick(now)
         self._publish_force(u, stamp if stamp is not None else time.time_ns())
         if status not in ("ok", "saturated"):
@@ -226,12 +226,12 @@ class ControllerNode(LifecycleNode):
 
     def _on_disp(self, raw: bytes) -> None:
         if self.core is not None:
-            self.core.disp = sample_from_cdr(raw, time.monotonic(), "position")
+            self.core.put_disp(sample_from_cdr(raw, time.monotonic(), "position"))
             self._lockstep()
 
     def _on_vel(self, raw: bytes) -> None:
         if self.core is not None:
-            self.core.vel = sample_from_cdr(raw, time.monotonic(), "velocity")
+            self.core.put_vel(sample_from_cdr(raw, time.monotonic(), "velocity"))
             self._lockstep()
 
     def _lockstep(self) -> None:

@@ -217,6 +217,16 @@ def metrics(run: RunData, compares: list[RunData]) -> dict:
     return m
 
 
+def _save(fig, outdir: str, name: str) -> str:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    path = os.path.join(outdir, name)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def _plots(run, compares, design, fdata, pas, outdir) -> list[str]:
     import matplotlib
 
@@ -258,11 +268,7 @@ def _plots(run, compares, design, fdata, pas, outdir) -> list[str]:
         ax[3].set_xlabel("time [s]")
         for a in ax:
             a.grid(alpha=0.3)
-        fig.tight_layout()
-        path = os.path.join(outdir, "time_history.png")
-        fig.savefig(path)
-        plt.close(fig)
-        files.append(path)
+        files.append(_save(fig, outdir, "time_history.png"))
     if fdata and any(k in fdata for k in ("F", "z0")):
         panels = [(n, lab) for n, lab in (("F", "F → z1 [m/N]"), ("z0", "z0 → z1 [m/m]")) if n in fdata]
         fig, axes = plt.subplots(1, max(1, len(panels)), figsize=(6 * max(1, len(panels)), 5), dpi=110,
@@ -282,11 +288,7 @@ def _plots(run, compares, design, fdata, pas, outdir) -> list[str]:
             ax.set_ylabel("Gain [dB]")
             ax.grid(True, which="both", alpha=0.3)
             ax.legend(fontsize=8)
-        fig.tight_layout()
-        path = os.path.join(outdir, "frf.png")
-        fig.savefig(path)
-        plt.close(fig)
-        files.append(path)
+        files.append(_save(fig, outdir, "frf.png"))
     s = run.series.get("actuator_force")
     if s is not None and len(s) > 10:
         fig, ax = plt.subplots(1, 2, figsize=(11, 4), dpi=110)
@@ -302,11 +304,7 @@ def _plots(run, compares, design, fdata, pas, outdir) -> list[str]:
             ax[1].text(0.1, 0.5, "simulated time (lockstep):\nno latency to measure", transform=ax[1].transAxes)
         for a in ax:
             a.grid(alpha=0.3)
-        fig.tight_layout()
-        path = os.path.join(outdir, "timing.png")
-        fig.savefig(path)
-        plt.close(fig)
-        files.append(path)
+        files.append(_save(fig, outdir, "timing.png"))
     return files
 
 
