@@ -106,3 +106,15 @@ def test_sigkilled_writer_leaves_a_recoverable_file(tmp_path):
     got = data.messages["/relative_displacement"]
     assert len(got) == 3001  # everything up to the last flushed chunk
     assert [cdr.decode_joint_state(b).position[0] for _, _, b in got[:3]] == [0.0, 1.0, 2.0]
+
+
+def test_not_an_mcap_and_nothing_recoverable_are_errors(tmp_path):
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"hello")
+    with pytest.raises(BagError, match="not an MCAP file"):
+        read_bag(str(junk))
+    cut = tmp_path / "cut.mcap"
+    _write_sample_bag(tmp_path / "whole", n=50)
+    cut.write_bytes((tmp_path / "whole" / "whole_0.mcap").read_bytes()[:200])
+    with pytest.raises(BagError, match="nothing to recover"):
+        read_bag(str(cut))

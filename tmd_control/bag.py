@@ -229,6 +229,9 @@ def read_bag(path: str) -> BagData:
     from mcap.reader import NonSeekingReader, make_reader
 
     fpath = mcap_file(path)
+    with open(fpath, "rb") as f:
+        if f.read(8) != b"\x89MCAP0\r\n":
+            raise BagError(f"{fpath!r} is not an MCAP file (no MCAP magic at its start)")
     data = BagData(fpath, {})
     try:
         with open(fpath, "rb") as f:
@@ -248,6 +251,8 @@ def read_bag(path: str) -> BagData:
         n = sum(len(v) for v in data.messages.values())
         data.note = (f"file cut short ({type(e).__name__}); recovered {n} messages from the complete chunks "
                      f"of {len(raw)} bytes")
+    if not data.messages:
+        raise BagError(f"{fpath!r} was cut before its first chunk was complete: nothing to recover")
     for msgs in data.messages.values():
         msgs.sort(key=lambda m: m[0])
     return data
