@@ -21,9 +21,12 @@ def test_lockstep_recording_loses_nothing(procs, tmp_path):
     bag = tmp_path / "lock"
     rec = procs("tmd-recorder", "-p", f"out:={bag}", "-p", "time:=sim")
     assert wait_for(lambda: "ready" in rec.text(), 15)
+    ctrl = procs("tmd-controller", "--params-file", CTRL_YAML, "-p", "control.mode:=lockstep")
+    # as tmd-run does: the plant starts once the recorder sees the controller (DDS discovery
+    # of one pair of processes can take seconds on a loaded machine)
+    assert wait_for(lambda: "matched publisher of /actuator_force" in rec.text(), 20)
     plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", "sim.mode:=lockstep", "-p", "sim.duration:=2.0",
                   "-p", "sim.wait_for_recorder:=true")
-    ctrl = procs("tmd-controller", "--params-file", CTRL_YAML, "-p", "control.mode:=lockstep")
     assert plant.wait(60) == 0, plant.text()
     ctrl.interrupt()
     assert ctrl.wait(5) == 0

@@ -90,6 +90,7 @@ class RecorderNode(Node):
                 raise ValueError(str(e)) from None
             self.subs.append((name, sub, has_header, sim_stamped, cls is Clock))
         self.clock_ns = 0
+        self._matched: set[str] = set()
         self.fatal: str | None = None
         self.finished = False
         self._lock = threading.Lock()
@@ -108,10 +109,19 @@ class RecorderNode(Node):
         self.get_logger().error(f"recording stopped: {self.fatal}")
 
     def _poll(self, k: int, deadline: float) -> None:
+        if k % 50 == 0:
+            self._report_matches()
         with self._lock:
             for name, sub, has_header, sim_stamped, is_clock in self.subs:
                 for data, info in sub.take_all():
                     self._write(name, data, info, has_header, sim_stamped, is_clock)
+
+    def _report_matches(self) -> None:
+        """Log each topic once when its first publisher is matched (tmd-run and tests wait on it)."""
+        for name, sub, *_ in self.subs:
+            if name not in self._matched and sub.sub.get_publisher_count() > 0:
+                self._matched.add(name)
+                self.get_logger().info(f"matched publisher of {name}")
 
     def _write(self, name, data, info, has_header, sim_stamped, is_clock) -> None:
         stamp = None

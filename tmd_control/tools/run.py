@@ -103,6 +103,11 @@ def run_once(scenario: str, out: str, label: str, duration: float, extra: dict[s
                 "plant": ["-p", f"sim.duration:={duration}", "-p", "sim.wait_for_recorder:=true"]}
         ready = {"recorder": "ready", "controller": "design valid", "plant": "plant sim"}
         for name, module in NODES:
+            if name == "plant":  # the bag must hold the controller's topics from step 0 too
+                try:
+                    _wait_for(children[0], "matched publisher of /actuator_force", 15.0, children)
+                except RunFailed:
+                    print(f"  [{label}] warning: the recorder has not seen the controller yet", file=sys.stderr)
             child = Child(name, module, ["--params-file", scenario, *args[name], *extra.get(name, [])],
                           os.path.join(out, "logs", f"{label}_{name}.log"))
             children.append(child)
