@@ -118,3 +118,15 @@ def test_not_an_mcap_and_nothing_recoverable_are_errors(tmp_path):
     cut.write_bytes((tmp_path / "whole" / "whole_0.mcap").read_bytes()[:200])
     with pytest.raises(BagError, match="nothing to recover"):
         read_bag(str(cut))
+
+
+def test_disk_full_is_a_clear_error(tmp_path):
+    """A full disk (here /dev/full under the bag's file descriptor) stops the writer loudly."""
+    w = BagWriter(str(tmp_path / "full"), flush_s=0.0)
+    w.add_topic("/relative_displacement", "sensor_msgs/msg/JointState")
+    full = os.open("/dev/full", os.O_WRONLY)
+    os.dup2(full, w.f.fileno())
+    with pytest.raises(BagError, match="No space left on device; the recording stops"):
+        for k in range(100):
+            w.write("/relative_displacement", cdr.encode_joint_state(k, ["main_mass", "tmd"], [0.0, 0.0]), k)
+    os.close(full)
