@@ -208,9 +208,6 @@ class BagData:
     complete: bool = True  #: False when the file was cut (a killed writer) and recovered
     note: str = ""
 
-    def count(self, topic: str) -> int:
-        return len(self.messages.get(topic, []))
-
 
 def mcap_file(path: str) -> str:
     """The .mcap of a bag directory (or the file itself)."""

@@ -8,7 +8,7 @@ swapped whole between ticks by :meth:`ControllerCore.swap`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Sequence
 
 from .design import Design
@@ -71,7 +71,6 @@ class Counters:
     bad: int = 0
     skew: int = 0
     last_problem: str = ""
-    by_status: dict = field(default_factory=dict)
 
 
 class ControllerCore:
