@@ -71,6 +71,16 @@ def activate(node):
     assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
 
 
+def lockstep_pair(ros):
+    """An active lockstep controller and a fake rig connected to it."""
+    node = make_controller(ros, **{"control.mode": "lockstep"})
+    rig = Rig(ros)
+    activate(node)
+    assert wait_for(rig.connected)
+    time.sleep(0.2)
+    return node, rig
+
+
 def test_valid_yaml_starts_and_publishes_at_rate(ros):
     node = make_controller(ros)
     rig = Rig(ros)
@@ -86,11 +96,7 @@ def test_valid_yaml_starts_and_publishes_at_rate(ros):
 
 
 def test_force_equals_the_law_on_the_samples_sent(ros):
-    node = make_controller(ros, **{"control.mode": "lockstep"})
-    rig = Rig(ros)
-    activate(node)
-    assert wait_for(rig.connected)
-    time.sleep(0.2)
+    node, rig = lockstep_pair(ros)
     samples = [(0.01 * i, -0.004 * i + 0.002, 0.03 * math.sin(i), -0.02 * i) for i in range(1, 40)]
     for i, (x1, x2, v1, v2) in enumerate(samples):
         rig.send((i + 1) * 1_000_000, (x1, x2), (v1, v2))
@@ -147,11 +153,7 @@ def test_bad_input_gives_zero_force_and_recovers(ros):
 
 
 def test_live_tuning_rejects_invalid_and_applies_valid(ros):
-    node = make_controller(ros, **{"control.mode": "lockstep"})
-    rig = Rig(ros)
-    activate(node)
-    assert wait_for(rig.connected)
-    time.sleep(0.2)
+    node, rig = lockstep_pair(ros)
     old = node.core.active
     res = node.set_parameters([Parameter("design.r2", value=-1e-3)])[0]
     assert not res.successful and "r2_positive" in res.reason

@@ -18,7 +18,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
@@ -30,15 +29,11 @@ from .design_cli import design_json
 from .frequency import log_grid
 from .params import ParameterError, config_from_dict
 from .rate_loop import FixedRateLoop
-from .ros_io import PolledSubscription, io_node
+from .ros_io import LATCHED_QOS, SENSOR_QOS, PolledSubscription, io_node
 from .ros_run import run_node
 
 SCHEMA = rp.PLANT + rp.DESIGN + rp.CONTROL + rp.REALTIME
 NODE_NAME = "tmd_controller"
-# reliable, with room for a slow reader (a recorder, a test) to catch up without losing samples
-SENSOR_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def sample_from_cdr(raw: bytes, received: float, field: str) -> Sample:

@@ -10,6 +10,12 @@ waiting message and keeps the newest, as raw CDR bytes.
 from __future__ import annotations
 
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+#: the rig's data topics: reliable, with room for a slow reader (a recorder, a test) to catch up
+SENSOR_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+#: latched topics (``design``): a late subscriber still gets the newest message
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class PolledSubscription:

@@ -25,10 +25,9 @@ from sensor_msgs.msg import JointState
 
 from tmd_control import cdr
 from tmd_control import ros_params as rp
-from tmd_control.controller_node import SENSOR_QOS
 from tmd_control.params import ParameterError, PlantParams
 from tmd_control.rate_loop import FixedRateLoop, Ring
-from tmd_control.ros_io import PolledSubscription, io_node
+from tmd_control.ros_io import SENSOR_QOS, PolledSubscription, io_node
 from tmd_control.ros_run import run_node
 
 from .disturbances import make_floor, make_profile

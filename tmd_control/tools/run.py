@@ -80,7 +80,7 @@ class Child:
         return self.p.returncode
 
 
-def _wait_for(child: Child, text: str, timeout: float, others: list[Child]) -> None:
+def _wait_for(child: Child, text: str, timeout: float) -> None:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if text in child.text():
@@ -105,13 +105,13 @@ def run_once(scenario: str, out: str, label: str, duration: float, extra: dict[s
         for name, module in NODES:
             if name == "plant":  # the bag must hold the controller's topics from step 0 too
                 try:
-                    _wait_for(children[0], "matched publisher of /actuator_force", 15.0, children)
+                    _wait_for(children[0], "matched publisher of /actuator_force", 15.0)
                 except RunFailed:
                     print(f"  [{label}] warning: the recorder has not seen the controller yet", file=sys.stderr)
             child = Child(name, module, ["--params-file", scenario, *args[name], *extra.get(name, [])],
                           os.path.join(out, "logs", f"{label}_{name}.log"))
             children.append(child)
-            _wait_for(child, ready[name], 30.0, children)
+            _wait_for(child, ready[name], 30.0)
         plant = children[-1]
         tty = sys.stdout.isatty()
         t_start = time.monotonic()
