@@ -21,22 +21,23 @@ def test_rate_and_stop():
 
 
 def test_overruns_are_counted_and_not_replayed():
-    ticks = []
+    calls = []  # (k, time)
 
     def tick(k, deadline):
-        ticks.append(k)
-        if k == 10:
-            time.sleep(0.0305)  # about 30 periods of 1 ms
+        calls.append((k, time.perf_counter()))
+        if len(calls) == 11:
+            time.sleep(0.0305)  # a stall of about 30 periods of 1 ms
 
     loop = FixedRateLoop(1000.0, tick)
     loop.start()
     time.sleep(0.2)
     loop.stop()
     assert loop.stats.overruns >= 1
-    after = ticks[ticks.index(10) + 1]
-    assert after >= 39  # the missed ticks were skipped, not run in a burst
-    i = ticks.index(after)
-    assert ticks[i + 1] == after + 1
+    k_stall, t_stall = calls[10]
+    k_next, t_next = calls[11]
+    assert k_next >= k_stall + 30  # the missed ticks were skipped ...
+    after = [t for _, t in calls[11:] if t < t_next + 0.005]
+    assert len(after) <= 7  # ... not run in a burst: about one call a millisecond afterwards
 
 
 def test_error_is_reported_and_ends_the_loop():
@@ -53,10 +54,16 @@ def test_error_is_reported_and_ends_the_loop():
 
 
 def test_return_false_ends_the_loop_normally():
-    loop = FixedRateLoop(1000.0, lambda k, d: k < 5)
+    calls = []
+
+    def tick(k, deadline):
+        calls.append(k)
+        return len(calls) < 5  # the fifth call is the last
+
+    loop = FixedRateLoop(1000.0, tick)
     loop.start()
-    time.sleep(0.05)
-    assert not loop.running and loop.stats.ticks == 5
+    time.sleep(0.1)
+    assert not loop.running and len(calls) == 5 and loop.stats.ticks == 5
 
 
 def test_refused_realtime_settings_warn():

@@ -161,9 +161,7 @@ class FixedRateLoop:
                 deadline = t0 + k * period
             st.starts.append(start)
             try:
-                if self.tick(k, deadline) is False:
-                    self._stop.set()
-                    break
+                more = self.tick(k, deadline)
             except BaseException as e:  # report, then stop: a dead loop must not look alive
                 if self.on_error:
                     self.on_error(e)
@@ -171,4 +169,7 @@ class FixedRateLoop:
                 break
             st.compute.append(clock() - start)
             st.ticks += 1
+            if more is False:  # the tick ran and asked to be the last
+                self._stop.set()
+                break
             k += 1

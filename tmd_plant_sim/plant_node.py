@@ -221,15 +221,14 @@ class PlantNode(Node):
         self.pub_dist.publish(cdr.encode_wrench_stamped(stamp_ns, (g["F"], 0.0, 0.0), frame_id="main_mass"))
 
     def _realtime_tick(self, k: int, deadline: float) -> bool:
-        if self.steps is not None and self.rig.k >= self.steps:
-            self.finished = True
-            return False  # ends the loop; run_node sees finished
+        """One step; returns False after the last one (run_node then sees ``finished``)."""
         self._publish_step(time.time_ns())
         raw = self.poll_force.drain()
         if raw is not None:
             self._take_force(raw, realtime=True)
         self.rig.advance(self._force)
-        return True
+        self.finished = self.steps is not None and self.rig.k >= self.steps
+        return not self.finished
 
     def _connected(self) -> bool:
         if self.poll_force is not None:  # realtime: our own polled subscription must be matched
