@@ -1,14 +1,14 @@
 """ament_python package tmd_control: installs with `pip install -e .` and with `colcon build`."""
 from glob import glob
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 package_name = "tmd_control"
 
 setup(
     name=package_name,
     version="0.1.0",
-    packages=["tmd_control", "tmd_control.tools", "tmd_plant_sim"],
+    packages=find_packages(include=["tmd_control", "tmd_control.*", "tmd_plant_sim", "tmd_plant_sim.*"]),
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
@@ -28,19 +28,19 @@ setup(
     python_requires=">=3.10",
     entry_points={
         "console_scripts": [
-            "tmd-design = tmd_control.design_cli:main",
-            "tmd-figures = tmd_control.figures:main",
+            "tmd-design = tmd_control.tools.design:main",
+            "tmd-figures = tmd_control.tools.figures:main",
             "tmd-run = tmd_control.tools.run:main",
             "tmd-analyze = tmd_control.tools.analyze:main",
             "tmd-replay = tmd_control.tools.replay:main",
             # ROS executables (`ros2 run tmd_control controller` after colcon build) ...
-            "controller = tmd_control.controller_node:main",
-            "plant_sim = tmd_plant_sim.plant_node:main",
-            "recorder = tmd_control.recorder_node:main",
+            "controller = tmd_control.ros.controller_node:main",
+            "plant_sim = tmd_plant_sim.node:main",
+            "recorder = tmd_control.ros.recorder_node:main",
             # ... and the same under distinct names on a plain virtual environment's PATH
-            "tmd-controller = tmd_control.controller_node:main",
-            "tmd-plant-sim = tmd_plant_sim.plant_node:main",
-            "tmd-recorder = tmd_control.recorder_node:main",
+            "tmd-controller = tmd_control.ros.controller_node:main",
+            "tmd-plant-sim = tmd_plant_sim.node:main",
+            "tmd-recorder = tmd_control.ros.recorder_node:main",
         ],
     },
 )

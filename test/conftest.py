@@ -13,7 +13,7 @@ if sys.prefix not in os.environ.get("AMENT_PREFIX_PATH", "").split(":"):
 import pytest  # noqa: E402
 from hypothesis import settings  # noqa: E402
 
-from tmd_control.params import config_from_dict  # noqa: E402
+from tmd_control.core.params import config_from_dict  # noqa: E402
 
 settings.register_profile("ci", max_examples=60, deadline=None)
 settings.load_profile("ci")

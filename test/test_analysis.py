@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from ros_helpers import ROOT, flatten, yaml_params
-from tmd_control import cdr
-from tmd_control.bag import BagWriter
+from tmd_control.recording import cdr
+from tmd_control.recording.bag import BagWriter
 
 REF = f"{ROOT}/bags/reference"
 SCENARIO = f"{ROOT}/config/reference.yaml"
@@ -26,8 +26,8 @@ def analysed(tmp_path_factory):
 
 def offline(law):
     """The reference scenario through the Rig and the law, without ROS or the bag."""
-    from tmd_control.controller_node import SCHEMA as CS, build_active
-    from tmd_plant_sim.plant_node import SCHEMA as PS, build_rig
+    from tmd_control.ros.controller_node import SCHEMA as CS, build_active
+    from tmd_plant_sim.node import SCHEMA as PS, build_rig
     from tmd_plant_sim.rig import run_lockstep
 
     pv = {p.name: p.default for p in PS}

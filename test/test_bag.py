@@ -7,8 +7,8 @@ import pytest
 import yaml
 
 from ros_helpers import ROOT
-from tmd_control import cdr
-from tmd_control.bag import BagError, BagWriter, message_definition, read_bag
+from tmd_control.recording import cdr
+from tmd_control.recording.bag import BagError, BagWriter, message_definition, read_bag
 
 
 def test_message_definition_has_every_dependency_once():
@@ -83,8 +83,8 @@ def test_existing_bag_and_unwritable_folder_are_clear_errors(tmp_path):
 
 KILLED_WRITER = """
 import os, sys, time
-from tmd_control import cdr
-from tmd_control.bag import BagWriter
+from tmd_control.recording import cdr
+from tmd_control.recording.bag import BagWriter
 w = BagWriter(sys.argv[1], flush_s=0.05)
 w.add_topic("/relative_displacement", "sensor_msgs/msg/JointState")
 for k in range(4000):

@@ -6,7 +6,7 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
-from tmd_control import cdr
+from tmd_control.recording import cdr
 
 
 @pytest.mark.parametrize("names, pos, vel, eff, frame", [

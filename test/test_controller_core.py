@@ -4,8 +4,8 @@ import math
 import pytest
 
 from conftest import cfg
-from tmd_control.controller_core import Active, ControllerCore, Sample, parse_joints
-from tmd_control.design import make_design
+from tmd_control.core.controller import Active, ControllerCore, Sample, parse_joints
+from tmd_control.core.design import make_design
 
 NAMES = ["main_mass", "tmd"]
 

@@ -24,7 +24,7 @@ def ros():
 
 
 def make_controller(ros, **extra):
-    from tmd_control.controller_node import ControllerNode
+    from tmd_control.ros.controller_node import ControllerNode
 
     node = ControllerNode(context=ros.context, parameter_overrides=overrides({**CONFIG, **extra}))
     return ros.add(node)

@@ -7,8 +7,8 @@ from hypothesis import given, strategies as st
 from scipy.signal import cont2discrete
 
 from conftest import PAPER_PLANT, cfg
-from tmd_control.design import make_design
-from tmd_control.params import ParameterError, config_from_dict
+from tmd_control.core.design import make_design
+from tmd_control.core.params import ParameterError, config_from_dict
 
 
 def check(design, name):
@@ -179,7 +179,7 @@ def test_max_stable_delay_is_the_last_stable_one():
 
 
 def test_shipped_default_is_valid_at_1khz_one_delay(config_dir):
-    from tmd_control.design_cli import load_design
+    from tmd_control.core.report import load_design
 
     d = load_design(f"{config_dir}/controller.yaml")
     assert d.control.rate_hz == 1000.0 and d.control.delay_steps == 1
@@ -193,7 +193,7 @@ def test_shipped_default_is_valid_at_1khz_one_delay(config_dir):
 
 @pytest.mark.parametrize("name", ["paper_k2_3.yaml", "paper_k2_50.yaml"])
 def test_shipped_paper_cases_validate_at_their_rate(config_dir, name):
-    from tmd_control.design_cli import load_design
+    from tmd_control.core.report import load_design
 
     d = load_design(f"{config_dir}/{name}")
     assert d.valid

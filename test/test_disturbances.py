@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy.signal import welch
 
-from tmd_control.params import ParameterError
+from tmd_control.core.params import ParameterError
 from tmd_plant_sim import disturbances as dist
 
 SPECS = [

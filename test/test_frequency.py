@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 
 from conftest import cfg
-from tmd_control import frequency as fr
-from tmd_control.design import make_design
-from tmd_control.law import make_law
+from tmd_control.core import frequency as fr
+from tmd_control.core.design import make_design
+from tmd_control.core.law import make_law
 from tmd_plant_sim.disturbances import make_profile
 from tmd_plant_sim.plant import simulate
 
@@ -51,7 +51,7 @@ def test_state_space_against_hand_written_plant_at_one_frequency():
 
 
 def test_paper_printed_gf_numerator_and_a2_disagree_with_model():
-    from tmd_control.figures import printed_closed_loop_tf
+    from tmd_control.tools.figures import printed_closed_loop_tf
 
     d = make_design(cfg())
     num_p, den_p = printed_closed_loop_tf(d)

@@ -6,8 +6,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from conftest import cfg
-from tmd_control.design import make_design
-from tmd_control.law import ida_pbc_force, make_law, saturate
+from tmd_control.core.design import make_design
+from tmd_control.core.law import ida_pbc_force, make_law, saturate
 from tmd_plant_sim.disturbances import make_floor, make_profile
 from tmd_plant_sim.plant import simulate_continuous
 

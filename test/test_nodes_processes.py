@@ -88,8 +88,8 @@ def _param_values(schema, path, node, extra=None):
 def test_lockstep_run_equals_offline_simulation(procs, ros):
     from rclpy.node import Node
 
-    from tmd_control.controller_node import SCHEMA as CS, build_active
-    from tmd_plant_sim.plant_node import SCHEMA as PS, build_rig
+    from tmd_control.ros.controller_node import SCHEMA as CS, build_active
+    from tmd_plant_sim.node import SCHEMA as PS, build_rig
     from tmd_plant_sim.rig import run_lockstep
 
     duration, rate = 3.0, 1000

@@ -1,7 +1,7 @@
 """Parameter parsing: every bad input is a ParameterError that names the key, value and rule."""
 import pytest
 
-from tmd_control.params import ParameterError, config_from_dict, load_yaml
+from tmd_control.core.params import ParameterError, config_from_dict, load_yaml
 
 PLANT = dict(m1=10.0, m2=0.2, k1=10.0, k2=3.0, c1=10.0, c2=2.0)
 DESIGN = dict(r1=1.0, r2=1e-3, c1a=50.0)

@@ -4,9 +4,9 @@ import pytest
 from scipy.linalg import expm
 
 from conftest import cfg
-from tmd_control import model
-from tmd_control.design import make_design
-from tmd_control.law import make_law
+from tmd_control.core import model
+from tmd_control.core.design import make_design
+from tmd_control.core.law import make_law
 from tmd_plant_sim.disturbances import make_floor, make_profile
 from tmd_plant_sim.plant import (DivergenceError, PlantIntegrator, StepSizeError, hamiltonian,
                                  simulate, simulate_continuous)

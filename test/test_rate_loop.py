@@ -3,7 +3,7 @@ import time
 
 import pytest
 
-from tmd_control.rate_loop import FixedRateLoop, apply_realtime
+from tmd_control.runtime.rate_loop import FixedRateLoop, apply_realtime
 
 pytestmark = pytest.mark.timeout(30)
 

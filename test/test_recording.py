@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from ros_helpers import ROOT, wait_for
-from tmd_control.bag import read_bag
+from tmd_control.recording.bag import read_bag
 
 pytestmark = pytest.mark.timeout(120)
 CTRL_YAML = f"{ROOT}/config/controller.yaml"

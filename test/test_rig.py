@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from conftest import cfg
-from tmd_control.params import ParameterError
+from tmd_control.core.params import ParameterError
 from tmd_plant_sim.plant import PlantIntegrator
 from tmd_plant_sim.rig import ActuatorModel, Rig, SensorModel
 

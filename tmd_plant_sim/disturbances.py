@@ -13,7 +13,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from tmd_control.params import ParameterError
+from tmd_control.core.params import ParameterError
 
 G = 9.80665  #: standard gravity [m/s²], for records in g
 

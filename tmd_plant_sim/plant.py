@@ -16,12 +16,12 @@ from typing import Callable
 
 import numpy as np
 
-from tmd_control import model
-from tmd_control.law import Law, saturate
-from tmd_control.params import PlantParams
-from tmd_control.sampled import zoh_discretise
+from tmd_control.core import model
+from tmd_control.core.law import Law, saturate
+from tmd_control.core.params import PlantParams
+from tmd_control.core.sampled import zoh_discretise
 
-from .disturbances import Profile, Zero
+from tmd_plant_sim.disturbances import Profile, Zero
 
 RK4_STABILITY = 2.785  #: RK4 is stable for |hλ| <= 2.785 on the negative real axis
 RK4_ACCURACY = 0.5  #: automatic sub-steps keep |hλ| below this

@@ -19,11 +19,11 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from tmd_control.law import Law, saturate
-from tmd_control.params import ParameterError, PlantParams
+from tmd_control.core.law import Law, saturate
+from tmd_control.core.params import ParameterError, PlantParams
 
-from .disturbances import Profile
-from .plant import PlantIntegrator
+from tmd_plant_sim.disturbances import Profile
+from tmd_plant_sim.plant import PlantIntegrator
 
 
 def _value(section: str, data: Mapping[str, Any], key: str, default, *, minimum=0.0, integer=False):

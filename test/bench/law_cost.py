@@ -5,9 +5,9 @@ Run: python test/bench/law_cost.py. Prints µs per call and the ratio to a no-op
 import json
 import timeit
 
-from tmd_control.design import make_design
-from tmd_control.law import ida_pbc_force, saturate
-from tmd_control.params import config_from_dict
+from tmd_control.core.design import make_design
+from tmd_control.core.law import ida_pbc_force, saturate
+from tmd_control.core.params import config_from_dict
 
 cfg = config_from_dict({"plant": dict(m1=10, m2=0.2, k1=10, k2=3, c1=10, c2=2, beta1=5.0, beta2=2.0),
                         "design": dict(r1=1, r2=1e-3, c1a=50, beta1a=5.0), "control": {}})

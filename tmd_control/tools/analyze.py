@@ -16,11 +16,11 @@ import sys
 
 import numpy as np
 
-from .. import frequency as fr
-from ..bag import BagError
-from ..design import Design, desired_hamiltonian, make_design
-from ..params import ParameterError, config_from_dict
-from .rundata import RunData, load
+from tmd_control.core import frequency as fr
+from tmd_control.recording.bag import BagError
+from tmd_control.core.design import Design, desired_hamiltonian, make_design
+from tmd_control.core.params import ParameterError, config_from_dict
+from tmd_control.recording.rundata import RunData, load
 
 
 def design_from_json(d: dict | None) -> Design | None:

@@ -19,12 +19,12 @@ import sys
 
 import numpy as np
 
-from ..bag import BagError
-from ..design import Design
-from ..design_cli import load_design
-from ..law import Gains, make_law, saturate
-from ..params import ControlParams, ParameterError
-from .rundata import load
+from tmd_control.recording.bag import BagError
+from tmd_control.core.design import Design
+from tmd_control.core.report import load_design
+from tmd_control.core.law import Gains, make_law, saturate
+from tmd_control.core.params import ControlParams, ParameterError
+from tmd_control.recording.rundata import load
 
 
 def _samples(run) -> dict[int, tuple[float, float, float, float]]:

@@ -41,8 +41,8 @@ tmd_recorder:
     time: wall
 """
 
-NODES = (("recorder", "tmd_control.recorder_node"), ("controller", "tmd_control.controller_node"),
-         ("plant", "tmd_plant_sim.plant_node"))
+NODES = (("recorder", "tmd_control.ros.recorder_node"), ("controller", "tmd_control.ros.controller_node"),
+         ("plant", "tmd_plant_sim.node"))
 
 
 class RunFailed(RuntimeError):
@@ -196,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     except RunFailed as e:
         print(f"\ntmd-run: {e}", file=sys.stderr)
         return 1
-    from .analyze import analyze
+    from tmd_control.tools.analyze import analyze
 
     print("tmd-run: analysing ...")
     main_bag, others = bags[-1], bags[:-1]

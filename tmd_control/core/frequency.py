@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import model
-from .design import Derived, Design
-from .params import PlantParams
-from .sampled import loop_matrix, zoh_discretise
+from tmd_control.core import model
+from tmd_control.core.design import Derived, Design
+from tmd_control.core.params import PlantParams
+from tmd_control.core.sampled import loop_matrix, zoh_discretise
 
 
 def db(g: np.ndarray) -> np.ndarray:

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import frequency as fr
-from .design import Design
+from tmd_control.core import frequency as fr
+from tmd_control.core.design import Design
 
 
 def _figure(title: str):

@@ -1,7 +1,7 @@
 """The recorder node ``tmd_recorder``: topics in, a rosbag2 MCAP bag out (ROS layer).
 
 Messages are taken serialized (no deserialize/serialize round trip) by a polling loop
-(tmd_control.ros_io) and written by tmd_control.bag. log_time is the DDS receive time
+(tmd_control.ros.polling) and written by tmd_control.recording.bag. log_time is the DDS receive time
 (``recorder.time: wall``) or the simulated time (``sim``: the header stamp of the rig's
 topics, the newest /clock for the rest); publish_time is the header stamp where the
 message has one. SIGINT/SIGTERM finish the file and metadata.yaml; a disk error stops
@@ -22,12 +22,12 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from . import cdr
-from . import ros_params as rp
-from .bag import BagError, BagWriter
-from .rate_loop import FixedRateLoop
-from .ros_io import PolledSubscription, io_node
-from .ros_run import run_node
+from tmd_control.recording import cdr
+from tmd_control.ros import params as rp
+from tmd_control.recording.bag import BagError, BagWriter
+from tmd_control.runtime.rate_loop import FixedRateLoop
+from tmd_control.ros.polling import PolledSubscription, io_node
+from tmd_control.ros.process import run_node
 
 NODE_NAME = "tmd_recorder"
 #: topic → (message class, has a std_msgs/Header, stamped in simulated time in lockstep)

@@ -13,10 +13,10 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from . import model
-from .law import Gains
-from .params import Config, ControlParams, DesignParams, ParameterError, PlantParams
-from .sampled import SampledReport, sampled_stability
+from tmd_control.core import model
+from tmd_control.core.law import Gains
+from tmd_control.core.params import Config, ControlParams, DesignParams, ParameterError, PlantParams
+from tmd_control.core.sampled import SampledReport, sampled_stability
 
 
 @dataclass(frozen=True)

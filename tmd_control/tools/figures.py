@@ -12,9 +12,9 @@ import sys
 
 import numpy as np
 
-from . import frequency as fr
-from .design import Design, make_design
-from .params import config_from_dict
+from tmd_control.core import frequency as fr
+from tmd_control.core.design import Design, make_design
+from tmd_control.core.params import config_from_dict
 
 PAPER_PLANT = dict(m1=10.0, m2=0.2, k1=10.0, c1=10.0, c2=2.0)  #: Section 4.4
 PAPER_DESIGN = dict(r1=1.0, r2=1e-4, c1a=500.0)  #: Section 4.4, with (26) and (29)
@@ -60,7 +60,7 @@ def printed_closed_loop_tf(d: Design) -> tuple[np.ndarray, np.ndarray]:
 
 
 def write_figures(outdir: str) -> list[str]:
-    from .plots import bode_curves
+    from tmd_control.tools.plots import bode_curves
 
     os.makedirs(outdir, exist_ok=True)
     omega = fr.log_grid(1e-3, 1e4, 1200)

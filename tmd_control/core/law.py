@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Callable
 
-from .params import ControlParams
+from tmd_control.core.params import ControlParams
 
 
 @dataclass(frozen=True, slots=True)

@@ -11,8 +11,8 @@ import math
 from dataclasses import dataclass
 from typing import Sequence
 
-from .design import Design
-from .law import Law, make_law, saturate
+from tmd_control.core.design import Design
+from tmd_control.core.law import Law, make_law, saturate
 
 JOINTS = ("main_mass", "tmd")  #: joint names of relative_displacement / relative_velocity
 

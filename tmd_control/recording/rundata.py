@@ -10,8 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import cdr
-from ..bag import BagData, read_bag
+from tmd_control.recording import cdr
+from tmd_control.recording.bag import BagData, read_bag
 
 WANTED = {
     "relative_displacement": "sensor_msgs/msg/JointState",

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .params import ControlParams, PlantParams
+from tmd_control.core.params import ControlParams, PlantParams
 
 
 def plant_matrices(plant: PlantParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

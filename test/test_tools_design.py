@@ -10,7 +10,7 @@ from conftest import ROOT
 
 
 def run(*args):
-    return subprocess.run([sys.executable, "-m", "tmd_control.design_cli", *args], cwd=ROOT,
+    return subprocess.run([sys.executable, "-m", "tmd_control.tools.design", *args], cwd=ROOT,
                           capture_output=True, text=True, timeout=120)
 
 
@@ -70,7 +70,7 @@ def test_plot_is_written(tmp_path):
 
 
 def test_figures_reproduce_the_spec_numbers(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "tmd_control.figures", str(tmp_path)], cwd=ROOT,
+    r = subprocess.run([sys.executable, "-m", "tmd_control.tools.figures", str(tmp_path)], cwd=ROOT,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     for f in ("fig2_single_mass_force.png", "fig3_single_mass_floor.png", "fig6_paper_k2_3.png",

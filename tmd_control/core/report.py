@@ -1,21 +1,14 @@
-"""tmd-design: derive, validate and report a design from the controller's ROS parameter file.
-
-Exit status: 0 valid design, 2 invalid design (each failed condition on stderr),
-1 unusable input (missing file, bad YAML, wrong parameter).
-"""
+"""The design report: the ``tmd-design --json`` object, the text summary, and loading a design from a parameter file."""
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
 import math
-import sys
 
 import numpy as np
 
-from . import frequency as fr
-from .design import Design, make_design
-from .params import ParameterError, config_from_dict, load_yaml
+from tmd_control.core import frequency as fr
+from tmd_control.core.design import Design, make_design
+from tmd_control.core.params import config_from_dict, load_yaml
 
 
 def _finite_or_none(values) -> list:
@@ -81,50 +74,3 @@ def load_design(path: str, rate: float | None = None, delay: int | None = None) 
         control["delay_steps"] = delay
     params = {**params, "control": control}
     return make_design(config_from_dict(params))
-
-
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="tmd-design", description=__doc__.splitlines()[0])
-    ap.add_argument("config", help="controller parameter file (tmd_controller: ros__parameters: ...)")
-    ap.add_argument("--rate", type=float, help="control rate [Hz] (overrides control.rate_hz)")
-    ap.add_argument("--delay-steps", type=int, help="samples of delay (overrides control.delay_steps)")
-    ap.add_argument("--json", action="store_true", help="print one JSON object instead of text")
-    ap.add_argument("--plot", metavar="OUT.png", help="write a Bode-magnitude plot")
-    ap.add_argument("--omega-min", type=float, default=1e-3, help="lowest ω [rad/s] (default 1e-3)")
-    ap.add_argument("--omega-max", type=float, default=1e4, help="highest ω [rad/s] (default 1e4)")
-    ap.add_argument("--points", type=int, default=400, help="frequency points (default 400)")
-    args = ap.parse_args(argv)
-    if not (0 < args.omega_min < args.omega_max) or args.points < 2:
-        print(f"tmd-design: need 0 < --omega-min ({args.omega_min}) < --omega-max ({args.omega_max}) "
-              f"and --points ({args.points}) >= 2", file=sys.stderr)
-        return 1
-    try:
-        design = load_design(args.config, args.rate, args.delay_steps)
-    except ParameterError as e:
-        print(f"tmd-design: {e}", file=sys.stderr)
-        return 1
-    omega = fr.log_grid(args.omega_min, args.omega_max, args.points)
-    if args.json:
-        json.dump(design_json(design, omega), sys.stdout, indent=1)
-        print()
-    else:
-        print(text_report(design))
-    if args.plot:
-        from .plots import bode_design
-
-        try:
-            bode_design(design, omega, args.plot)
-        except OSError as e:
-            print(f"tmd-design: cannot write plot {args.plot!r}: {e.strerror}", file=sys.stderr)
-            return 1
-        if not args.json:
-            print(f"plot written to {args.plot}")
-    if not design.valid:
-        for c in design.failures:
-            print(f"tmd-design: FAILED {c.name}: {c.detail}", file=sys.stderr)
-        return 2
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -23,16 +23,16 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from tmd_control import cdr
-from tmd_control import ros_params as rp
-from tmd_control.params import ParameterError, PlantParams
-from tmd_control.rate_loop import FixedRateLoop, Ring
-from tmd_control.ros_io import SENSOR_QOS, PolledSubscription, io_node
-from tmd_control.ros_run import run_node
+from tmd_control.recording import cdr
+from tmd_control.ros import params as rp
+from tmd_control.core.params import ParameterError, PlantParams
+from tmd_control.runtime.rate_loop import FixedRateLoop, Ring
+from tmd_control.ros.polling import SENSOR_QOS, PolledSubscription, io_node
+from tmd_control.ros.process import run_node
 
-from .disturbances import make_floor, make_profile
-from .plant import DivergenceError, StepSizeError
-from .rig import ActuatorModel, Rig, SensorModel
+from tmd_plant_sim.disturbances import make_floor, make_profile
+from tmd_plant_sim.plant import DivergenceError, StepSizeError
+from tmd_plant_sim.rig import ActuatorModel, Rig, SensorModel
 
 NODE_NAME = "tmd_plant_sim"
 P = rp.P
@@ -155,7 +155,7 @@ class PlantNode(Node):
         if self.mode == "lockstep":
             self.create_subscription(WrenchStamped, "actuator_force", self._on_force, SENSOR_QOS, raw=True)
             self.io = self.poll_force = None
-        else:  # the realtime loop takes the newest force itself at each tick (see tmd_control.ros_io)
+        else:  # the realtime loop takes the newest force itself at each tick (see tmd_control.ros.polling)
             self.io = io_node(self)
             self.poll_force = PolledSubscription(self.io, WrenchStamped, "actuator_force", SENSOR_QOS)
         self.create_timer(1.0, self._publish_diagnostics)

@@ -21,16 +21,16 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from . import ros_params as rp
-from . import cdr
-from .controller_core import Active, ControllerCore, Sample, parse_joints
-from .design import make_design
-from .design_cli import design_json
-from .frequency import log_grid
-from .params import ParameterError, config_from_dict
-from .rate_loop import FixedRateLoop
-from .ros_io import LATCHED_QOS, SENSOR_QOS, PolledSubscription, io_node
-from .ros_run import run_node
+from tmd_control.ros import params as rp
+from tmd_control.recording import cdr
+from tmd_control.core.controller import Active, ControllerCore, Sample, parse_joints
+from tmd_control.core.design import make_design
+from tmd_control.core.report import design_json
+from tmd_control.core.frequency import log_grid
+from tmd_control.core.params import ParameterError, config_from_dict
+from tmd_control.runtime.rate_loop import FixedRateLoop
+from tmd_control.ros.polling import LATCHED_QOS, SENSOR_QOS, PolledSubscription, io_node
+from tmd_control.ros.process import run_node
 
 SCHEMA = rp.PLANT + rp.DESIGN + rp.CONTROL + rp.REALTIME
 NODE_NAME = "tmd_controller"
@@ -101,7 +101,7 @@ class ControllerNode(LifecycleNode):
         self.pub_force = self.create_publisher(WrenchStamped, "actuator_force", SENSOR_QOS)
         self.pub_design = self.create_publisher(String, "design", LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        if self.mode == "realtime":  # the loop polls the sensors itself (see ros_io)
+        if self.mode == "realtime":  # the loop polls the sensors itself (see tmd_control.ros.polling)
             self.io = io_node(self)
             self.poll_disp = PolledSubscription(self.io, JointState, "relative_displacement", SENSOR_QOS)
             self.poll_vel = PolledSubscription(self.io, JointState, "relative_velocity", SENSOR_QOS)

@@ -1,0 +1,1 @@
+"""Pure core: the paper's model, design, law and analysis (no ROS)."""

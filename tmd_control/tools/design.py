@@ -1,0 +1,61 @@
+"""tmd-design: derive, validate and report a design from the controller's ROS parameter file.
+
+Exit status: 0 valid design, 2 invalid design (each failed condition on stderr),
+1 unusable input (missing file, bad YAML, wrong parameter).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from tmd_control.core import frequency as fr
+from tmd_control.core.params import ParameterError
+from tmd_control.core.report import design_json, load_design, text_report
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="tmd-design", description=__doc__.splitlines()[0])
+    ap.add_argument("config", help="controller parameter file (tmd_controller: ros__parameters: ...)")
+    ap.add_argument("--rate", type=float, help="control rate [Hz] (overrides control.rate_hz)")
+    ap.add_argument("--delay-steps", type=int, help="samples of delay (overrides control.delay_steps)")
+    ap.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    ap.add_argument("--plot", metavar="OUT.png", help="write a Bode-magnitude plot")
+    ap.add_argument("--omega-min", type=float, default=1e-3, help="lowest ω [rad/s] (default 1e-3)")
+    ap.add_argument("--omega-max", type=float, default=1e4, help="highest ω [rad/s] (default 1e4)")
+    ap.add_argument("--points", type=int, default=400, help="frequency points (default 400)")
+    args = ap.parse_args(argv)
+    if not (0 < args.omega_min < args.omega_max) or args.points < 2:
+        print(f"tmd-design: need 0 < --omega-min ({args.omega_min}) < --omega-max ({args.omega_max}) "
+              f"and --points ({args.points}) >= 2", file=sys.stderr)
+        return 1
+    try:
+        design = load_design(args.config, args.rate, args.delay_steps)
+    except ParameterError as e:
+        print(f"tmd-design: {e}", file=sys.stderr)
+        return 1
+    omega = fr.log_grid(args.omega_min, args.omega_max, args.points)
+    if args.json:
+        json.dump(design_json(design, omega), sys.stdout, indent=1)
+        print()
+    else:
+        print(text_report(design))
+    if args.plot:
+        from tmd_control.tools.plots import bode_design
+
+        try:
+            bode_design(design, omega, args.plot)
+        except OSError as e:
+            print(f"tmd-design: cannot write plot {args.plot!r}: {e.strerror}", file=sys.stderr)
+            return 1
+        if not args.json:
+            print(f"plot written to {args.plot}")
+    if not design.valid:
+        for c in design.failures:
+            print(f"tmd-design: FAILED {c.name}: {c.detail}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
