@@ -50,3 +50,31 @@ def test_bad_models_are_refused():
         SensorModel.from_dict({"delay_steps": -1})
     with pytest.raises(ParameterError, match="actuator.time_constant"):
         ActuatorModel.from_dict({"time_constant": float("nan")})
+
+
+def test_command_watchdog_drops_a_held_command_after_its_timeout():
+    rig = Rig(cfg().plant, 1000.0, actuator=ActuatorModel(command_timeout=0.05))
+    assert rig.advance(2.0) == 2.0
+    held = [rig.advance(None) for _ in range(60)]  # the controller died after one command
+    # 49 periods without a command: still the last one; the 50th (50 ms): zero, fault counted once
+    assert held[:49] == [2.0] * 49 and held[49:] == [0.0] * 11
+    assert rig.watchdog_tripped and rig.watchdog_faults == 1
+    assert rig.advance(-1.0) == -1.0 and not rig.watchdog_tripped  # commands return: cleared
+    assert [rig.advance(None) for _ in range(3)] == [-1.0] * 3 and rig.watchdog_faults == 1
+
+
+def test_command_watchdog_goes_through_the_actuator_lag_and_can_be_disabled():
+    tau = 0.01
+    rig = Rig(cfg().plant, 1000.0, actuator=ActuatorModel(time_constant=tau, command_timeout=0.002))
+    alpha = 1 - math.exp(-0.001 / tau)
+    u1 = rig.advance(10.0)
+    u2 = rig.advance(None)  # 1 ms: the command is held
+    u3 = rig.advance(None)  # 2 ms: the watchdog: the lag decays towards zero
+    assert u1 == pytest.approx(alpha * 10) and u2 == pytest.approx(u1 + alpha * (10 - u1))
+    assert u3 == pytest.approx(u2 * (1 - alpha))
+    off = Rig(cfg().plant, 1000.0, actuator=ActuatorModel(command_timeout=0.0))
+    off.advance(3.0)
+    assert [off.advance(None) for _ in range(1000)] == [3.0] * 1000 and off.watchdog_faults == 0
+    assert ActuatorModel.from_dict({}).command_timeout == 0.05
+    with pytest.raises(ParameterError, match="actuator.command_timeout = -1"):
+        ActuatorModel.from_dict({"command_timeout": -1.0})

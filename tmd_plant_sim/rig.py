@@ -8,7 +8,10 @@ Per step k (t_k = k Ts):
      ``sensor.delay_steps`` samples old, plus seeded Gaussian noise, then quantised;
   2. ``advance(u_cmd)``: the actuator delays the command ``actuator.delay_steps``
      samples, passes it through a first-order lag, saturates it, and the plant
-     integrates one period with that force held.
+     integrates one period with that force held. ``advance(None)``: no new command
+     arrived this period; the drive holds the last one until its command watchdog
+     (``actuator.command_timeout`` of simulated time) drops the command to zero, as a
+     real drive does when its controller dies. The watchdog clears when commands return.
 """
 from __future__ import annotations
 
@@ -55,11 +58,13 @@ class SensorModel:
 
 @dataclass(frozen=True)
 class ActuatorModel:
-    """Saturation, first-order lag time constant (0 = none) and delay of the actuator."""
+    """Saturation, first-order lag time constant (0 = none), delay and command watchdog of the drive."""
 
     force_limit: float = math.inf  #: [N]
     time_constant: float = 0.0  #: [s]
     delay_steps: int = 0
+    #: [s] no new command for this long: the drive's command drops to zero; 0 = no watchdog
+    command_timeout: float = 0.05
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "ActuatorModel":
@@ -69,7 +74,8 @@ class ActuatorModel:
         else:
             limit = _value("actuator", d, "force_limit", math.inf, minimum=1e-12)
         return cls(limit, _value("actuator", d, "time_constant", 0.0),
-                   _value("actuator", d, "delay_steps", 0, integer=True))
+                   _value("actuator", d, "delay_steps", 0, integer=True),
+                   _value("actuator", d, "command_timeout", 0.05))
 
 
 def _quantise(v: float, q: float) -> float:
@@ -91,6 +97,10 @@ class Rig:
         self._meas = deque(maxlen=sensor.delay_steps + 1)
         self._cmd = deque([0.0] * actuator.delay_steps, maxlen=actuator.delay_steps + 1)
         self.u_applied = 0.0
+        self._held = 0.0  # the drive's last command [N]
+        self._since = 0  # periods since the last new command
+        self.watchdog_tripped = False  #: the command watchdog holds the command at zero
+        self.watchdog_faults = 0  #: times the watchdog tripped
         tau = actuator.time_constant
         self._alpha = 1.0 - math.exp(-self.period / tau) if tau > 0 else 1.0
 
@@ -119,9 +129,27 @@ class Rig:
         return {"z0": z0, "z1": z1, "z2": z2, "v0": v0, "v1": v1, "v2": v2,
                 "F": float(self.sim.force.value(self.t))}
 
-    def advance(self, u_cmd: float) -> float:
-        """Apply the command through the actuator and integrate one period; returns the force applied."""
-        self._cmd.append(float(u_cmd))
+    def _command(self, u_cmd: float | None) -> float:
+        """The drive's command this period: the new one, the held one, or zero once the watchdog trips."""
+        if u_cmd is not None:
+            self._held, self._since = float(u_cmd), 0
+            self.watchdog_tripped = False
+            return self._held
+        self._since += 1
+        timeout = self.actuator.command_timeout
+        if timeout > 0 and self._since * self.period >= timeout - 1e-12:
+            if not self.watchdog_tripped:
+                self.watchdog_tripped = True
+                self.watchdog_faults += 1
+            return 0.0
+        return self._held
+
+    def advance(self, u_cmd: float | None) -> float:
+        """Apply the command through the actuator and integrate one period; returns the force applied.
+
+        ``u_cmd`` None: no new command this period (the drive holds the last one, see ``_command``).
+        """
+        self._cmd.append(self._command(u_cmd))
         u = self._cmd.popleft() if self.actuator.delay_steps else self._cmd.pop()
         self.u_applied += self._alpha * (u - self.u_applied)
         self.u_applied, _ = saturate(self.u_applied, self.actuator.force_limit)

@@ -4,6 +4,19 @@ The node converts messages to :class:`Sample` and calls :meth:`ControllerCore.ti
 On stale, missing or bad input the force is zero (the passive TMD is the safe state);
 a non-finite force is never returned. The active design is one immutable object,
 swapped whole between ticks by :meth:`ControllerCore.swap`.
+
+Time base (one per mode, as ros2_controllers use it):
+
+- realtime: the plant stamps each sample with the host's wall clock, the clock the loop
+  reads (``time.time_ns()``), so a sample's age is ``now - header stamp``. A sample
+  stamped more than ``max_future`` ahead of ``now`` is refused as bad input; a pair older
+  than ``sensor_timeout`` is stale. The DDS receive time is kept for the transport latency.
+- lockstep: time is simulated; the stamps are the simulated time and a sample is never
+  stale by the wall clock (``tick(None)``).
+
+Both modes: a sample not newer than the last one accepted on its topic (out of order,
+or a repeated stamp with new values) is ignored and counted; a reading outside the
+plausible range (``max_position``, ``max_velocity``) is refused as bad input.
 """
 from __future__ import annotations
 
@@ -15,6 +28,8 @@ from tmd_control.core.design import Design
 from tmd_control.core.law import Law, make_law, saturate
 
 JOINTS = ("main_mass", "tmd")  #: joint names of relative_displacement / relative_velocity
+#: a well-formed 2-joint JointState is about 100 bytes; anything much larger is refused unread
+MAX_MESSAGE_BYTES = 1024
 
 
 @dataclass(frozen=True, slots=True)
@@ -22,26 +37,41 @@ class Sample:
     """One sensor message reduced to floats: (main_mass, tmd) values or why it is unusable."""
 
     stamp_ns: int  #: header stamp [ns]
-    received: float  #: receive time [s, monotonic clock]
+    received_ns: int = 0  #: DDS receive time [ns, same clock as the stamp]; 0 = unknown
     a: float = math.nan  #: main_mass value (x1 or ẋ1)
     b: float = math.nan  #: tmd value (x2 or ẋ2)
     error: str | None = None  #: None when usable
 
 
-def parse_joints(stamp_ns: int, received: float, names: Sequence[str], values: Sequence[float],
+def parse_joints(stamp_ns: int, received_ns: int, names: Sequence[str], values: Sequence[float],
                  what: str) -> Sample:
-    """Check a JointState's names and ``values`` (position or velocity) and reduce it to a Sample."""
+    """Check a JointState's names and ``values`` (position or velocity) and reduce it to a Sample.
+
+    Only the expected two joints are accepted: anything longer is refused before it is read.
+    """
+    if len(names) != len(JOINTS) or len(values) != len(JOINTS):
+        return Sample(stamp_ns, received_ns,
+                      error=f"{what}: {len(values)} values for {len(names)} names, expected 2 of each")
     names = list(names)
-    if len(values) != len(names):
-        return Sample(stamp_ns, received, error=f"{what}: {len(values)} values for {len(names)} names")
     try:
         i, j = names.index(JOINTS[0]), names.index(JOINTS[1])
     except ValueError:
-        return Sample(stamp_ns, received, error=f"{what}: joint names {names}, expected {list(JOINTS)}")
+        return Sample(stamp_ns, received_ns, error=f"{what}: joint names {names}, expected {list(JOINTS)}")
     a, b = float(values[i]), float(values[j])
     if not (math.isfinite(a) and math.isfinite(b)):
-        return Sample(stamp_ns, received, error=f"{what}: non-finite value ({a}, {b})")
-    return Sample(stamp_ns, received, a, b)
+        return Sample(stamp_ns, received_ns, error=f"{what}: non-finite value ({a}, {b})")
+    return Sample(stamp_ns, received_ns, a, b)
+
+
+@dataclass(frozen=True)
+class InputPolicy:
+    """What the core accepts as a sensor sample (the limits of the time base and of the readings)."""
+
+    sensor_timeout: float = 0.02  #: [s] realtime: a pair older than this (now - stamp) is stale
+    max_stamp_skew: float = 0.0015  #: [s] displacement and velocity stamps must agree this closely
+    max_future: float = 0.005  #: [s] realtime: a stamp further ahead of now is refused
+    max_position: float = 1.0  #: [m] |x1|, |x2| beyond this is implausible (the rig's travel)
+    max_velocity: float = 10.0  #: [m/s] |ẋ1|, |ẋ2| beyond this is implausible
 
 
 @dataclass(frozen=True)
@@ -51,25 +81,40 @@ class Active:
     design: Design
     law: Law
     force_limit: float
-    sensor_timeout: float  #: [s] a sample older than this is stale
-    max_stamp_skew: float  #: [s] displacement and velocity stamps must agree this closely
+    policy: InputPolicy
+
+    @property
+    def sensor_timeout(self) -> float:
+        return self.policy.sensor_timeout
+
+    @property
+    def max_stamp_skew(self) -> float:
+        return self.policy.max_stamp_skew
 
     @classmethod
-    def build(cls, design: Design, sensor_timeout: float, max_stamp_skew: float) -> "Active":
+    def build(cls, design: Design, sensor_timeout: float = 0.02, max_stamp_skew: float = 0.0015,
+              **policy) -> "Active":
         return cls(design, make_law(design.control, design.gains), design.control.force_limit,
-                   sensor_timeout, max_stamp_skew)
+                   InputPolicy(sensor_timeout, max_stamp_skew, **policy))
 
 
 @dataclass
 class Counters:
-    """Per-status tick counts, for diagnostics."""
+    """Tick counts per status and refused-sample counts per policy, for diagnostics."""
 
-    ok: int = 0
-    saturated: int = 0
-    stale: int = 0
-    missing: int = 0
-    bad: int = 0
-    skew: int = 0
+    ok: int = 0  #: ticks with the law's force
+    saturated: int = 0  #: ticks with the force at the limit
+    stale: int = 0  #: zero-force ticks: pair older than sensor_timeout
+    missing: int = 0  #: zero-force ticks: no sample yet
+    bad: int = 0  #: zero-force ticks: the newest sample was refused
+    skew: int = 0  #: zero-force ticks: displacement/velocity stamps too far apart
+    future_stamp: int = 0  #: samples refused: stamped beyond max_future ahead of now
+    out_of_order: int = 0  #: samples ignored: not newer than the last accepted one
+    implausible: int = 0  #: samples refused: a reading outside the plausible range
+    malformed: int = 0  #: samples refused: undecodable, oversized, wrong names/lengths, non-finite
+    latency_count: int = 0  #: samples with a known receive time
+    latency_sum_ns: int = 0  #: sum of (receive time - stamp) [ns]
+    latency_max_ns: int = 0  #: largest (receive time - stamp) [ns]
     last_problem: str = ""
 
 
@@ -90,17 +135,49 @@ class ControllerCore:
         self.vel: Sample | None = None
         self._dh: dict[int, Sample] = {}
         self._vh: dict[int, Sample] = {}
+        self._last = [-1, -1]  # newest accepted stamp per topic (displacement, velocity)
         self.counters = Counters()
 
-    def put_disp(self, s: Sample) -> None:
-        """A new relative_displacement sample."""
-        self.disp = s
-        self._keep(self._dh, s)
+    def put_disp(self, s: Sample, now_ns: int | None = None) -> None:
+        """A new relative_displacement sample; ``now_ns``: realtime clock, None in lockstep."""
+        s = self._check(0, s, now_ns, self.active.policy.max_position)
+        if s is not None:
+            self.disp = s
+            self._keep(self._dh, s)
 
-    def put_vel(self, s: Sample) -> None:
-        """A new relative_velocity sample."""
-        self.vel = s
-        self._keep(self._vh, s)
+    def put_vel(self, s: Sample, now_ns: int | None = None) -> None:
+        """A new relative_velocity sample; ``now_ns``: realtime clock, None in lockstep."""
+        s = self._check(1, s, now_ns, self.active.policy.max_velocity)
+        if s is not None:
+            self.vel = s
+            self._keep(self._vh, s)
+
+    def _check(self, topic: int, s: Sample, now_ns: int | None, limit: float) -> Sample | None:
+        """The sample as the core takes it: itself, an error sample (refused), or None (ignored)."""
+        c, pol = self.counters, self.active.policy
+        if s.error is not None:
+            c.malformed += 1
+            return s
+        if now_ns is not None and s.stamp_ns - now_ns > pol.max_future * 1e9:
+            c.future_stamp += 1
+            return Sample(s.stamp_ns, s.received_ns, error=(
+                f"stamp {(s.stamp_ns - now_ns) / 1e9:.6g} s in the future (> {pol.max_future * 1e3:g} ms)"))
+        if s.stamp_ns <= self._last[topic]:
+            c.out_of_order += 1  # older than, or as old as, the newest accepted: the newest stays
+            c.last_problem = (f"sample stamped {(self._last[topic] - s.stamp_ns) / 1e6:.3f} ms before "
+                              f"the newest accepted one ignored")
+            return None
+        if not (abs(s.a) <= limit and abs(s.b) <= limit):
+            c.implausible += 1
+            return Sample(s.stamp_ns, s.received_ns, error=(
+                f"implausible reading ({s.a:.6g}, {s.b:.6g}) beyond ±{limit:g}"))
+        self._last[topic] = s.stamp_ns
+        if s.received_ns:
+            lat = s.received_ns - s.stamp_ns
+            c.latency_count += 1
+            c.latency_sum_ns += lat
+            c.latency_max_ns = max(c.latency_max_ns, lat)
+        return s
 
     def _keep(self, hist: dict[int, Sample], s: Sample) -> None:
         if s.error is None:
@@ -120,8 +197,11 @@ class ControllerCore:
         """Install a new validated design; the next tick uses it (one attribute store: atomic)."""
         self.active = active
 
-    def tick(self, now: float) -> tuple[float, int | None, str]:
-        """Force for the latest samples at monotonic time ``now``: (u, sensor stamp or None, status)."""
+    def tick(self, now_ns: int | None) -> tuple[float, int | None, str]:
+        """Force for the latest samples: (u, sensor stamp or None, status).
+
+        ``now_ns``: realtime, the clock the plant stamps with [ns]; lockstep, None (no age).
+        """
         act = self.active
         d, v = self.disp, self.vel
         c = self.counters
@@ -137,12 +217,14 @@ class ControllerCore:
             pair = self._pair()
             if pair is not None:
                 d, v = pair
-        age = now - min(d.received, v.received)
-        if age > act.sensor_timeout:
-            c.stale += 1
-            c.last_problem = f"newest sample is {age * 1e3:.1f} ms old (> {act.sensor_timeout * 1e3:g} ms)"
-            return 0.0, d.stamp_ns, "stale"
-        if abs(d.stamp_ns - v.stamp_ns) > act.max_stamp_skew * 1e9:
+        if now_ns is not None:
+            age = (now_ns - min(d.stamp_ns, v.stamp_ns)) / 1e9
+            if age > act.policy.sensor_timeout:
+                c.stale += 1
+                c.last_problem = (f"newest sample is {age * 1e3:.1f} ms old "
+                                  f"(> {act.policy.sensor_timeout * 1e3:g} ms)")
+                return 0.0, d.stamp_ns, "stale"
+        if abs(d.stamp_ns - v.stamp_ns) > act.policy.max_stamp_skew * 1e9:
             c.skew += 1
             c.last_problem = (f"displacement and velocity stamps differ by "
                               f"{abs(d.stamp_ns - v.stamp_ns) / 1e6:.3f} ms")

@@ -23,7 +23,7 @@ from std_msgs.msg import String
 
 from tmd_control.ros import params as rp
 from tmd_control.recording import cdr
-from tmd_control.core.controller import Active, ControllerCore, Sample, parse_joints
+from tmd_control.core.controller import MAX_MESSAGE_BYTES, Active, ControllerCore, Sample, parse_joints
 from tmd_control.core.design import make_design
 from tmd_control.core.report import design_json
 from tmd_control.core.frequency import log_grid
@@ -36,14 +36,21 @@ SCHEMA = rp.PLANT + rp.DESIGN + rp.CONTROL + rp.REALTIME
 NODE_NAME = "tmd_controller"
 
 
-def sample_from_cdr(raw: bytes, received: float, field: str) -> Sample:
-    """A JointState's bytes → Sample of its ``field`` ('position' or 'velocity')."""
+def sample_from_cdr(raw: bytes, received_ns: int, field: str) -> Sample:
+    """A JointState's bytes → Sample of its ``field`` ('position' or 'velocity').
+
+    A message longer than a two-joint JointState can be is refused unread, so a huge one
+    costs the loop a length check, not a decode.
+    """
     topic = "relative_displacement" if field == "position" else "relative_velocity"
+    if len(raw) > MAX_MESSAGE_BYTES:
+        return Sample(0, received_ns, error=f"{topic}: {len(raw)}-byte message refused unread "
+                                            f"(a 2-joint JointState is under {MAX_MESSAGE_BYTES} bytes)")
     try:
         m = cdr.decode_joint_state(raw)
     except cdr.CdrError as e:
-        return Sample(0, received, error=f"{topic}: undecodable message ({e})")
-    return parse_joints(m.stamp_ns, received, m.name, getattr(m, field), f"{topic}.{field}")
+        return Sample(0, received_ns, error=f"{topic}: undecodable message ({e})")
+    return parse_joints(m.stamp_ns, received_ns, m.name, getattr(m, field), f"{topic}.{field}")
 
 
 def build_active(values: dict) -> Active:
@@ -57,7 +64,10 @@ def build_active(values: dict) -> Active:
     design = make_design(cfg)
     if not design.valid:
         raise ParameterError("design refused: " + "; ".join(f"{c.name}: {c.detail}" for c in design.failures))
-    return Active.build(design, float(control["sensor_timeout"]), float(control["max_stamp_skew"]))
+    return Active.build(design, float(control["sensor_timeout"]), float(control["max_stamp_skew"]),
+                        max_future=float(control["max_future_stamp"]),
+                        max_position=float(control["max_position"]),
+                        max_velocity=float(control["max_velocity"]))
 
 
 class ControllerNode(LifecycleNode):
@@ -187,13 +197,13 @@ class ControllerNode(LifecycleNode):
         core = self.core
         if core is None:
             return
-        now = time.monotonic()
-        raw = self.poll_disp.drain()
-        if raw is not None:
-            core.put_disp(sample_from_cdr(raw, now, "position"))
-        raw = self.poll_vel.drain()
-        if raw is not None:
-            core.put_vel(sample_from_cdr(raw, now, "velocity"))
+        now = time.time_ns()  # the clock the plant stamps with: age = now - stamp
+        got = self.poll_disp.drain_with_time()
+        if got is not None:
+            core.put_disp(sample_from_cdr(got[0], got[1], "position"), now)
+        got = self.poll_vel.drain_with_time()
+        if got is not None:
+            core.put_vel(sample_from_cdr(got[0], got[1], "velocity"), now)
         u, stamp, status = core.tick(now)
         self._publish_force(u, stamp if stamp is not None else time.time_ns())
         if status not in ("ok", "saturated"):
@@ -221,12 +231,12 @@ class ControllerNode(LifecycleNode):
 
     def _on_disp(self, raw: bytes) -> None:
         if self.core is not None:
-            self.core.put_disp(sample_from_cdr(raw, time.monotonic(), "position"))
+            self.core.put_disp(sample_from_cdr(raw, 0, "position"))  # lockstep: simulated time only
             self._lockstep()
 
     def _on_vel(self, raw: bytes) -> None:
         if self.core is not None:
-            self.core.put_vel(sample_from_cdr(raw, time.monotonic(), "velocity"))
+            self.core.put_vel(sample_from_cdr(raw, 0, "velocity"))
             self._lockstep()
 
     def _lockstep(self) -> None:
@@ -238,7 +248,7 @@ class ControllerNode(LifecycleNode):
         if s != core.vel.stamp_ns or s <= self.last_lockstep_stamp:
             return
         self.last_lockstep_stamp = s
-        u, _, status = core.tick(time.monotonic())
+        u, _, status = core.tick(None)  # simulated time: never stale by the wall clock
         self._publish_force(u, s)
         if status not in ("ok", "saturated"):
             self._warn_zero(status)

@@ -61,6 +61,12 @@ CONTROL = [
     P("control.sensor_timeout", 0.02, "a sample older than this [s] gives zero force", (0.0, 10.0)),
     P("control.max_stamp_skew", 0.0015, "displacement/velocity stamps must agree within this [s]",
       (0.0, 10.0)),
+    P("control.max_future_stamp", 0.005, "realtime: a sample stamped further ahead of now [s] is bad input",
+      (0.0, 1.0)),
+    P("control.max_position", 1.0, "|x1|, |x2| beyond this [m] is an implausible reading (bad input); "
+      "the rig's travel is well inside it", (0.0, 100.0)),
+    P("control.max_velocity", 10.0, "|ẋ1|, |ẋ2| beyond this [m/s] is an implausible reading (bad input)",
+      (0.0, 1000.0)),
 ]
 
 REALTIME = [

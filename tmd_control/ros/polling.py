@@ -37,6 +37,17 @@ class PolledSubscription:
                 newest = got[0]
                 self.count += 1
 
+    def drain_with_time(self) -> tuple[bytes, int] | None:
+        """Like ``drain()``, with the newest message's DDS receive time [ns, system clock]."""
+        newest = None
+        handle = self.sub.handle
+        with handle:
+            while True:
+                got = handle.take_message(self.sub.msg_type, True)
+                if got is None:
+                    return None if newest is None else (newest[0], int(newest[1].get("received_timestamp", 0)))
+                newest = got
+                self.count += 1
 
     def take_all(self) -> list[tuple[bytes, dict]]:
         """Take every waiting message: (bytes, info) with info['received_timestamp'] [ns]."""
