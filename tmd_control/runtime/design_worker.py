@@ -1,0 +1,112 @@
+"""Derive and validate designs in a child process, so a loop in this process never waits on it.
+
+Live tuning used to derive, validate and encode the new design (6-9 ms of numpy/scipy
+and JSON on an idle core) in the executor thread of the controller's process. That
+thread holds the GIL for those stretches, and on a loaded 2-core machine the OS
+preempts it while it holds the GIL: the 1 kHz loop thread then waits for the GIL for
+tens of milliseconds (measured with py-spy --gil: 2/3 of the executor's GIL time was the
+design's frequency-response report, 1/4 the derivation; gaps up to 140 ms). Here the
+work runs in a spawned process; the caller blocks in ``Connection.recv``, which releases
+the GIL, and gets back a small picklable result (unpickling a Design takes ~20 µs).
+
+The worker never sees SIGINT/SIGTERM (blocked from its start; its parent stops it by
+closing the pipe) and ends when the pipe closes, also when the parent is killed.
+"""
+from __future__ import annotations
+
+import multiprocessing
+import signal
+import threading
+from typing import Any, Callable
+
+
+class WorkerError(RuntimeError):
+    """The worker did not answer (died or timed out); it is restarted for the next call."""
+
+
+def _serve(conn, derive: Callable[[Any], Any]) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    while True:
+        try:
+            request = conn.recv()
+        except (EOFError, OSError):
+            return
+        try:
+            reply = ("ok", derive(request))
+        except Exception as e:  # a refusal (ParameterError) or any other failure: sent back as text
+            reply = ("error", str(e) or type(e).__name__)
+        try:
+            conn.send(reply)
+        except (BrokenPipeError, OSError):
+            return
+
+
+class DesignWorker:
+    """``call(request)`` runs ``derive(request)`` in a child process and returns its result.
+
+    ``derive`` must be a module-level function (it is pickled by reference). A refusal
+    raised by ``derive`` comes back as ``ValueError(message)``; a worker that dies or does
+    not answer within ``timeout`` raises :class:`WorkerError` and is started again.
+    """
+
+    def __init__(self, derive: Callable[[Any], Any], timeout: float = 10.0):
+        self.derive, self.timeout = derive, timeout
+        self._ctx = multiprocessing.get_context("spawn")  # never fork a process with DDS threads
+        self._lock = threading.Lock()
+        self._proc = self._conn = None
+        self._start()
+
+    def _start(self) -> None:
+        self._conn, child = self._ctx.Pipe()
+        self._proc = self._ctx.Process(target=_serve, args=(child, self.derive), name="tmd_design_worker",
+                                       daemon=True)
+        # the child inherits this thread's signal mask across exec: with SIGINT/SIGTERM blocked,
+        # a Ctrl-C to the process group while it is still starting up cannot interrupt it
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        try:
+            self._proc.start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        child.close()
+
+    def call(self, request: Any) -> Any:
+        """The result of ``derive(request)``; ValueError with its message when it refused."""
+        with self._lock:
+            if self._proc is None:
+                raise WorkerError("the design worker is closed")
+            try:
+                self._conn.send(request)
+                if not self._conn.poll(self.timeout):
+                    raise WorkerError(f"the design worker did not answer within {self.timeout:g} s")
+                status, value = self._conn.recv()
+            except (EOFError, OSError, WorkerError) as e:
+                self._restart()
+                raise WorkerError(str(e) if isinstance(e, WorkerError) else f"the design worker died ({e})") \
+                    from None
+        if status == "error":
+            raise ValueError(value)
+        return value
+
+    def _restart(self) -> None:
+        self._stop_process()
+        self._start()
+
+    def _stop_process(self) -> None:
+        if self._conn is not None:
+            self._conn.close()
+        if self._proc is not None:
+            self._proc.join(2.0)
+            if self._proc.is_alive():
+                self._proc.kill()
+                self._proc.join(2.0)
+
+    def close(self) -> None:
+        """Stop the worker (closing the pipe ends it) and wait for it."""
+        with self._lock:
+            self._stop_process()
+            self._proc = self._conn = None
+
+    @property
+    def pid(self) -> int | None:
+        return self._proc.pid if self._proc is not None else None
