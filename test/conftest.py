@@ -48,5 +48,14 @@ def procs(tmp_path):
 
 
 @pytest.fixture
+def hogs():
+    """Two CPU hogs for the duration of the test (timing-sensitive tests run against them)."""
+    from ros_helpers import CpuHogs
+
+    with CpuHogs(2) as h:
+        yield h
+
+
+@pytest.fixture
 def config_dir():
     return os.path.join(ROOT, "config")

@@ -127,3 +127,40 @@ class Proc:
                 pass
             self.p.wait(5)
         self.log.close()
+
+
+class CpuHogs:
+    """``n`` busy Python processes (``while True: pass``), each in its own process group, always killed.
+
+    Use as a context manager (or the ``hogs`` fixture) around timing-sensitive tests: the
+    machine then has no idle core, as on a loaded CI runner.
+    """
+
+    def __init__(self, n: int = 2):
+        self.n = n
+        self.procs: list[subprocess.Popen] = []
+
+    def __enter__(self):
+        for _ in range(self.n):
+            self.procs.append(subprocess.Popen([sys.executable, "-c", "while True: pass"],
+                                               start_new_session=True, stdout=subprocess.DEVNULL,
+                                               stderr=subprocess.DEVNULL))
+        return self
+
+    def __exit__(self, *exc):
+        for p in self.procs:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            p.wait(5)
+        self.procs = []
+        return False
+
+
+def force_of(raw: bytes) -> tuple[int, float]:
+    """(stamp [ns], force.x) of an actuator_force message's bytes."""
+    from tmd_control.recording import cdr
+
+    stamp, _, force, _ = cdr.decode_wrench_stamped(raw)
+    return stamp, force[0]

@@ -203,3 +203,17 @@ def test_design_topic_is_latched(ros):
     assert wait_for(lambda: got, 5.0)
     d = json.loads(got[0])
     assert d["valid"] and d["gains"]["k_delta"] == pytest.approx(2997.0)  # k2 (r1/r2 - 1)
+
+
+def test_a_huge_message_is_refused_unread(monkeypatch):
+    """A 2 MB JointState costs a length check: the decoder is never called."""
+    from tmd_control.recording import cdr
+    from tmd_control.ros import controller_node
+
+    huge = cdr.encode_joint_state(1, [f"j{i}" for i in range(100_000)], [0.0] * 100_000)
+
+    def no_decode(raw):
+        raise AssertionError("decoded")
+    monkeypatch.setattr(cdr, "decode_joint_state", no_decode)
+    s = controller_node.sample_from_cdr(huge, 0, "position")
+    assert s.error and "refused unread" in s.error and str(len(huge)) in s.error
