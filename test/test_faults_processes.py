@@ -1,0 +1,131 @@
+"""SIGKILL each process of a realtime run at a random moment, with two CPU hogs running.
+
+- controller dies: the plant's drive watchdog (actuator.command_timeout, 50 ms) drops the
+  applied force to zero: the last command is held for at most 50 ms of plant time;
+- plant dies: the controller's commanded force is zero once the newest sample is older
+  than control.sensor_timeout (20 ms), and stays zero;
+- recorder dies: plant and controller run on; the bag is recovered up to its last chunk
+  and tmd-analyze reads it.
+"""
+import os
+import random
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from ros_helpers import ROOT, Ros, executable, force_of, wait_for
+from tmd_control.recording import cdr
+
+pytestmark = pytest.mark.timeout(120)
+CTRL_YAML = f"{ROOT}/config/controller.yaml"
+PLANT_YAML = f"{ROOT}/config/plant.yaml"
+QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+@pytest.fixture
+def ros():
+    r = Ros()
+    yield r
+    r.close()
+
+
+def _listen(ros, name, topic, msg_type=JointState):
+    from rclpy.node import Node
+
+    node = ros.add(Node(name, context=ros.context))
+    raw = []
+    sub = node.create_subscription(msg_type, topic, raw.append, QOS, raw=True)
+    return raw, sub
+
+
+def _kill(proc):
+    os.killpg(proc.p.pid, signal.SIGKILL)
+    proc.wait(5)
+
+
+def test_controller_killed_the_drive_drops_the_force_within_its_watchdog_time(procs, ros, hogs):
+    rng = random.Random()
+    truth, sub = _listen(ros, "truth_listener", "ground_truth")
+    plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML)
+    assert wait_for(lambda: sub.get_publisher_count() > 0, 20)
+    ctrl = procs("tmd-controller", "--params-file", CTRL_YAML)
+    # the run is going: the drive applies the controller's (nonzero, varying) forces
+    assert wait_for(lambda: len(truth) > 500 and cdr.decode_joint_state(truth[-1]).effort[1] != 0.0, 30)
+    time.sleep(rng.uniform(0.0, 1.0))
+    n_kill = len(truth)
+    _kill(ctrl)
+
+    def applied_zero_for(n):
+        return len(truth) > n_kill + n and all(cdr.decode_joint_state(b).effort[1] == 0.0 for b in truth[-n:])
+    wait_for(lambda: applied_zero_for(200), 10)  # 200 steps of zero force (or 10 s: failed below)
+    m = [cdr.decode_joint_state(b) for b in truth]
+    stamps = np.array([x.stamp_ns for x in m])
+    applied = np.array([x.effort[1] for x in m])
+    # the last command the drive got: where the applied force last changed to a nonzero value
+    change = np.flatnonzero(np.diff(applied) != 0.0) + 1
+    last_new = change[applied[change] != 0.0][-1]
+    first_zero = change[applied[change] == 0.0]
+    first_zero = first_zero[first_zero > last_new]
+    assert len(first_zero), f"the drive held {applied[-1]:g} N for {(stamps[-1] - stamps[last_new]) / 1e6:.0f} ms"
+    held_ms = (stamps[first_zero[0]] - stamps[last_new]) / 1e6
+    assert held_ms <= 50.0 + 1.0 + 1e-6, held_ms  # command_timeout 50 ms, at one 1 ms step of resolution
+    assert np.all(applied[first_zero[0]:] == 0.0)  # and zero from then on
+    assert plant.p.poll() is None and "Traceback" not in plant.text()
+    assert "command watchdog" in plant.text()
+
+
+def test_plant_killed_the_force_is_zero_within_the_sensor_timeout(procs, ros, hogs):
+    rng = random.Random()
+    forces, fsub = _listen(ros, "force_listener", "actuator_force",
+                           __import__("geometry_msgs.msg", fromlist=["WrenchStamped"]).WrenchStamped)
+    sensors, ssub = _listen(ros, "sensor_listener", "relative_displacement")
+    plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML)
+    assert wait_for(lambda: ssub.get_publisher_count() > 0, 20)
+    ctrl = procs("tmd-controller", "--params-file", CTRL_YAML)
+    assert wait_for(lambda: len(forces) > 500 and force_of(forces[-1])[1] != 0.0, 30)
+    time.sleep(rng.uniform(0.0, 1.0))
+    _kill(plant)
+    n_kill = len(forces)
+    assert wait_for(lambda: len(forces) > n_kill + 300, 30)  # the controller runs on, passive
+    last_sensor = cdr.decode_joint_state(sensors[-1]).stamp_ns
+    f = [force_of(b) for b in forces]
+    # forces computed from the last sample: at most 20 ms of 1 kHz ticks are nonzero
+    from_last = [u for s, u in f if s == last_sensor and u != 0.0]
+    assert len(from_last) <= 21, len(from_last)
+    tail = [u for _, u in f[n_kill + 100:]]
+    assert tail and all(u == 0.0 for u in tail)
+    assert ctrl.p.poll() is None and "Traceback" not in ctrl.text()
+    ctrl.interrupt()
+    assert ctrl.wait(5) == 0
+
+
+def test_recorder_killed_the_run_goes_on_and_the_bag_is_recovered(procs, ros, tmp_path):
+    from tmd_control.recording.bag import read_bag
+
+    rng = random.Random()
+    bag = tmp_path / "killed"
+    rec = procs("tmd-recorder", "-p", f"out:={bag}", "-p", "flush_period:=0.1")
+    assert wait_for(lambda: "ready" in rec.text(), 20)
+    ctrl = procs("tmd-controller", "--params-file", CTRL_YAML)
+    assert wait_for(lambda: "matched publisher of /actuator_force" in rec.text(), 20)
+    plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", "sim.wait_for_recorder:=true")
+    assert wait_for(lambda: os.path.exists(bag / "killed_0.mcap") and os.path.getsize(bag / "killed_0.mcap") > 100_000,
+                    30)
+    time.sleep(rng.uniform(0.2, 1.0))
+    _kill(rec)
+    time.sleep(0.5)
+    assert plant.p.poll() is None and ctrl.p.poll() is None  # a dead recorder stops nothing
+    plant.interrupt()
+    ctrl.interrupt()
+    assert plant.wait(5) == 0 and ctrl.wait(5) == 0
+    data = read_bag(str(bag))
+    assert not data.complete and "recovered" in data.note
+    assert len(data.messages["/ground_truth"]) > 100
+    an = subprocess.run([executable("tmd-analyze"), str(bag), "--out", str(tmp_path / "an")],
+                        capture_output=True, text=True, timeout=60)
+    assert an.returncode == 0 and "cut short" in an.stdout and "Traceback" not in an.stderr, an.stderr
