@@ -1,0 +1,47 @@
+"""A stand-in plant for tests: constant sensor readings at 1 kHz, stamped with the wall clock.
+
+    python test/fake_sensors.py X1 X2 V1 V2 --ros-args ...
+
+Its own process, so the readings keep coming at rate whatever the test process does.
+Exits quietly on SIGINT/SIGTERM.
+"""
+import signal
+import sys
+import time
+
+
+def main():
+    stop = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.append(1))
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.signals import SignalHandlerOptions
+    from sensor_msgs.msg import JointState
+
+    from tmd_control.recording import cdr
+    from tmd_control.ros.polling import SENSOR_QOS
+
+    x1, x2, v1, v2 = (float(a) for a in sys.argv[1:5])
+    rclpy.init(args=sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+    node = Node("fake_sensors")
+    pd = node.create_publisher(JointState, "relative_displacement", SENSOR_QOS)
+    pv = node.create_publisher(JointState, "relative_velocity", SENSOR_QOS)
+    names = ("main_mass", "tmd")
+    t0, k = time.perf_counter(), 0
+    while not stop:
+        k += 1
+        s = time.time_ns()
+        pd.publish(cdr.encode_joint_state(s, names, (x1, x2)))
+        pv.publish(cdr.encode_joint_state(s, names, (), (v1, v2)))
+        wait = t0 + k * 1e-3 - time.perf_counter()
+        if wait > 0:
+            time.sleep(wait)
+        elif wait < -0.1:  # far behind: start the schedule again rather than burst
+            t0, k = time.perf_counter(), 0
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
