@@ -85,7 +85,7 @@ def _param_values(schema, path, node, extra=None):
     return values
 
 
-def test_lockstep_run_equals_offline_simulation(procs, ros):
+def test_lockstep_run_equals_offline_simulation(procs, ros, hogs):
     from rclpy.node import Node
 
     from tmd_control.ros.controller_node import SCHEMA as CS, build_active

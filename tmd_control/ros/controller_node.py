@@ -197,13 +197,12 @@ class ControllerNode(LifecycleNode):
         core = self.core
         if core is None:
             return
-        now = time.time_ns()  # the clock the plant stamps with: age = now - stamp
-        got = self.poll_disp.drain_with_time()
-        if got is not None:
-            core.put_disp(sample_from_cdr(got[0], got[1], "position"), now)
-        got = self.poll_vel.drain_with_time()
-        if got is not None:
-            core.put_vel(sample_from_cdr(got[0], got[1], "velocity"), now)
+        got_d, got_v = self.poll_disp.drain_with_time(), self.poll_vel.drain_with_time()
+        now = time.time_ns()  # after the takes, on the clock the plant stamps with: age = now - stamp >= 0
+        if got_d is not None:
+            core.put_disp(sample_from_cdr(got_d[0], got_d[1], "position"), now)
+        if got_v is not None:
+            core.put_vel(sample_from_cdr(got_v[0], got_v[1], "velocity"), now)
         u, stamp, status = core.tick(now)
         self._publish_force(u, stamp if stamp is not None else time.time_ns())
         if status not in ("ok", "saturated"):

@@ -1,0 +1,205 @@
+"""Soak benchmark: the full rig (plant, controller, recorder) for N minutes, realtime.
+
+    python test/bench/soak.py --minutes 10 [--out DIR]
+
+Started as tmd-run starts it (config/controller.yaml, config/plant.yaml: floor noise and
+a 20 N pulse every 5 s, recorder in wall time). Prints, per minute, what each node did
+(from its /diagnostics: plant steps and commands, controller ticks and law ticks, bag
+bytes written), the resident memory of each process (and of its children, e.g. the
+design worker) at start and end, the nodes' final loop summaries, and every fault
+counter that moved. On an idle machine it must show no growth and no fault.
+Not a test: a benchmark to read (exit status 1 only when a node failed).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+FAULT_KEYS = ("stale_input", "bad_input", "missing_input", "stamp_skew", "future_stamp", "out_of_order",
+              "implausible", "malformed", "overruns", "missed_commands", "watchdog_faults", "catch_up_steps",
+              "design_worker_errors")
+
+
+def rss_kb(pid: int) -> int:
+    """Resident memory [kB] of a process and all its descendants."""
+    total = 0
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            total += next(int(line.split()[1]) for line in f if line.startswith("VmRSS"))
+    except (OSError, StopIteration):
+        return 0
+    try:
+        with open(f"/proc/{pid}/task/{pid}/children") as f:
+            for child in f.read().split():
+                total += rss_kb(int(child))
+    except OSError:
+        pass
+    return total
+
+
+class Diagnostics:
+    """The newest /diagnostics values per status name, read in a thread of this process."""
+
+    def __init__(self):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+
+        rclpy.init()
+        self.node = rclpy.create_node("soak_diagnostics")
+        self.latest: dict[str, dict[str, str]] = {}
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on, 50)
+        self.ex = SingleThreadedExecutor()
+        self.ex.add_node(self.node)
+        self.th = threading.Thread(target=self._spin, daemon=True)
+        self.th.start()
+
+    def _spin(self):
+        try:
+            self.ex.spin()
+        except Exception:
+            pass
+
+    def _on(self, m):
+        for st in m.status:
+            self.latest[st.name.split(":")[0]] = {kv.key: kv.value for kv in st.values}
+
+    def value(self, node: str, key: str) -> float:
+        try:
+            return float(self.latest.get(node, {}).get(key, "nan"))
+        except ValueError:
+            return float("nan")
+
+    def close(self):
+        import rclpy
+
+        self.ex.shutdown(1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def start(name: str, module: str, args: list[str], logdir: str) -> tuple[subprocess.Popen, str]:
+    log = os.path.join(logdir, f"{name}.log")
+    p = subprocess.Popen([sys.executable, "-u", "-m", module, "--ros-args", *args], stdout=open(log, "w"),
+                         stderr=subprocess.STDOUT, start_new_session=True, cwd=ROOT)
+    return p, log
+
+
+def wait_text(log: str, text: str, timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if text in open(log, errors="replace").read():
+            return True
+        time.sleep(0.1)
+    return False
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--minutes", type=float, default=10.0)
+    ap.add_argument("--out", help="folder for the bag and logs (default: a temporary one, deleted)")
+    a = ap.parse_args(argv)
+    out = a.out or tempfile.mkdtemp(prefix="tmd_soak_")
+    os.makedirs(out, exist_ok=True)
+    bag = os.path.join(out, "soak")
+    seconds = a.minutes * 60.0
+    diag = Diagnostics()
+    procs: dict[str, tuple[subprocess.Popen, str]] = {}
+    status = 0
+    try:
+        procs["recorder"] = start("recorder", "tmd_control.ros.recorder_node",
+                                  ["-p", f"out:={bag}", "-p", "time:=wall"], out)
+        assert wait_text(procs["recorder"][1], "ready", 30), "recorder did not start"
+        procs["controller"] = start("controller", "tmd_control.ros.controller_node",
+                                    ["--params-file", f"{ROOT}/config/controller.yaml"], out)
+        wait_text(procs["recorder"][1], "matched publisher of /actuator_force", 30)
+        procs["plant"] = start("plant", "tmd_plant_sim.node",
+                               ["--params-file", f"{ROOT}/config/plant.yaml", "-p", f"sim.duration:={seconds}",
+                                "-p", "sim.wait_for_recorder:=true"], out)
+        assert wait_text(procs["plant"][1], "plant sim", 30), "plant did not start"
+        while diag.value("tmd_plant_sim", "steps") != diag.value("tmd_plant_sim", "steps") or \
+                diag.value("tmd_plant_sim", "steps") < 1:
+            time.sleep(0.2)
+        time.sleep(2.0)  # warmed up: memory and counters measured from here
+        rss0 = {n: rss_kb(p.pid) for n, (p, _) in procs.items()}
+        faults0 = {(n, k): diag.value(n, k) for n in ("tmd_plant_sim", "tmd_controller") for k in FAULT_KEYS}
+        print(f"soak: {a.minutes:g} min, full rig realtime, logs in {out}")
+        print(f"{'min':>4} {'plant steps':>12} {'commands':>9} {'ctrl ticks':>11} {'law ticks':>10} "
+              f"{'bag MB':>7} {'RSS plant/ctrl/rec [MB]':>24}")
+        t0 = time.monotonic()
+        last = {"steps": diag.value("tmd_plant_sim", "steps"), "cmd": diag.value("tmd_plant_sim", "commands"),
+                "ticks": diag.value("tmd_controller", "ticks"),
+                "law": diag.value("tmd_controller", "ok_ticks") + diag.value("tmd_controller", "saturated"),
+                "bag": 0}
+        minute = 0
+        rss1 = dict(rss0)
+        while procs["plant"][0].poll() is None:
+            time.sleep(0.5)
+            rss1.update({n: r for n, (p, _) in procs.items() if (r := rss_kb(p.pid))})  # newest while alive
+            if any(p.poll() is not None for n, (p, _) in procs.items() if n != "plant"):
+                status = 1
+                print("a node stopped during the soak", file=sys.stderr)
+                break
+            if time.monotonic() - t0 >= 60.0 * (minute + 1):
+                minute += 1
+                now = {"steps": diag.value("tmd_plant_sim", "steps"),
+                       "cmd": diag.value("tmd_plant_sim", "commands"),
+                       "ticks": diag.value("tmd_controller", "ticks"),
+                       "law": diag.value("tmd_controller", "ok_ticks") + diag.value("tmd_controller", "saturated"),
+                       "bag": sum(os.path.getsize(os.path.join(bag, f)) for f in os.listdir(bag))
+                       if os.path.isdir(bag) else 0}
+                rss = "/".join(f"{rss_kb(procs[n][0].pid) / 1024:.0f}" for n in ("plant", "controller", "recorder"))
+                print(f"{minute:4d} {now['steps'] - last['steps']:12.0f} {now['cmd'] - last['cmd']:9.0f} "
+                      f"{now['ticks'] - last['ticks']:11.0f} {now['law'] - last['law']:10.0f} "
+                      f"{(now['bag'] - last['bag']) / 1e6:7.1f} {rss:>24}", flush=True)
+                last = now
+        time.sleep(1.5)  # the last diagnostics
+        faults1 = {(n, k): diag.value(n, k) for n in ("tmd_plant_sim", "tmd_controller") for k in FAULT_KEYS}
+    finally:
+        for name in ("plant", "controller", "recorder"):
+            if name in procs and procs[name][0].poll() is None:
+                p = procs[name][0]
+                os.killpg(p.pid, signal.SIGINT)
+                try:
+                    p.wait(10)
+                except subprocess.TimeoutExpired:
+                    os.killpg(p.pid, signal.SIGKILL)
+                    p.wait(5)
+        diag.close()
+    codes = {n: p.returncode for n, (p, _) in procs.items()}
+    print("exit codes: " + json.dumps(codes))
+    if any(c != 0 for c in codes.values()):
+        status = 1
+    print("resident memory [MB], start -> end (after warm-up):")
+    for n in ("plant", "controller", "recorder"):
+        if n in rss0:
+            end = rss1.get(n, 0)
+            print(f"  {n:10s} {rss0[n] / 1024:7.1f} -> {end / 1024:7.1f}  ({(end - rss0[n]) / 1024:+.1f})")
+    print("loop summaries:")
+    for n in ("plant", "controller"):
+        text = open(procs[n][1], errors="replace").read()
+        found = re.findall(r"loop summary: (\{.*\})", text)
+        print(f"  {n:10s} {found[-1] if found else '(none)'}")
+    moved = {f"{n}.{k}": (faults0[(n, k)], faults1[(n, k)]) for (n, k) in faults0
+             if faults1[(n, k)] == faults1[(n, k)] and faults1[(n, k)] != faults0[(n, k)]}
+    print("fault counters that moved (warm-up -> end): " + (json.dumps(moved) if moved else "none"))
+    rec_text = open(procs["recorder"][1], errors="replace").read()
+    done = re.findall(r"bag .* finished: (\d+) messages", rec_text)
+    print(f"bag: {done[-1] if done else '?'} messages")
+    if not a.out:
+        shutil.rmtree(out, ignore_errors=True)
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())
