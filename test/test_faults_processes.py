@@ -34,12 +34,18 @@ def ros():
     r.close()
 
 
-def _listen(ros, name, topic, msg_type=JointState):
+def _listen(ros, name, topic, msg_type=JointState, times=None):
+    """Keep every message's bytes (and, given a list ``times``, its wall-clock receive time [ns])."""
     from rclpy.node import Node
 
     node = ros.add(Node(name, context=ros.context))
     raw = []
-    sub = node.create_subscription(msg_type, topic, raw.append, QOS, raw=True)
+
+    def on(b):
+        if times is not None:
+            times.append(time.time_ns())
+        raw.append(b)
+    sub = node.create_subscription(msg_type, topic, on, QOS, raw=True)
     return raw, sub
 
 
@@ -129,3 +135,42 @@ def test_recorder_killed_the_run_goes_on_and_the_bag_is_recovered(procs, ros, tm
     an = subprocess.run([executable("tmd-analyze"), str(bag), "--out", str(tmp_path / "an")],
                         capture_output=True, text=True, timeout=60)
     assert an.returncode == 0 and "cut short" in an.stdout and "Traceback" not in an.stderr, an.stderr
+
+
+def test_a_stalled_plant_keeps_physical_time(procs, ros):
+    """SIGSTOP the plant for 30 ms a few times: no step is lost or stamped off its time.
+
+    Every ground-truth message is stamped t_start + k Ts (the time of its own state), the
+    newest step is on the wall clock again after each stall, and the TMD's equation of
+    motion m2 z̈2 = -k2 δ - c2 δ̇ holds on the stamps (the plant caught up in whole steps
+    with the force held, instead of pausing).
+    """
+    received = []  # wall-clock receive time of each message
+    truth, sub = _listen(ros, "truth_listener", "ground_truth", times=received)
+    plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", "sim.wait_for_controller:=0.0")
+    assert wait_for(lambda: len(truth) > 300, 30)
+    for _ in range(5):
+        os.kill(plant.p.pid, signal.SIGSTOP)
+        time.sleep(0.03)
+        os.kill(plant.p.pid, signal.SIGCONT)
+        time.sleep(0.2)
+    n = len(truth)
+    assert wait_for(lambda: len(truth) > n + 300, 30)
+    plant.interrupt()
+    assert plant.wait(5) == 0
+    m = [cdr.decode_joint_state(b) for b in truth[:len(received)]]
+    t = np.array([x.stamp_ns for x in m])
+    steps = np.diff(t)
+    assert np.all(steps == 1_000_000), (steps.min(), steps.max(), np.sum(steps != 1_000_000))
+    lag_ms = (np.array(received[:len(t)]) - t) / 1e6
+    assert np.median(lag_ms) < 5.0 and lag_ms[-1] < 20.0, (np.median(lag_ms), lag_ms[-1])
+    # the TMD's equation of motion on the stamps: Δż2/Δt against the mean of both ends' right-hand side
+    z1, z2 = np.array([x.position[1] for x in m]), np.array([x.position[2] for x in m])
+    v1, v2 = np.array([x.velocity[1] for x in m]), np.array([x.velocity[2] for x in m])
+    m2, k2, c2 = 0.2, 3.0, 2.0
+    acc = (-k2 * (z2 - z1) - c2 * (v2 - v1)) / m2
+    lhs = np.diff(v2) / (np.diff(t) * 1e-9)
+    rhs = 0.5 * (acc[1:] + acc[:-1])
+    assert np.max(np.abs(lhs - rhs)) < 0.02 * np.ptp(acc), np.max(np.abs(lhs - rhs)) / np.ptp(acc)
+    summary = plant.text()
+    assert '"catch_up_steps"' in summary and '"lag_max_us"' in summary, summary[-800:]
