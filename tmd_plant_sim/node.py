@@ -8,6 +8,10 @@ stops it with an error instead of publishing garbage. No physics lives here.
 """
 from __future__ import annotations
 
+from tmd_control.ros.quiet_start import quiet_until_running
+
+quiet_until_running(__name__)  # first: a Ctrl-C during the heavy imports below exits quietly
+
 import json
 import math
 import sys

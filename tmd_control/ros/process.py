@@ -14,9 +14,23 @@ from rclpy.signals import SignalHandlerOptions
 def run_node(node_factory, argv=None) -> int:
     """Init rclpy without its signal handlers, spin in a thread, stop in order on SIGINT/SIGTERM.
 
-    Order (DEVELOPERS.md): stop our threads, executor.shutdown(timeout), join the spin
-    thread, destroy_node(), rclpy.try_shutdown(). Returns the process exit status.
+    SIGINT/SIGTERM are honoured at every stage: before rclpy is up, while the node is
+    built, during ``node.start()`` (a node that waits there, e.g. for its peers, is told
+    through ``node.interrupt()`` if it has one) and while running. Whatever ends the run
+    (a signal, ``node.fatal``, ``node.finished``, an exception), the stop runs in order in
+    a ``finally``: ``node.stop()`` (our threads stopped, zero force published: the safe
+    state), executor.shutdown(timeout), join the spin thread, destroy_node(),
+    rclpy.try_shutdown(). Returns the process exit status (0 after a signal).
     """
+    stop = threading.Event()
+    created = []  # the node, once built: the signal handler forwards the interrupt to it
+
+    def on_signal(*_):
+        stop.set()
+        if created and hasattr(created[0], "interrupt"):
+            created[0].interrupt()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
     # the fixed-rate loop thread shares the GIL with the executor thread: with Python's default
     # 5 ms switch interval a tick can wait milliseconds for it; 100 µs keeps waits short
     sys.setswitchinterval(float(os.environ.get('TMD_SWITCH_INTERVAL', '1e-4')))
@@ -29,31 +43,47 @@ def run_node(node_factory, argv=None) -> int:
               f"-p 'disturbance.floor:=\"{{type: sine, amplitude: 0.01, frequency: 1.0}}\"'",
               file=sys.stderr)
         return 1
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    node = executor = spin = None
+    code = 0
     try:
-        node = node_factory()
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
+        if stop.is_set():
+            return 0
+        try:
+            node = node_factory()
+        except ValueError as e:
+            print(f"error: {e}", file=sys.stderr)
+            code = 1
+            return code
+        created.append(node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        spin = threading.Thread(target=_spin, args=(executor,), name="ros_spin", daemon=True)
+        spin.start()
+        if not stop.is_set():
+            code = node.start() if hasattr(node, "start") else 0
+        while code == 0 and not stop.wait(0.05):
+            if getattr(node, "fatal", None) or getattr(node, "finished", False):
+                code = 1 if node.fatal else 0
+                break
+        return code
+    finally:
+        _stop_in_order(node, executor, spin, code)
+
+
+def _stop_in_order(node, executor, spin, code: int) -> None:
+    """node.stop() → executor.shutdown → join spin → destroy_node → rclpy.try_shutdown."""
+    try:
+        if node is not None and hasattr(node, "stop"):
+            node.stop()  # our threads stopped, zero force published: the safe state is reached
+    finally:
+        _exit_watchdog(code, 1.5)
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        if spin is not None:
+            spin.join(1.0)
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
-        return 1
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    spin = threading.Thread(target=_spin, args=(executor,), name="ros_spin", daemon=True)
-    spin.start()
-    code = node.start() if hasattr(node, "start") else 0
-    while code == 0 and not stop.wait(0.05):
-        if getattr(node, "fatal", None) or getattr(node, "finished", False):
-            code = 1 if node.fatal else 0
-            break
-    node.stop()  # our threads stopped, zero force published: the safe state is reached
-    _exit_watchdog(code, 1.5)
-    executor.shutdown(timeout_sec=1.0)
-    spin.join(1.0)
-    node.destroy_node()
-    rclpy.try_shutdown()
-    return code
 
 
 def _exit_watchdog(code: int, seconds: float) -> None:
@@ -72,3 +102,4 @@ def _spin(executor) -> None:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+

@@ -9,6 +9,10 @@ the recording with an error, never silently.
 """
 from __future__ import annotations
 
+from tmd_control.ros.quiet_start import quiet_until_running
+
+quiet_until_running(__name__)  # first: a Ctrl-C during the heavy imports below exits quietly
+
 import os
 import sys
 import threading
