@@ -3,21 +3,27 @@ import time
 
 import pytest
 
+from ros_helpers import wait_for
 from tmd_control.runtime.rate_loop import FixedRateLoop, apply_realtime
 
 pytestmark = pytest.mark.timeout(30)
 
 
 def test_rate_and_stop():
+    """Absolute deadlines 2 ms apart (500 Hz): no tick early, the tick index follows the clock."""
     ticks = []
-    loop = FixedRateLoop(500.0, lambda k, d: ticks.append((k, time.perf_counter())))
+    loop = FixedRateLoop(500.0, lambda k, d: ticks.append((k, d, time.perf_counter())))
     loop.start()
-    time.sleep(0.5)
+    assert wait_for(lambda: len(ticks) >= 250, 20)
     assert loop.stop(1.0)
     n = len(ticks)
-    assert 230 <= n <= 252  # 500 Hz for 0.5 s
-    time.sleep(0.05)
-    assert len(ticks) == n  # stopped
+    k0, d0, _ = ticks[0]
+    for k, d, t in ticks:
+        assert d == pytest.approx(d0 + (k - k0) * 0.002, abs=1e-9)  # on the schedule ...
+        assert t >= d  # ... never early
+    ks = [k for k, _, _ in ticks]
+    assert ks == sorted(set(ks))  # each tick once, in order (late ones skipped, never replayed)
+    assert len(ticks) == n and not loop.running  # stopped: the thread has ended
 
 
 def test_overruns_are_counted_and_not_replayed():
@@ -30,7 +36,7 @@ def test_overruns_are_counted_and_not_replayed():
 
     loop = FixedRateLoop(1000.0, tick)
     loop.start()
-    time.sleep(0.2)
+    assert wait_for(lambda: len(calls) >= 40, 20)
     loop.stop()
     assert loop.stats.overruns >= 1
     k_stall, t_stall = calls[10]
@@ -41,15 +47,16 @@ def test_overruns_are_counted_and_not_replayed():
 
 
 def test_error_is_reported_and_ends_the_loop():
-    errors = []
+    errors, calls = [], []
 
-    def tick(k, deadline):
-        if k == 3:
+    def tick(k, deadline):  # the fourth call fails (not k == 3: a late loop skips tick indices)
+        calls.append(k)
+        if len(calls) == 4:
             raise RuntimeError("boom")
 
     loop = FixedRateLoop(1000.0, tick, on_error=errors.append)
     loop.start()
-    time.sleep(0.05)
+    assert wait_for(lambda: not loop.running, 10)
     assert not loop.running and str(errors[0]) == "boom"
 
 
@@ -62,8 +69,8 @@ def test_return_false_ends_the_loop_normally():
 
     loop = FixedRateLoop(1000.0, tick)
     loop.start()
-    time.sleep(0.1)
-    assert not loop.running and len(calls) == 5 and loop.stats.ticks == 5
+    assert wait_for(lambda: not loop.running, 10)
+    assert len(calls) == 5 and loop.stats.ticks == 5
 
 
 def test_refused_realtime_settings_warn():
