@@ -1,7 +1,11 @@
 """The simulated-plant node ``tmd_plant_sim``: the core's Rig behind the fixed topics.
 
-realtime: a fixed-rate loop publishes the sensors, holds the newest force, integrates
-one period. lockstep: publishes /clock and the sensors for step k, waits for the force
+realtime: a fixed-rate loop keeps physical time: step k is at t_start + k Ts on the wall
+clock. Each tick integrates every period it is late by (whole steps, with the force that
+was held, each step's ground truth stamped with its own time), publishes the sensors of
+the newest step, takes the newest force and integrates one period; more than
+``sim.max_lag`` behind, it stops with an error. The simulated drive has a command
+watchdog (``actuator.command_timeout``). lockstep: publishes /clock and the sensors for step k, waits for the force
 stamped for step k (or ``sim.command_timeout``, then counts a miss and holds the last
 force), integrates one period. ``sim.duration`` ends the run by itself; divergence
 stops it with an error instead of publishing garbage. No physics lives here.
@@ -36,6 +40,10 @@ from tmd_control.ros.process import run_node
 
 from tmd_plant_sim.disturbances import make_floor, make_profile
 from tmd_plant_sim.plant import DivergenceError, StepSizeError
+
+
+class LagError(RuntimeError):
+    """The realtime plant fell further behind physical time than sim.max_lag."""
 from tmd_plant_sim.rig import ActuatorModel, Rig, SensorModel
 
 NODE_NAME = "tmd_plant_sim"
@@ -70,6 +78,11 @@ SIM = [
     P("actuator.force_limit", 0.0, "actuator saturation [N], 0 = none", (0.0, 1e9), read_only=True),
     P("actuator.time_constant", 0.0, "first-order lag [s], 0 = none", (0.0, 10.0), read_only=True),
     P("actuator.delay_steps", 0, "actuator delay [samples]", (0, 1000), read_only=True),
+    P("actuator.command_timeout", 0.05, "the drive's command watchdog [s of plant time]: no new command for "
+      "this long and the command drops to zero (a fault, in /diagnostics) until commands return; "
+      "0 disables it (warned)", (0.0, 1.0), read_only=True),
+    P("sim.max_lag", 0.5, "realtime: stop with an error when the plant falls this far [s] behind physical "
+      "time (it catches up in whole steps below it)", (0.01, 10.0), read_only=True),
 ]
 SCHEMA = rp.PLANT + SIM + rp.REALTIME
 STATE_NAMES = ("main_mass", "tmd")
@@ -141,6 +154,12 @@ class PlantNode(Node):
         self.timeout = float(values["sim.command_timeout"])
         self.wait_connect = float(values["sim.wait_for_controller"])
         self.wait_recorder = bool(values["sim.wait_for_recorder"])
+        self.max_lag = float(values["sim.max_lag"])
+        self._k0 = None  # the loop's tick index of step 0 (realtime)
+        self._origin_ns = 0  # wall-clock time of step 0 [ns] (realtime)
+        self.lag = Ring(120_000)  # how late each step's sensors went out [ns] (realtime)
+        self.catch_up_steps = 0  # periods integrated late, with the held force
+        self.late_ticks = 0  # ticks that had to catch up
         self.fatal: str | None = None
         self.finished = False
         self.missed = 0
@@ -167,10 +186,19 @@ class PlantNode(Node):
         self.thread = None
 
     # --- process life (run_node) ------------------------------------------------------------
+    def interrupt(self) -> None:
+        """SIGINT/SIGTERM (from run_node's handler): stop waiting and stepping."""
+        self._stop.set()
+
     def start(self) -> int:
         self.get_logger().info(f"plant sim {self.mode} at {self.rate:g} Hz"
                                + (f" for {self.duration:g} s" if self.steps else ""))
+        if self.rig.actuator.command_timeout <= 0:
+            self.get_logger().warning("actuator.command_timeout = 0: the drive's command watchdog is off; "
+                                      "a dead controller's last force is held for ever")
         self._wait_for_controller()
+        if self._stop.is_set():
+            return 0
         if self.mode == "realtime":
             self.loop = FixedRateLoop(
                 self.rate, self._realtime_tick, name="tmd_plant_loop", on_error=self._failed,
@@ -189,8 +217,10 @@ class PlantNode(Node):
         with self._cv:
             self._cv.notify_all()
         if self.loop is not None:
-            self.loop.stop(1.0)
-            st = self.loop.stats.summary()
+            if not self.loop.stop(1.0):
+                self.get_logger().error("plant loop thread did not stop within 1 s; waiting for it")
+                self.loop.stop(5.0)
+            st = {**self.loop.stats.summary(), **self._lag_summary()}
             if len(self.latency):
                 lat = self.latency.last() / 1e3
                 st.update(command_latency_p50_us=float(np.percentile(lat, 50)),
@@ -198,14 +228,25 @@ class PlantNode(Node):
             self.get_logger().info("loop summary: " + json.dumps({k: round(v, 3) for k, v in st.items()}))
         if self.thread is not None:
             self.thread.join(1.5)
+            if self.thread.is_alive():
+                self.get_logger().error("lockstep thread did not stop within 1.5 s; waiting for it")
+                self.thread.join(5.0)
         if self.io is not None:
             self.io.destroy_node()
             self.io = None
         self.get_logger().info(f"stopped at t = {self.rig.t:.3f} s after {self.rig.k} steps, "
                                f"{self.missed} missed commands")
 
+    def _lag_summary(self, last: int | None = None) -> dict[str, float]:
+        """How late the realtime plant ran: lag p99/max [µs] of the newest steps, catch-up counts."""
+        if not len(self.lag):
+            return {}
+        lag = self.lag.last(last) / 1e3
+        return {"lag_p99_us": float(np.percentile(lag, 99)), "lag_max_us": float(lag.max()),
+                "catch_up_steps": float(self.catch_up_steps), "late_ticks": float(self.late_ticks)}
+
     def _failed(self, e: BaseException) -> None:
-        self.fatal = f"{type(e).__name__}: {e}" if not isinstance(e, DivergenceError) else str(e)
+        self.fatal = str(e) if isinstance(e, (DivergenceError, LagError)) else f"{type(e).__name__}: {e}"
         self.get_logger().error(f"plant simulation stopped: {self.fatal}")
 
     # --- stepping ---------------------------------------------------------------------------
@@ -213,26 +254,75 @@ class PlantNode(Node):
         """Publish /clock (lockstep), the sensors, ground truth and F for the current step."""
         rig = self.rig
         x1, x2, v1, v2, _ = rig.sample()
-        g = rig.truth()
         if self.pub_clock is not None:
             self.pub_clock.publish(Clock(clock=_stamp(stamp_ns)))
         # pre-encoded CDR (tmd_control.cdr): a few µs each instead of rclpy's conversion
         self.pub_disp.publish(cdr.encode_joint_state(stamp_ns, STATE_NAMES, (x1, x2)))
         self.pub_vel.publish(cdr.encode_joint_state(stamp_ns, STATE_NAMES, (), (v1, v2)))
+        self._publish_truth(stamp_ns)
+
+    def _publish_truth(self, stamp_ns: int) -> None:
+        """Ground truth and F of the current step (also for the steps a late realtime tick catches up)."""
+        rig = self.rig
+        g = rig.truth()
         self.pub_truth.publish(cdr.encode_joint_state(
             stamp_ns, TRUTH_NAMES, (g["z0"], g["z1"], g["z2"]), (g["v0"], g["v1"], g["v2"]),
             (0.0, rig.u_applied, 0.0)))
         self.pub_dist.publish(cdr.encode_wrench_stamped(stamp_ns, (g["F"], 0.0, 0.0), frame_id="main_mass"))
 
     def _realtime_tick(self, k: int, deadline: float) -> bool:
-        """One step; returns False after the last one (run_node then sees ``finished``)."""
-        self._publish_step(time.time_ns())
+        """Physical time: catch up the periods missed, publish the newest step, integrate one period.
+
+        Returns False after the last step (run_node then sees ``finished``).
+        """
+        if self._k0 is None:  # this tick is step 0: its deadline is the wall-clock origin
+            self._k0 = k
+            self._origin_ns = time.time_ns() - round((time.perf_counter() - deadline) * 1e9)
+        behind = (k - self._k0) - self.rig.k  # periods this tick is late by
+        if behind * self.rig.period > self.max_lag:
+            raise LagError(f"the plant fell {behind} steps ({behind * self.rig.period:.3f} s) behind physical "
+                           f"time, more than sim.max_lag = {self.max_lag:g} s: this machine cannot simulate "
+                           f"the rig in real time now; stopping")
+        if behind > 0:
+            self.late_ticks += 1
+            fresh = self._take_newest_force()  # commands that came while late: the newest is held
+            for _ in range(behind):
+                if self._finished():
+                    return False
+                self._publish_truth(self._origin_ns + self.rig.k * self.period_ns)
+                self._advance(fresh)
+                self.catch_up_steps += 1
+        if self._finished():
+            return False
+        stamp = self._origin_ns + self.rig.k * self.period_ns  # the time of this step's own state
+        self._publish_step(stamp)
+        self.lag.append(time.time_ns() - stamp)
+        self._advance(self._take_newest_force())
+        return not self._finished()
+
+    def _finished(self) -> bool:
+        self.finished = self.steps is not None and self.rig.k >= self.steps
+        return self.finished
+
+    def _take_newest_force(self) -> bool:
+        """realtime: take the newest actuator_force waiting, if any; True when one came."""
+        before = self.commands
         raw = self.poll_force.drain()
         if raw is not None:
             self._take_force(raw, realtime=True)
-        self.rig.advance(self._force)
-        self.finished = self.steps is not None and self.rig.k >= self.steps
-        return not self.finished
+        return self.commands > before
+
+    def _advance(self, new_command: bool) -> None:
+        """Integrate one period: the drive gets the held force as a new command, or none (watchdog)."""
+        rig = self.rig
+        tripped = rig.watchdog_tripped
+        rig.advance(self._force if new_command else None)
+        if rig.watchdog_tripped and not tripped:
+            self.get_logger().warning(
+                f"command watchdog: no actuator command for {rig.actuator.command_timeout * 1e3:g} ms of plant "
+                f"time: the drive's command is zero (fault {rig.watchdog_faults})")
+        elif tripped and not rig.watchdog_tripped:
+            self.get_logger().info("actuator commands again: command watchdog cleared")
 
     def _connected(self) -> bool:
         if self.poll_force is not None:  # realtime: our own polled subscription must be matched
@@ -245,11 +335,13 @@ class PlantNode(Node):
                 and force_pub and recorder)
 
     def _wait_for_controller(self) -> None:
+        """Wait for the peers before step 0; SIGINT (``interrupt``) ends the wait at once."""
         if self.wait_connect <= 0:
             return
         t_end = time.monotonic() + self.wait_connect
         while not self._connected() and time.monotonic() < t_end:
-            time.sleep(0.01)
+            if self._stop.wait(0.01):
+                return
         if self._connected():
             time.sleep(0.1)  # let the other direction and other listeners match too
         else:
@@ -266,20 +358,21 @@ class PlantNode(Node):
                 stamp = k * self.period_ns
                 self._publish_step(stamp)
                 deadline = time.monotonic() + self.timeout
+                got = True
                 with self._cv:
                     while self._force_stamp != stamp and not self._stop.is_set():
                         left = deadline - time.monotonic()
                         if left <= 0:
                             self.missed += 1
+                            got = False
                             self.get_logger().warning(
-                                f"no force for step {k} within {self.timeout:g} s: holding {self._force:g} N "
-                                f"({self.missed} missed)")
+                                f"no force for step {k} within {self.timeout:g} s: the drive holds {self._force:g} N "
+                                f"until its watchdog ({self.missed} missed)")
                             break
                         self._cv.wait(left)
-                    u = self._force
                 if self._stop.is_set():
                     return
-                self.rig.advance(u)
+                self._advance(got)
         except DivergenceError as e:
             self._failed(e)
         except Exception as e:  # report any other failure instead of dying silently
@@ -310,7 +403,9 @@ class PlantNode(Node):
     def _publish_diagnostics(self) -> None:
         st = DiagnosticStatus(name=f"{NODE_NAME}: simulation", hardware_id="tmd_rig")
         values = {"mode": self.mode, "sim_time_s": self.rig.t, "steps": self.rig.k,
-                  "commands": self.commands, "missed_commands": self.missed}
+                  "commands": self.commands, "missed_commands": self.missed,
+                  "watchdog_faults": self.rig.watchdog_faults, "watchdog_active": self.rig.watchdog_tripped,
+                  **self._lag_summary(last=2000)}
         if self.loop is not None:
             try:
                 values.update(self.loop.stats.summary(last=2000))
@@ -321,8 +416,9 @@ class PlantNode(Node):
             values.update(command_latency_p50_us=float(np.percentile(lat, 50)),
                           command_latency_p99_us=float(np.percentile(lat, 99)))
         st.level = DiagnosticStatus.ERROR if self.fatal else (
-            DiagnosticStatus.WARN if self.missed else DiagnosticStatus.OK)
-        st.message = self.fatal or ("finished" if self.finished else "running")
+            DiagnosticStatus.WARN if self.missed or self.rig.watchdog_tripped else DiagnosticStatus.OK)
+        st.message = self.fatal or ("command watchdog: zero force, no commands" if self.rig.watchdog_tripped
+                                    else "finished" if self.finished else "running")
         st.values = [KeyValue(key=k, value=f"{v:.6g}" if isinstance(v, float) else str(v))
                      for k, v in values.items()]
         arr = DiagnosticArray(status=[st])
