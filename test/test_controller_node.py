@@ -86,13 +86,14 @@ def test_valid_yaml_starts_and_publishes_at_rate(ros):
     rig = Rig(ros)
     activate(node)
     assert wait_for(rig.connected)
-    rig.forces.clear()
-    t0 = time.monotonic()
-    time.sleep(1.0)
-    n = sum(1 for f in list(rig.forces) if f[2] >= t0)
-    assert 900 <= n <= 1020, n  # 1 kHz (missing input: zero force, still at rate)
+    assert wait_for(lambda: node.loop.stats.ticks >= 1000, 30)  # a second of 1 kHz ticks (or more, loaded)
+    ticks = node.loop.stats.ticks
+    # every tick publishes one force, also without input (zero force: missing input, still at rate)
+    assert wait_for(lambda: len(rig.forces) >= ticks - 50, 10), (len(rig.forces), ticks)
     assert all(f[1] == 0.0 for f in rig.forces)  # no sensors yet: passive
-    assert node.core.counters.missing > 0
+    assert node.core.counters.missing >= ticks - 50
+    # the loop keeps its 1 ms schedule: the typical tick starts within 0.5 ms of its deadline
+    assert node.loop.stats.summary()["period_err_p50_us"] < 500
 
 
 def test_force_equals_the_law_on_the_samples_sent(ros):
@@ -142,8 +143,9 @@ def test_bad_input_gives_zero_force_and_recovers(ros):
             want = good if kind == "good" else 0.0
             assert wait_for(lambda: last_force() is not None and abs(last_force() - want) < 1e-9, 3.0), \
                 (kind, last_force())
-            time.sleep(0.1)
-            assert abs(last_force() - want) < 1e-9, kind  # and it stays there
+            n = len(rig.forces)
+            assert wait_for(lambda: len(rig.forces) >= n + 50, 10)
+            assert all(abs(f[1] - want) < 1e-9 for f in rig.forces[n:]), kind  # and it stays there
     finally:
         stop.set()
         th.join(1)

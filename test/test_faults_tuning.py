@@ -128,9 +128,8 @@ def _storm(cli, stop, answers):
         name, value, ok = reqs[i % len(reqs)]
         i += 1
         msg = Parameter(name, value=value).to_parameter_msg()
+        done = threading.Event()
         fut = cli.call_async(SetParameters.Request(parameters=[msg]))
-        end = time.monotonic() + 10
-        while not fut.done() and time.monotonic() < end:
-            time.sleep(0.0005)
-        assert fut.done(), f"no answer to {name} = {value!r} within 10 s"
+        fut.add_done_callback(lambda _: done.set())
+        assert done.wait(10) or fut.done(), f"no answer to {name} = {value!r} within 10 s"
         answers.append((name, value, ok, fut.result().results[0].successful))

@@ -32,6 +32,8 @@ from tmd_control.core.design import make_design
 from tmd_control.core.report import design_json
 from tmd_control.core.frequency import log_grid
 from tmd_control.core.params import ParameterError, config_from_dict
+from tmd_control.core.law import make_law
+from tmd_control.runtime.design_worker import DesignWorker, WorkerError
 from tmd_control.runtime.rate_loop import FixedRateLoop
 from tmd_control.ros.polling import LATCHED_QOS, SENSOR_QOS, PolledSubscription, io_node
 from tmd_control.ros.process import run_node
@@ -55,6 +57,16 @@ def sample_from_cdr(raw: bytes, received_ns: int, field: str) -> Sample:
     except cdr.CdrError as e:
         return Sample(0, received_ns, error=f"{topic}: undecodable message ({e})")
     return parse_joints(m.stamp_ns, received_ns, m.name, getattr(m, field), f"{topic}.{field}")
+
+
+def derive_for_tuning(values: dict) -> tuple:
+    """The design worker's job (another process): (Design, InputPolicy, design topic JSON) or a refusal.
+
+    What live tuning used to do in the executor thread, holding the loop process's GIL for
+    tens of milliseconds on a loaded machine; the node rebuilds the Active (its law, ~1 µs).
+    """
+    active = build_active(values)
+    return active.design, active.policy, json.dumps(design_json(active.design, log_grid(points=100)))
 
 
 def build_active(values: dict) -> Active:
@@ -83,8 +95,14 @@ class ControllerNode(LifecycleNode):
             rp.P("autostart", True, "configure and activate at start"), True))
         self.declare_parameter("tuning.allow_runtime", True, rp.descriptor(
             rp.P("tuning.allow_runtime", True, "false freezes design and limit parameters at run time"), True))
+        self.declare_parameter("safety.allow_runtime", False, rp.descriptor(
+            rp.P("safety.allow_runtime", False, "true lets the safety limits (force limit, sensor timeout, "
+                 "stamp and range checks) change at run time, within their bounds"), True))
         self.allow_runtime = bool(self.get_parameter("tuning.allow_runtime").value)
-        rp.declare(self, SCHEMA, frozen=not self.allow_runtime)
+        self.allow_safety = bool(self.get_parameter("safety.allow_runtime").value)
+        rp.declare(self, SCHEMA, frozen=not self.allow_runtime, safety_frozen=not self.allow_safety)
+        self.worker: DesignWorker | None = None
+        self.tuning = {"accepted": 0, "refused": 0, "worker_errors": 0}
         self.mode = self.get_parameter("control.mode").value
         self.core: ControllerCore | None = None
         self.loop: FixedRateLoop | None = None
@@ -97,6 +115,8 @@ class ControllerNode(LifecycleNode):
         self.diag_timer = None
         self.t_activated = 0.0
         self._pub_lock = threading.Lock()
+        self._closed = False  # set with the final zero force: nothing is published after it
+        self._step_lock = threading.Lock()  # lockstep: one answer at a time
         self._last_warn = -1e9
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -112,6 +132,8 @@ class ControllerNode(LifecycleNode):
                 self.get_logger().error(part)
             return TransitionCallbackReturn.FAILURE
         self.core = ControllerCore(active)
+        if self.allow_runtime and self.worker is None:  # live tuning derives in its own process
+            self.worker = DesignWorker(derive_for_tuning)
         self.pub_force = self.create_publisher(WrenchStamped, "actuator_force", SENSOR_QOS)
         self.pub_design = self.create_publisher(String, "design", LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -145,7 +167,10 @@ class ControllerNode(LifecycleNode):
                 name="tmd_control_loop", on_error=self._loop_failed)
             for w in self.loop.start():
                 self.get_logger().warning(w)
+        self._closed = False
         self.active_flag = True
+        if self.mode == "lockstep":
+            self._lockstep()  # a pair that arrived before activation is answered now
         return super().on_activate(state)
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -159,6 +184,15 @@ class ControllerNode(LifecycleNode):
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.stop_and_zero()
         return TransitionCallbackReturn.SUCCESS
+
+    def destroy_node(self):
+        self.close_worker()
+        return super().destroy_node()
+
+    def close_worker(self) -> None:
+        if self.worker is not None:
+            self.worker.close()
+            self.worker = None
 
     def _destroy_interfaces(self) -> None:
         for s in self.subs:
@@ -178,28 +212,49 @@ class ControllerNode(LifecycleNode):
         self.core = None
 
     def stop_and_zero(self) -> None:
-        """Stop the loop, then publish zero force once (the passive TMD)."""
+        """Stop the loop, then publish zero force once: the last command this node ever publishes.
+
+        The loop thread is joined (never dropped while it runs: after 1 s it is waited for
+        longer, with an error); the lockstep callback is excluded by its lock; the final
+        zero closes the publishing gate under the publisher lock, so no thread can publish
+        after it whatever it is doing.
+        """
         self.active_flag = False
         if self.loop is not None:
             if not self.loop.stop(1.0):
-                self.get_logger().error("control loop thread did not stop within 1 s")
-            summary = {k: round(v, 3) for k, v in self.loop.stats.summary().items()}
-            if self.core is not None:
-                c = self.core.counters
-                summary.update(stale_input=c.stale, bad_input=c.bad, missing_input=c.missing,
-                               saturated=c.saturated)
-            self.get_logger().info("loop summary: " + json.dumps(summary))
-            self.loop = None
-        if self.pub_force is not None and self.context.ok():
-            # lockstep: stamped in simulated time, just after the last step answered
-            stamp = self.last_lockstep_stamp + 1 if self.mode == "lockstep" and self.last_lockstep_stamp >= 0 \
-                else time.time_ns()
-            self._publish_force(0.0, stamp)
+                self.get_logger().error("control loop thread did not stop within 1 s; waiting for it")
+                if not self.loop.stop(5.0):
+                    self.get_logger().error("control loop thread still running after 6 s; the publishing "
+                                            "gate closes anyway")
+            self.get_logger().info("loop summary: " + json.dumps(self._summary()))
+            if not self.loop.running:
+                self.loop = None
+        with self._step_lock:  # a lockstep answer in progress finishes before the final zero
+            if self.pub_force is not None and self.context.ok() and not self._closed:
+                # lockstep: stamped in simulated time, just after the last step answered
+                stamp = self.last_lockstep_stamp + 1 if self.mode == "lockstep" and self.last_lockstep_stamp >= 0 \
+                    else time.time_ns()
+                self._publish_force(0.0, stamp, final=True)
+
+    def _summary(self) -> dict:
+        """The loop statistics and every counter (loop summary at stop, /diagnostics each second)."""
+        out = {k: round(v, 3) for k, v in self.loop.stats.summary().items()} if self.loop is not None else {}
+        if self.core is not None:
+            c = self.core.counters
+            out.update(ok_ticks=c.ok, saturated=c.saturated, stale_input=c.stale, bad_input=c.bad,
+                       missing_input=c.missing, stamp_skew=c.skew, future_stamp=c.future_stamp,
+                       out_of_order=c.out_of_order, implausible=c.implausible, malformed=c.malformed)
+            if c.latency_count:
+                out.update(transport_latency_mean_us=round(c.latency_sum_ns / c.latency_count / 1e3, 1),
+                           transport_latency_max_us=round(c.latency_max_ns / 1e3, 1))
+        out.update(tuning_accepted=self.tuning["accepted"], tuning_refused=self.tuning["refused"],
+                   design_worker_errors=self.tuning["worker_errors"])
+        return out
 
     # --- the loop ----------------------------------------------------------------------------
     def _tick(self, k: int, deadline: float) -> None:
         core = self.core
-        if core is None:
+        if core is None or self._closed:
             return
         got_d, got_v = self.poll_disp.drain_with_time(), self.poll_vel.drain_with_time()
         now = time.time_ns()  # after the takes, on the clock the plant stamps with: age = now - stamp >= 0
@@ -224,13 +279,15 @@ class ControllerNode(LifecycleNode):
         self.fatal = f"control loop failed: {type(e).__name__}: {e}"
         self.get_logger().error(self.fatal)
 
-    def _publish_force(self, u: float, stamp: int) -> None:
+    def _publish_force(self, u: float, stamp: int, final: bool = False) -> None:
+        """Publish one force; ``final``: the last one (zero), after which nothing is published."""
         if not math.isfinite(u):  # the core never returns one; this is the last guard
             u = 0.0
         data = cdr.encode_wrench_stamped(stamp, (float(u), 0.0, 0.0), frame_id="main_mass")
         with self._pub_lock:
-            if self.pub_force is not None:
+            if self.pub_force is not None and not self._closed:
                 self.pub_force.publish(data)
+                self._closed = final
 
     def _on_disp(self, raw: bytes) -> None:
         if self.core is not None:
@@ -244,15 +301,17 @@ class ControllerNode(LifecycleNode):
 
     def _lockstep(self) -> None:
         """Lockstep: one force per new displacement/velocity pair with equal stamps."""
-        core = self.core
-        if self.mode != "lockstep" or not self.active_flag or core.disp is None or core.vel is None:
-            return
-        s = core.disp.stamp_ns
-        if s != core.vel.stamp_ns or s <= self.last_lockstep_stamp:
-            return
-        self.last_lockstep_stamp = s
-        u, _, status = core.tick(None)  # simulated time: never stale by the wall clock
-        self._publish_force(u, s)
+        with self._step_lock:  # against stop_and_zero and activation answering at the same time
+            core = self.core
+            if self.mode != "lockstep" or not self.active_flag or core is None or core.disp is None \
+                    or core.vel is None:
+                return
+            s = core.disp.stamp_ns
+            if s != core.vel.stamp_ns or s <= self.last_lockstep_stamp:
+                return
+            self.last_lockstep_stamp = s
+            u, _, status = core.tick(None)  # simulated time: never stale by the wall clock
+            self._publish_force(u, s)
         if status not in ("ok", "saturated"):
             self._warn_zero(status)
 
@@ -265,16 +324,26 @@ class ControllerNode(LifecycleNode):
                 f"tuning.allow_runtime is false: {sorted(names & tunable)} cannot change at run time"))
         if self.core is None:
             return SetParametersResult(successful=True)  # validated at configure
+        if self.worker is None:
+            return SetParametersResult(successful=False, reason="live tuning is off (tuning.allow_runtime false)")
         values = rp.collect(self, SCHEMA)
         values.update({p.name: p.value for p in params if p.name in values})
-        try:
-            active = build_active(values)
-        except ParameterError as e:
+        try:  # derived and validated in the worker process: this thread waits in recv, without the GIL
+            design, policy, text = self.worker.call(values)
+        except ValueError as e:
+            self.tuning["refused"] += 1
             self.get_logger().warning(f"parameter change rejected, old gains kept: {e}")
             return SetParametersResult(successful=False, reason=str(e))
-        self.core.swap(active)
+        except WorkerError as e:
+            self.tuning["worker_errors"] += 1
+            self.get_logger().error(f"parameter change rejected: {e}")
+            return SetParametersResult(successful=False, reason=str(e))
+        active = Active(design, make_law(design.control, design.gains), design.control.force_limit, policy)
+        self.core.swap(active)  # whole, between two ticks
+        self.tuning["accepted"] += 1
         self.get_logger().info(f"parameter change accepted: {sorted(names)}")
-        self._publish_design(active)
+        if self.pub_design is not None:
+            self.pub_design.publish(String(data=text))
         return SetParametersResult(successful=True)
 
     def _publish_design(self, active: Active | None = None) -> None:
@@ -289,14 +358,13 @@ class ControllerNode(LifecycleNode):
         c = self.core.counters
         st = DiagnosticStatus(name=f"{NODE_NAME}: control loop", hardware_id="tmd_rig")
         values = {"state": "active" if self.active_flag else "inactive", "mode": self.mode,
-                  "ok_ticks": c.ok, "saturated": c.saturated, "stale_input": c.stale,
-                  "missing_input": c.missing, "bad_input": c.bad, "stamp_skew": c.skew,
+                  **{k: v for k, v in self._summary().items() if not k.startswith(("rate", "period", "compute"))},
                   "last_problem": c.last_problem}
         if self.loop is not None:
             try:
                 values.update(self.loop.stats.summary(last=2000))
             except RuntimeError:
-                pass  # a deque changed under us; next second
+                pass  # a buffer changed under us; next second
         level = DiagnosticStatus.OK
         st.message = "running"
         if self.fatal:
@@ -330,6 +398,7 @@ class _Controller(ControllerNode):
 
     def stop(self) -> None:
         self.stop_and_zero()
+        self.close_worker()
 
 
 def main(argv=None) -> None:

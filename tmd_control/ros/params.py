@@ -24,6 +24,7 @@ class P:
     range: tuple[float, float] | None = None
     read_only: bool = False
     tunable: bool = True  #: a design/limit parameter (frozen when tuning.allow_runtime is false)
+    safety: bool = False  #: a safety limit: read-only at run time unless safety.allow_runtime is true
 
 
 PLANT = [
@@ -52,21 +53,23 @@ CONTROL = [
       read_only=True, tunable=False),
     P("control.delay_steps", 1, "samples of delay assumed by the sampled-data check", (0, 50),
       read_only=True, tunable=False),
-    P("control.force_limit", 200.0, "actuator saturation |u| <= force_limit [N]", (0.0, 1e9)),
+    P("control.force_limit", 200.0, "actuator saturation |u| <= force_limit [N] (safety limit)", (0.0, 1000.0),
+      safety=True),
     P("control.law", "ida_pbc", "ida_pbc | passive | pd (relative PD baseline)"),
     P("control.kp", 0.0, "relative PD stiffness [N/m] (law pd)", (0.0, 1e12)),
     P("control.kd", 0.0, "relative PD damping [N s/m] (law pd)", (0.0, 1e12)),
     P("control.mode", "realtime", "realtime (own fixed-rate loop) | lockstep (one force per sensor pair)",
       read_only=True, tunable=False),
-    P("control.sensor_timeout", 0.02, "a sample older than this [s] gives zero force", (0.0, 10.0)),
-    P("control.max_stamp_skew", 0.0015, "displacement/velocity stamps must agree within this [s]",
-      (0.0, 10.0)),
-    P("control.max_future_stamp", 0.005, "realtime: a sample stamped further ahead of now [s] is bad input",
-      (0.0, 1.0)),
+    P("control.sensor_timeout", 0.02, "realtime: a sample older than this [s] (now - stamp) gives zero force "
+      "(safety limit: read-only unless safety.allow_runtime)", (0.001, 0.1), safety=True),
+    P("control.max_stamp_skew", 0.0015, "displacement/velocity stamps must agree within this [s] (safety limit)",
+      (0.0, 0.01), safety=True),
+    P("control.max_future_stamp", 0.005, "realtime: a sample stamped further ahead of now [s] is bad input "
+      "(safety limit: read-only unless safety.allow_runtime)", (0.0, 0.05), safety=True),
     P("control.max_position", 1.0, "|x1|, |x2| beyond this [m] is an implausible reading (bad input); "
-      "the rig's travel is well inside it", (0.0, 100.0)),
-    P("control.max_velocity", 10.0, "|ẋ1|, |ẋ2| beyond this [m/s] is an implausible reading (bad input)",
-      (0.0, 1000.0)),
+      "the rig's travel is well inside it (safety limit)", (0.001, 10.0), safety=True),
+    P("control.max_velocity", 10.0, "|ẋ1|, |ẋ2| beyond this [m/s] is an implausible reading (bad input) "
+      "(safety limit: read-only unless safety.allow_runtime)", (0.001, 100.0), safety=True),
 ]
 
 REALTIME = [
@@ -92,14 +95,16 @@ def descriptor(p: P, read_only: bool) -> ParameterDescriptor:
     return d
 
 
-def declare(node, schema: list[P], frozen: bool = False) -> None:
-    """Declare every parameter of ``schema``; tunable ones are read-only when ``frozen``.
+def declare(node, schema: list[P], frozen: bool = False, safety_frozen: bool = True) -> None:
+    """Declare every parameter of ``schema``; tunable ones are read-only when ``frozen``, safety
+    limits unless ``safety_frozen`` is False (the explicit opt-in).
 
     Raises ValueError with a clear message for a value of the wrong type or out of range.
     """
     for p in schema:
         try:
-            node.declare_parameter(p.name, p.default, descriptor(p, p.read_only or (frozen and p.tunable)))
+            node.declare_parameter(p.name, p.default, descriptor(
+                p, p.read_only or (frozen and p.tunable) or (safety_frozen and p.safety)))
         except Exception as e:  # rclpy raises several types here; all mean a bad override
             raise ValueError(f"parameter {p.name}: {e} (expected a {type(p.default).__name__}"
                              f"{', e.g. 10.0 not 10' if isinstance(p.default, float) else ''})") from None

@@ -6,8 +6,10 @@ thread holds the GIL for those stretches, and on a loaded 2-core machine the OS
 preempts it while it holds the GIL: the 1 kHz loop thread then waits for the GIL for
 tens of milliseconds (measured with py-spy --gil: 2/3 of the executor's GIL time was the
 design's frequency-response report, 1/4 the derivation; gaps up to 140 ms). Here the
-work runs in a spawned process; the caller blocks in ``Connection.recv``, which releases
-the GIL, and gets back a small picklable result (unpickling a Design takes ~20 µs).
+work runs in a spawned process, at a lower CPU priority (nice 10: on a 2-core machine a
+storm of requests must not take the loops' CPU either); the caller blocks in
+``Connection.recv``, which releases the GIL, and gets back a small picklable result
+(unpickling a Design takes ~20 µs).
 
 The worker never sees SIGINT/SIGTERM (blocked from its start; its parent stops it by
 closing the pipe) and ends when the pipe closes, also when the parent is killed.
@@ -15,6 +17,7 @@ closing the pipe) and ends when the pipe closes, also when the parent is killed.
 from __future__ import annotations
 
 import multiprocessing
+import os
 import signal
 import threading
 from typing import Any, Callable
@@ -24,9 +27,13 @@ class WorkerError(RuntimeError):
     """The worker did not answer (died or timed out); it is restarted for the next call."""
 
 
-def _serve(conn, derive: Callable[[Any], Any]) -> None:
+def _serve(conn, derive: Callable[[Any], Any], niceness: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    try:  # background work: the loops of the rig's processes get the CPU first
+        os.nice(niceness)
+    except OSError:
+        pass
     while True:
         try:
             request = conn.recv()
@@ -50,8 +57,8 @@ class DesignWorker:
     not answer within ``timeout`` raises :class:`WorkerError` and is started again.
     """
 
-    def __init__(self, derive: Callable[[Any], Any], timeout: float = 10.0):
-        self.derive, self.timeout = derive, timeout
+    def __init__(self, derive: Callable[[Any], Any], timeout: float = 10.0, niceness: int = 10):
+        self.derive, self.timeout, self.niceness = derive, timeout, niceness
         self._ctx = multiprocessing.get_context("spawn")  # never fork a process with DDS threads
         self._lock = threading.Lock()
         self._proc = self._conn = None
@@ -59,7 +66,7 @@ class DesignWorker:
 
     def _start(self) -> None:
         self._conn, child = self._ctx.Pipe()
-        self._proc = self._ctx.Process(target=_serve, args=(child, self.derive), name="tmd_design_worker",
+        self._proc = self._ctx.Process(target=_serve, args=(child, self.derive, self.niceness), name="tmd_design_worker",
                                        daemon=True)
         # the child inherits this thread's signal mask across exec: with SIGINT/SIGTERM blocked,
         # a Ctrl-C to the process group while it is still starting up cannot interrupt it
