@@ -1,18 +1,22 @@
 """rosbag2-compatible MCAP bags: writing them the way rosbag2 (Jazzy) does, and reading them.
 
-No ROS imports: message definitions come from the .msg files in the ament index
-(``share/<pkg>/msg/<Type>.msg`` under each prefix of AMENT_PREFIX_PATH). See
-docs/mcap.md for the conventions (schema text, QoS metadata, metadata.yaml v9).
+No ROS imports: message definitions and type hashes come from the ament index
+(``share/<pkg>/msg/<Type>.msg`` and ``.json`` under each prefix of AMENT_PREFIX_PATH).
+docs/rosbag2-compat.md lists every field rosbag2 writes and where it comes from.
 
 Times are int nanoseconds: ``log_time`` (receive time; sim time in lockstep) and
-``publish_time`` (the message's header stamp where it has one).
+``publish_time`` (the source timestamp the middleware reports with each message).
+A bag is a directory ``NAME/`` of ``NAME_0.mcap``, ``NAME_1.mcap``, ... (split by size or
+duration) and ``metadata.yaml``.
 """
 from __future__ import annotations
 
-import io
+import json
 import os
+import re
 import time
 from dataclasses import dataclass, field
+
 import yaml
 
 PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32",
@@ -23,13 +27,13 @@ class BagError(RuntimeError):
     """A bag that cannot be written or read; the message says which file and why."""
 
 
-def _msg_path(pkg: str, name: str) -> str:
+def _msg_path(pkg: str, name: str, ext: str = "msg") -> str:
     prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
     for prefix in prefixes:
-        path = os.path.join(prefix, "share", pkg, "msg", f"{name}.msg")
+        path = os.path.join(prefix, "share", pkg, "msg", f"{name}.{ext}")
         if os.path.exists(path):
             return path
-    raise BagError(f"message definition {pkg}/msg/{name}.msg not found under AMENT_PREFIX_PATH "
+    raise BagError(f"message definition {pkg}/msg/{name}.{ext} not found under AMENT_PREFIX_PATH "
                    f"({prefixes or 'unset'}); source scripts/env.sh")
 
 
@@ -79,68 +83,242 @@ def message_definition(type_name: str) -> str:
     return "".join(out)
 
 
-def qos_yaml(durability: str = "volatile", depth: int = 100) -> str:
-    """offered_qos_profiles metadata as rosbag2 writes it (a YAML sequence of one profile)."""
-    return (f"- history: keep_last\n  depth: {depth}\n  reliability: reliable\n  durability: {durability}\n"
-            "  deadline:\n    sec: 0\n    nsec: 0\n  lifespan:\n    sec: 0\n    nsec: 0\n"
-            "  liveliness: automatic\n  liveliness_lease_duration:\n    sec: 0\n    nsec: 0\n"
-            "  avoid_ros_namespace_conventions: false")
+def type_description_hash(type_name: str) -> str:
+    """RIHS01 hash of 'pkg/msg/Type', read from its installed type description (share/<pkg>/msg/<Type>.json)."""
+    pkg, _, name = type_name.partition("/msg/")
+    if not name:
+        raise BagError(f"type {type_name!r}: expected 'pkg/msg/Type'")
+    path = _msg_path(pkg, name, "json")
+    try:
+        with open(path, encoding="utf-8") as f:
+            hashes = json.load(f).get("type_hashes", [])
+    except (OSError, ValueError) as e:
+        raise BagError(f"type description {path} unreadable ({e}); reinstall the {pkg} package") from None
+    for h in hashes:
+        if h.get("type_name") == type_name:
+            return h["hash_string"]
+    raise BagError(f"type description {path} lists no hash for {type_name}; reinstall the {pkg} package")
+
+
+# ---- the mcap library: pinned, public API only -------------------------------------------------
+
+MCAP_VERSION = "1.6.0"  #: pinned in requirements.txt and setup.py
+LIBRARY = "tmd_control"  #: the MCAP header's free-form library string
+MAGIC = b"\x89MCAP0\r\n"
+
+
+def _mcap_writer():
+    """mcap's Writer and CompressionType; a clear error when the pinned library is missing."""
+    try:
+        import mcap
+        from mcap.writer import CompressionType, Writer
+    except ImportError:
+        raise BagError(f"the mcap library is not installed; pip install mcap=={MCAP_VERSION} "
+                       "(pip install -r requirements.txt)") from None
+    if not callable(getattr(Writer, "flush", None)):  # public since mcap 1.6
+        raise BagError(f"mcap {getattr(mcap, '__version__', '?')} has no public Writer.flush() to finish the "
+                       f"chunk in progress; install mcap=={MCAP_VERSION} (pip install -r requirements.txt)")
+    return Writer, CompressionType
+
+
+# ---- QoS and metadata as rosbag2 serialises them ------------------------------------------------
+
+NEVER = 2**63 - 1  #: rosbag2's starting_time before the first message (nanoseconds::max())
+
+
+def qos_profile(durability: str = "volatile", depth: int = 100, history: str = "keep_last",
+                reliability: str = "reliable", deadline_ns: int = 0, lifespan_ns: int = 0,
+                liveliness: str = "automatic", lease_ns: int = 0) -> dict:
+    """One QoS profile as rosbag2 serialises it (rosbag2_storage/qos.cpp, metadata version 9)."""
+    def t(ns: int) -> dict:
+        return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+    return {"history": history, "depth": depth, "reliability": reliability, "durability": durability,
+            "deadline": t(deadline_ns), "lifespan": t(lifespan_ns), "liveliness": liveliness,
+            "liveliness_lease_duration": t(lease_ns), "avoid_ros_namespace_conventions": False}
+
+
+class _Dumper(yaml.SafeDumper):
+    """A YAML dumper without anchors (&id001): every profile written out, as yaml-cpp does."""
+
+    def ignore_aliases(self, data):
+        return True
+
+
+def dump_yaml(data) -> str:
+    return yaml.dump(data, Dumper=_Dumper, sort_keys=False, default_flow_style=False)
+
+
+def qos_yaml(profiles: list[dict]) -> str:
+    """offered_qos_profiles channel metadata: the YAML sequence as yaml-cpp's Dump writes it."""
+    return dump_yaml(list(profiles)).rstrip("\n")
 
 
 @dataclass
 class _Topic:
     name: str
     type: str
-    channel_id: int
-    qos: str
+    type_hash: str
+    qos: list[dict]
+    channel_id: int = -1
     count: int = 0
 
 
+@dataclass
+class _File:
+    path: str  #: relative to the bag directory
+    first: int | None = None
+    last: int | None = None
+    count: int = 0
+
+    def add(self, log_time: int) -> None:
+        self.first = log_time if self.first is None else min(self.first, log_time)
+        self.last = log_time if self.last is None else max(self.last, log_time)
+        self.count += 1
+
+
+def _span(first: int | None, last: int | None) -> tuple[dict, dict]:
+    start = NEVER if first is None else first
+    return {"nanoseconds_since_epoch": start}, {"nanoseconds": 0 if first is None else last - first}
+
+
+def bag_metadata(topics: list[_Topic], files: list[_File]) -> dict:
+    """rosbag2_bagfile_information, version 9, every key (rosbag2_storage/yaml.hpp, BagMetadata)."""
+    firsts = [f.first for f in files if f.first is not None]
+    lasts = [f.last for f in files if f.last is not None]
+    start, duration = _span(min(firsts) if firsts else None, max(lasts) if lasts else None)
+    file_info = []
+    for f in files:
+        f_start, f_duration = _span(f.first, f.last)
+        file_info.append({"path": f.path, "starting_time": f_start, "duration": f_duration,
+                          "message_count": f.count})
+    return {"rosbag2_bagfile_information": {
+        "version": 9, "storage_identifier": "mcap",
+        "duration": duration, "starting_time": start,
+        "message_count": sum(t.count for t in topics),
+        "topics_with_message_count": [
+            {"topic_metadata": {"name": t.name, "type": t.type, "serialization_format": "cdr",
+                                "offered_qos_profiles": t.qos, "type_description_hash": t.type_hash},
+             "message_count": t.count} for t in topics],
+        "compression_format": "", "compression_mode": "",
+        "relative_file_paths": [f.path for f in files],
+        "files": file_info,
+        "custom_data": None, "ros_distro": "jazzy"}}
+
+
+def write_metadata_yaml(directory: str, metadata: dict) -> None:
+    """DIR/metadata.yaml, written whole or not at all (raises OSError)."""
+    path = os.path.join(directory, "metadata.yaml")
+    with open(path + ".tmp", "w", encoding="utf-8") as f:
+        f.write(dump_yaml(metadata))
+    os.replace(path + ".tmp", path)
+
+
+def add_rosbag2_record(writer, metadata: dict) -> None:
+    """The MCAP metadata record 'rosbag2' (mcap_storage.cpp, update_metadata)."""
+    writer.add_metadata("rosbag2", {"serialized_metadata": dump_yaml(metadata["rosbag2_bagfile_information"])})
+
+
+# ---- writing -------------------------------------------------------------------------------------
+
+MIN_SPLIT_SIZE = 1024  #: rosbag2_storage_mcap's get_minimum_split_file_size() [bytes]
+
+
 class BagWriter:
-    """Write ``DIR/NAME_0.mcap`` and ``DIR/metadata.yaml`` (rosbag2 Jazzy, version 9).
+    """Write ``DIR/NAME_0.mcap`` (``NAME_1.mcap``, ... when split) and ``DIR/metadata.yaml``.
 
     Chunks are finished every ``flush_s`` seconds (or at ``chunk_bytes``) so that a killed
-    writer loses at most that much. ``finish()`` is idempotent; also a context manager.
+    writer loses at most that much. A new file starts before a message when the current one
+    has reached ``max_bag_size`` bytes or spans more than ``max_bag_duration`` seconds of
+    log time (0 = no limit; as ``ros2 bag record --max-bag-size/--max-bag-duration``).
+    ``finish()`` can be retried after a failure and is idempotent once it succeeded.
     """
 
     def __init__(self, directory: str, chunk_bytes: int = 768 * 1024, flush_s: float = 0.25,
-                 compression: str = "zstd"):
-        from mcap.writer import CompressionType, Writer
-
+                 compression: str = "zstd", max_bag_size: int = 0, max_bag_duration: float = 0.0):
+        self._Writer, comp = _mcap_writer()
         self.directory = directory
         self.name = os.path.basename(os.path.normpath(directory))
-        if os.path.exists(os.path.join(directory, "metadata.yaml")):
+        if max_bag_size and max_bag_size < MIN_SPLIT_SIZE:
+            raise BagError(f"max_bag_size = {max_bag_size} bytes: give 0 (no split) or at least "
+                           f"{MIN_SPLIT_SIZE} bytes")
+        if max_bag_duration < 0:
+            raise BagError(f"max_bag_duration = {max_bag_duration} s: give 0 (no split) or a positive time")
+        if compression not in ("zstd", "none"):
+            raise BagError(f"compression = {compression!r}: expected zstd or none")
+        if os.path.isdir(directory) and any(f == "metadata.yaml" or f.endswith(".mcap") for f in os.listdir(directory)):
             raise BagError(f"bag {directory!r} exists already; choose another --out or remove it")
         try:
             os.makedirs(directory, exist_ok=True)
-            self.file_name = f"{self.name}_0.mcap"
-            self.f = open(os.path.join(directory, self.file_name), "wb")
         except OSError as e:
             raise BagError(f"cannot create bag {directory!r}: {e.strerror}") from None
-        comp = {"zstd": CompressionType.ZSTD, "none": CompressionType.NONE}[compression]
-        self.w = Writer(self.f, chunk_size=chunk_bytes, compression=comp)
-        self.w.start(profile="ros2", library="tmd_control")
-        self.schemas: dict[str, int] = {}
-        self.topics: dict[str, _Topic] = {}
+        self.compression = comp.ZSTD if compression == "zstd" else comp.NONE
+        self.chunk_bytes = chunk_bytes
         self.flush_s = flush_s
-        self._last_flush = time.monotonic()
-        self.first = None
-        self.last = None
+        self.max_bag_size = int(max_bag_size)
+        self.max_bag_duration_ns = int(max_bag_duration * 1e9)
+        self.schemas: dict[str, bytes] = {}  #: type → ros2msg definition
+        self.topics: dict[str, _Topic] = {}
+        self.files: list[_File] = []
         self.finished = False
+        self._file_open = False
+        self._open_file()
 
-    def add_topic(self, topic: str, type_name: str, latched: bool = False) -> None:
+    @property
+    def file_name(self) -> str:
+        """The file being written."""
+        return self.files[-1].path
+
+    def _open_file(self) -> None:
+        name = f"{self.name}_{len(self.files)}.mcap"
+        try:
+            self.f = open(os.path.join(self.directory, name), "wb")
+        except OSError as e:
+            raise BagError(f"cannot create bag {self.directory!r}: {e.strerror}") from None
+        self.files.append(_File(name))
+        self.w = self._Writer(self.f, chunk_size=self.chunk_bytes, compression=self.compression)
+        self.w.start(profile="ros2", library=LIBRARY)
+        add_rosbag2_record(self.w, self.metadata())  # rosbag2 writes it when it opens a file, and at its close
+        self._schema_ids: dict[str, int] = {}
+        for t in self.topics.values():  # every file is self-contained, as rosbag2 re-registers topics
+            self._register(t)
+        self._file_open = True
+        self._last_flush = time.monotonic()
+
+    def _close_file(self) -> None:
+        add_rosbag2_record(self.w, self.metadata())
+        self.w.finish()
+        self.f.close()
+        self._file_open = False
+
+    def _register(self, t: _Topic) -> None:
+        if t.type not in self._schema_ids:
+            self._schema_ids[t.type] = self.w.register_schema(t.type, "ros2msg", self.schemas[t.type])
+        t.channel_id = self.w.register_channel(t.name, "cdr", self._schema_ids[t.type],
+                                               {"offered_qos_profiles": qos_yaml(t.qos),
+                                                "topic_type_hash": t.type_hash})
+
+    def add_topic(self, topic: str, type_name: str, latched: bool = False,
+                  qos_profiles: list[dict] | None = None) -> None:
+        """Register a topic; ``qos_profiles`` are its publishers' offered QoS (default: the rig's own)."""
+        if topic in self.topics:
+            return
         if type_name not in self.schemas:
-            data = message_definition(type_name).encode("utf-8")
-            self.schemas[type_name] = self.w.register_schema(type_name, "ros2msg", data)
-        qos = qos_yaml("transient_local" if latched else "volatile", 1 if latched else 100)
-        cid = self.w.register_channel(topic, "cdr", self.schemas[type_name],
-                                      {"offered_qos_profiles": qos, "topic_type_hash": ""})
-        self.topics[topic] = _Topic(topic, type_name, cid, qos)
+            self.schemas[type_name] = message_definition(type_name).encode("utf-8")
+        if qos_profiles is None:
+            qos_profiles = [qos_profile("transient_local" if latched else "volatile", 1 if latched else 100)]
+        t = _Topic(topic, type_name, type_description_hash(type_name), [dict(q) for q in qos_profiles])
+        self.topics[topic] = t
+        self._register(t)
 
     def write(self, topic: str, data: bytes, log_time: int, publish_time: int | None = None) -> None:
         """Append one serialized message (raises BagError when the disk refuses it)."""
+        if self.finished:
+            raise BagError(f"bag {self.directory!r} is finished; nothing more can be written")
         t = self.topics[topic]
         try:
+            if self._split_due(log_time):
+                self._close_file()
+                self._open_file()
             self.w.add_message(t.channel_id, log_time, data, publish_time if publish_time is not None else log_time)
             now = time.monotonic()
             if now - self._last_flush >= self.flush_s:
@@ -149,47 +327,37 @@ class BagWriter:
         except OSError as e:
             raise BagError(f"writing bag {self.directory!r} failed: {e.strerror}; the recording stops") from None
         t.count += 1
-        self.first = log_time if self.first is None else min(self.first, log_time)
-        self.last = log_time if self.last is None else max(self.last, log_time)
+        self.files[-1].add(log_time)
+
+    def _split_due(self, log_time: int) -> bool:
+        """rosbag2's SequentialWriter::should_split_bagfile: size reached or duration exceeded."""
+        f = self.files[-1]
+        if f.count == 0:
+            return False
+        if self.max_bag_size and self.f.tell() >= self.max_bag_size:
+            return True
+        return bool(self.max_bag_duration_ns) and log_time - f.first > self.max_bag_duration_ns
 
     def flush(self) -> None:
         """Finish the open chunk and push it to the disk (what survives a SIGKILL)."""
-        fin = getattr(self.w, "_Writer__finalize_chunk", None)  # mcap-python's chunk writer
-        if fin is not None:
-            fin()
-        self.f.flush()
+        self.w.flush()  # mcap >= 1.6: finishes the chunk in progress
         os.fsync(self.f.fileno())
 
     def finish(self) -> None:
+        """Close the last file with its summary and write metadata.yaml; marked finished only if both worked."""
         if self.finished:
             return
-        self.finished = True
         try:
-            self.w.finish()
-            self.f.close()
-            with open(os.path.join(self.directory, "metadata.yaml"), "w", encoding="utf-8") as f:
-                yaml.safe_dump(self.metadata(), f, sort_keys=False)
+            if self._file_open:
+                self._close_file()
+            write_metadata_yaml(self.directory, self.metadata())
         except OSError as e:
             raise BagError(f"finishing bag {self.directory!r} failed: {e.strerror}") from None
+        self.finished = True
 
     def metadata(self) -> dict:
-        """rosbag2_bagfile_information, version 9, every key present."""
-        start = self.first or 0
-        duration = (self.last - self.first) if self.first is not None else 0
-        count = sum(t.count for t in self.topics.values())
-        topics = [{"topic_metadata": {"name": t.name, "type": t.type, "serialization_format": "cdr",
-                                      "offered_qos_profiles": t.qos, "type_description_hash": ""},
-                   "message_count": t.count} for t in self.topics.values()]
-        return {"rosbag2_bagfile_information": {
-            "version": 9, "storage_identifier": "mcap",
-            "duration": {"nanoseconds": duration},
-            "starting_time": {"nanoseconds_since_epoch": start},
-            "message_count": count, "topics_with_message_count": topics,
-            "compression_format": "", "compression_mode": "",
-            "relative_file_paths": [self.file_name],
-            "files": [{"path": self.file_name, "starting_time": {"nanoseconds_since_epoch": start},
-                       "duration": {"nanoseconds": duration}, "message_count": count}],
-            "custom_data": None, "ros_distro": "jazzy"}}
+        """rosbag2_bagfile_information of everything written so far."""
+        return bag_metadata(list(self.topics.values()), self.files)
 
     def __enter__(self):
         return self
@@ -198,60 +366,134 @@ class BagWriter:
         self.finish()
 
 
+# ---- reading -------------------------------------------------------------------------------------
+
+FILE_PATTERN = re.compile(r".+_(\d+)\.mcap$")  #: rosbag2's reindexer: NAME_<n>.mcap, ordered by n
+
+
 @dataclass
 class BagData:
-    """All messages of a bag, by topic: lists of (log_time, publish_time, bytes)."""
+    """All messages of a bag, by topic: lists of (log_time, publish_time, bytes), in log-time order."""
 
     path: str
     types: dict[str, str]
     messages: dict[str, list[tuple[int, int, bytes]]] = field(default_factory=dict)
-    complete: bool = True  #: False when the file was cut (a killed writer) and recovered
+    complete: bool = True  #: False when a file was cut (a killed writer) and recovered
     note: str = ""
+    files: list[str] = field(default_factory=list)  #: the .mcap files read, in order
 
 
-def mcap_file(path: str) -> str:
-    """The .mcap of a bag directory (or the file itself)."""
+def load_metadata(directory: str) -> dict:
+    """rosbag2_bagfile_information of DIR/metadata.yaml (a BagError says what is wrong)."""
+    path = os.path.join(directory, "metadata.yaml")
+    try:
+        with open(path, encoding="utf-8") as f:
+            info = yaml.safe_load(f)["rosbag2_bagfile_information"]
+        info["relative_file_paths"]
+    except (OSError, yaml.YAMLError, KeyError, TypeError) as e:
+        raise BagError(f"{path} is not a rosbag2 metadata file ({type(e).__name__}: {e}); "
+                       "run tmd-reindex on the bag to rewrite it") from None
+    return info
+
+
+def numbered_files(directory: str) -> list[str]:
+    """The bag's NAME_<n>.mcap files ordered by n (as ``ros2 bag reindex`` finds them)."""
+    found = sorted((int(m.group(1)), f) for f in os.listdir(directory) if (m := FILE_PATTERN.match(f)))
+    return [os.path.join(directory, f) for _, f in found]
+
+
+def bag_files(path: str) -> list[str]:
+    """The .mcap files of a bag in recording order: metadata.yaml's relative_file_paths,
+    else NAME_<n>.mcap by n (a killed recording), else the one .mcap; a file path is itself."""
     if os.path.isdir(path):
-        files = sorted(f for f in os.listdir(path) if f.endswith(".mcap"))
+        if os.path.exists(os.path.join(path, "metadata.yaml")):
+            files = [os.path.join(path, os.path.basename(p)) for p in load_metadata(path)["relative_file_paths"]]
+            missing = [f for f in files if not os.path.exists(f)]
+            if missing:
+                raise BagError(f"{path}/metadata.yaml lists files that do not exist: {missing}")
+            return files
+        files = numbered_files(path) or sorted(os.path.join(path, f) for f in os.listdir(path) if f.endswith(".mcap"))
         if not files:
             raise BagError(f"{path!r} holds no .mcap file")
-        return os.path.join(path, files[0])
+        return files
     if not os.path.exists(path):
         raise BagError(f"bag {path!r} does not exist")
-    return path
+    return [path]
+
+
+@dataclass
+class FileScan:
+    """What reading one .mcap found: whether it was whole, and how many messages it gave."""
+
+    path: str
+    size: int = 0
+    complete: bool = True
+    count: int = 0
+
+
+def _explain(fpath: str, e: Exception) -> str:
+    from mcap.exceptions import UnsupportedCompressionError
+    from mcap.stream_reader import CRCValidationError
+
+    if isinstance(e, UnsupportedCompressionError):
+        return (f"{fpath}: {e}: its chunks are compressed and the Python package for that is missing; "
+                "pip install -r requirements.txt")
+    if isinstance(e, CRCValidationError):
+        return f"{fpath}: a chunk fails its CRC check ({e}): the file is corrupt"
+    return f"{fpath}: cannot read it ({type(e).__name__}: {e})"
+
+
+def iter_file(fpath: str, scan: FileScan):
+    """(schema, channel, message) of one .mcap in file order, chunk CRCs checked.
+
+    A file without its closing magic (a writer killed before finish) is read up to its last
+    complete chunk and ``scan.complete`` set False; any other problem is a BagError.
+    """
+    from mcap.exceptions import EndOfFile
+    from mcap.reader import NonSeekingReader, make_reader
+
+    scan.size = os.path.getsize(fpath)
+    with open(fpath, "rb") as f:
+        if f.read(8) != MAGIC:
+            raise BagError(f"{fpath!r} is not an MCAP file (no MCAP magic at its start)")
+        f.seek(max(0, scan.size - 8))
+        scan.complete = scan.size >= 16 and f.read(8) == MAGIC
+        f.seek(0)
+        try:
+            if scan.complete:
+                records = make_reader(f, validate_crcs=True).iter_messages(log_time_order=False)
+            else:
+                records = NonSeekingReader(f, validate_crcs=True).iter_messages(log_time_order=False)
+            for rec in records:
+                scan.count += 1
+                yield rec
+        except EndOfFile:
+            if scan.complete:
+                raise BagError(_explain(fpath, EndOfFile("a record runs past the end of the file"))) from None
+        except BagError:
+            raise
+        except Exception as e:  # noqa: BLE001 - every other failure is reported, never taken for a cut
+            raise BagError(_explain(fpath, e)) from None
 
 
 def read_bag(path: str) -> BagData:
-    """Read every message; a file cut short is recovered up to its last complete chunk."""
-    from mcap.reader import NonSeekingReader, make_reader
-
-    fpath = mcap_file(path)
-    with open(fpath, "rb") as f:
-        if f.read(8) != b"\x89MCAP0\r\n":
-            raise BagError(f"{fpath!r} is not an MCAP file (no MCAP magic at its start)")
-    data = BagData(fpath, {})
-    try:
-        with open(fpath, "rb") as f:
-            reader = make_reader(f)
-            for schema, channel, msg in reader.iter_messages(log_time_order=True):
-                _add(data, schema, channel, msg)
-        return data
-    except Exception:  # no footer / summary: a writer that was killed
-        data = BagData(fpath, {}, complete=False)
-    with open(fpath, "rb") as f:
-        raw = f.read()
-    try:
-        for schema, channel, msg in NonSeekingReader(io.BytesIO(raw)).iter_messages(log_time_order=False):
+    """Read every message of every file; a file cut short is recovered up to its last complete chunk."""
+    files = bag_files(path)
+    data = BagData(path, {}, files=files)
+    notes = []
+    for fpath in files:
+        scan = FileScan(fpath)
+        for schema, channel, msg in iter_file(fpath, scan):
             _add(data, schema, channel, msg)
-        data.note = "file had no valid summary; all chunks read"
-    except Exception as e:
-        n = sum(len(v) for v in data.messages.values())
-        data.note = (f"file cut short ({type(e).__name__}); recovered {n} messages from the complete chunks "
-                     f"of {len(raw)} bytes")
-    if not data.messages:
-        raise BagError(f"{fpath!r} was cut before its first chunk was complete: nothing to recover")
+        if not scan.complete:
+            data.complete = False
+            notes.append(f"{os.path.basename(fpath)} cut short (no summary: a killed writer); recovered "
+                         f"{scan.count} messages from its complete chunks of {scan.size} bytes")
+    if not data.messages and not data.complete:
+        raise BagError(f"{path!r} was cut before its first chunk was complete: nothing to recover")
     for msgs in data.messages.values():
         msgs.sort(key=lambda m: m[0])
+    data.note = "; ".join(notes)
     return data
 
 
