@@ -128,13 +128,15 @@ NEVER = 2**63 - 1  #: rosbag2's starting_time before the first message (nanoseco
 
 def qos_profile(durability: str = "volatile", depth: int = 100, history: str = "keep_last",
                 reliability: str = "reliable", deadline_ns: int = 0, lifespan_ns: int = 0,
-                liveliness: str = "automatic", lease_ns: int = 0) -> dict:
+                liveliness: str = "automatic", lease_ns: int = 0,
+                avoid_ros_namespace_conventions: bool = False) -> dict:
     """One QoS profile as rosbag2 serialises it (rosbag2_storage/qos.cpp, metadata version 9)."""
     def t(ns: int) -> dict:
         return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
     return {"history": history, "depth": depth, "reliability": reliability, "durability": durability,
             "deadline": t(deadline_ns), "lifespan": t(lifespan_ns), "liveliness": liveliness,
-            "liveliness_lease_duration": t(lease_ns), "avoid_ros_namespace_conventions": False}
+            "liveliness_lease_duration": t(lease_ns),
+            "avoid_ros_namespace_conventions": bool(avoid_ros_namespace_conventions)}
 
 
 class _Dumper(yaml.SafeDumper):

@@ -1,11 +1,14 @@
 """The recorder node ``tmd_recorder``: topics in, a rosbag2 MCAP bag out (ROS layer).
 
 Messages are taken serialized (no deserialize/serialize round trip) by a polling loop
-(tmd_control.ros.polling) and written by tmd_control.recording.bag. log_time is the DDS receive time
-(``recorder.time: wall``) or the simulated time (``sim``: the header stamp of the rig's
-topics, the newest /clock for the rest); publish_time is the header stamp where the
-message has one. SIGINT/SIGTERM finish the file and metadata.yaml; a disk error stops
-the recording with an error, never silently.
+(tmd_control.ros.polling) and written by tmd_control.recording.bag, as ``ros2 bag record``
+does (rosbag2_transport recorder.cpp): log_time is the receive timestamp of the take
+(``recorder.time: wall``) or the simulated time (``sim``, as rosbag2 with use_sim_time:
+the header stamp of the rig's topics, the newest /clock for the rest); publish_time is
+the source timestamp the middleware reports. A topic enters the bag when its first
+publisher is seen, with the publishers' offered QoS. ``max_bag_size`` / ``max_bag_duration``
+split the bag into files. SIGINT/SIGTERM finish the file and metadata.yaml; a disk error
+stops the recording with an error, never silently.
 """
 from __future__ import annotations
 
@@ -24,7 +27,7 @@ from std_msgs.msg import String
 
 from tmd_control.recording import cdr
 from tmd_control.ros import params as rp
-from tmd_control.recording.bag import BagError, BagWriter
+from tmd_control.recording.bag import BagError, BagWriter, message_definition, qos_profile, type_description_hash
 from tmd_control.runtime.rate_loop import FixedRateLoop
 from tmd_control.ros.polling import PolledSubscription, io_node
 from tmd_control.ros.process import run_node
@@ -51,12 +54,26 @@ SCHEMA = [
          read_only=True),
     rp.P("flush_period", 0.25, "finish a chunk at least this often [s] (what a crash can lose)",
          (0.01, 60.0), read_only=True),
+    rp.P("max_bag_size", 0, "start a new file when this one reaches this size [bytes]; 0 = never "
+         "(as ros2 bag record --max-bag-size)", (0, 2**62), read_only=True),
+    rp.P("max_bag_duration", 0, "start a new file when this one spans more than this [s]; 0 = never "
+         "(as ros2 bag record --max-bag-duration)", (0, 2**31), read_only=True),
 ]
 
 
 def _type_name(cls) -> str:
     mod = cls.__module__.split(".")[0]
     return f"{mod}/msg/{cls.__name__}"
+
+
+def offered_qos(infos) -> list[dict]:
+    """The publishers' QoS profiles as rosbag2 records them (offered_qos_profiles_for_topic)."""
+    return [qos_profile(history=q.history.name.lower(), depth=q.depth, reliability=q.reliability.name.lower(),
+                        durability=q.durability.name.lower(), deadline_ns=q.deadline.nanoseconds,
+                        lifespan_ns=q.lifespan.nanoseconds, liveliness=q.liveliness.name.lower(),
+                        lease_ns=q.liveliness_lease_duration.nanoseconds,
+                        avoid_ros_namespace_conventions=q.avoid_ros_namespace_conventions)
+            for q in (info.qos_profile for info in infos)]
 
 
 class RecorderNode(Node):
@@ -72,11 +89,15 @@ class RecorderNode(Node):
             raise ValueError(f"topics {unknown} unknown; this recorder knows {list(KNOWN)}")
         out = values["out"] or os.path.join("bags", time.strftime("run_%Y%m%d_%H%M%S"))
         try:
-            self.bag = BagWriter(out, flush_s=float(values["flush_period"]))
+            self.bag = BagWriter(out, flush_s=float(values["flush_period"]),
+                                 max_bag_size=int(values["max_bag_size"]),
+                                 max_bag_duration=float(values["max_bag_duration"]))
         except BagError as e:
             raise ValueError(str(e)) from None
         self.io = io_node(self)
         self.subs = []
+        self.types: dict[str, str] = {}  #: topic → type, entered in the bag once a publisher is seen
+        self.latched: set[str] = set()
         for topic in values["topics"]:
             cls, has_header, sim_stamped = KNOWN[topic]
             latched = topic in LATCHED
@@ -84,11 +105,14 @@ class RecorderNode(Node):
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
             sub = PolledSubscription(self.io, cls, topic, qos)
             name = sub.sub.topic_name
-            try:
-                self.bag.add_topic(name, _type_name(cls), latched)
+            self.subs.append((name, sub, has_header, sim_stamped, cls is Clock))
+            self.types[name] = _type_name(cls)
+            if latched:
+                self.latched.add(name)
+            try:  # the definition and type hash must be installed: say so now, not at the first message
+                message_definition(self.types[name]), type_description_hash(self.types[name])
             except BagError as e:
                 raise ValueError(str(e)) from None
-            self.subs.append((name, sub, has_header, sim_stamped, cls is Clock))
         self.clock_ns = 0
         self._matched: set[str] = set()
         self.fatal: str | None = None
@@ -109,9 +133,9 @@ class RecorderNode(Node):
         self.get_logger().error(f"recording stopped: {self.fatal}")
 
     def _poll(self, k: int, deadline: float) -> None:
-        if k % 50 == 0:
-            self._report_matches()
         with self._lock:
+            if k % 50 == 0:
+                self._report_matches()
             for name, sub, has_header, sim_stamped, is_clock in self.subs:
                 for data, info in sub.take_all():
                     self._write(name, data, info, has_header, sim_stamped, is_clock)
@@ -121,11 +145,20 @@ class RecorderNode(Node):
         for name, sub, *_ in self.subs:
             if name not in self._matched and sub.sub.get_publisher_count() > 0:
                 self._matched.add(name)
+                self._add_topic(name)
                 self.get_logger().info(f"matched publisher of {name}")
 
+    def _add_topic(self, name: str) -> None:
+        """Enter a topic in the bag with its publishers' offered QoS (rosbag2: at discovery)."""
+        if name in self.bag.topics:
+            return
+        qos = offered_qos(self.io.get_publishers_info_by_topic(name)) or None  # gone already: our own QoS
+        self.bag.add_topic(name, self.types[name], name in self.latched, qos)
+
     def _write(self, name, data, info, has_header, sim_stamped, is_clock) -> None:
+        self._add_topic(name)
         stamp = None
-        if has_header or is_clock:
+        if self.sim_time and (has_header or is_clock):
             try:
                 stamp = cdr.decode_stamp(data)
             except cdr.CdrError:
@@ -136,8 +169,7 @@ class RecorderNode(Node):
             log_time = stamp if (sim_stamped and stamp is not None) else self.clock_ns
         else:
             log_time = int(info["received_timestamp"])
-        publish_time = stamp if stamp is not None else int(info.get("source_timestamp") or log_time)
-        self.bag.write(name, data, log_time, publish_time)
+        self.bag.write(name, data, log_time, int(info["source_timestamp"]))
 
     def stop(self) -> None:
         self.loop.stop(2.0)
