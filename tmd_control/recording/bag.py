@@ -107,7 +107,7 @@ LIBRARY = "tmd_control"  #: the MCAP header's free-form library string
 MAGIC = b"\x89MCAP0\r\n"
 
 
-def _mcap_writer():
+def mcap_writer():
     """mcap's Writer and CompressionType; a clear error when the pinned library is missing."""
     try:
         import mcap
@@ -156,7 +156,9 @@ def qos_yaml(profiles: list[dict]) -> str:
 
 
 @dataclass
-class _Topic:
+class BagTopic:
+    """One topic of a bag: what metadata.yaml and the channel record say about it."""
+
     name: str
     type: str
     type_hash: str
@@ -166,7 +168,9 @@ class _Topic:
 
 
 @dataclass
-class _File:
+class BagFile:
+    """One .mcap of a bag: its entry in metadata.yaml's ``files``."""
+
     path: str  #: relative to the bag directory
     first: int | None = None
     last: int | None = None
@@ -183,7 +187,7 @@ def _span(first: int | None, last: int | None) -> tuple[dict, dict]:
     return {"nanoseconds_since_epoch": start}, {"nanoseconds": 0 if first is None else last - first}
 
 
-def bag_metadata(topics: list[_Topic], files: list[_File]) -> dict:
+def bag_metadata(topics: list[BagTopic], files: list[BagFile]) -> dict:
     """rosbag2_bagfile_information, version 9, every key (rosbag2_storage/yaml.hpp, BagMetadata)."""
     firsts = [f.first for f in files if f.first is not None]
     lasts = [f.last for f in files if f.last is not None]
@@ -237,7 +241,7 @@ class BagWriter:
 
     def __init__(self, directory: str, chunk_bytes: int = 768 * 1024, flush_s: float = 0.25,
                  compression: str = "zstd", max_bag_size: int = 0, max_bag_duration: float = 0.0):
-        self._Writer, comp = _mcap_writer()
+        self._Writer, comp = mcap_writer()
         self.directory = directory
         self.name = os.path.basename(os.path.normpath(directory))
         if max_bag_size and max_bag_size < MIN_SPLIT_SIZE:
@@ -259,8 +263,8 @@ class BagWriter:
         self.max_bag_size = int(max_bag_size)
         self.max_bag_duration_ns = int(max_bag_duration * 1e9)
         self.schemas: dict[str, bytes] = {}  #: type → ros2msg definition
-        self.topics: dict[str, _Topic] = {}
-        self.files: list[_File] = []
+        self.topics: dict[str, BagTopic] = {}
+        self.files: list[BagFile] = []
         self.finished = False
         self._file_open = False
         self._open_file()
@@ -276,8 +280,9 @@ class BagWriter:
             self.f = open(os.path.join(self.directory, name), "wb")
         except OSError as e:
             raise BagError(f"cannot create bag {self.directory!r}: {e.strerror}") from None
-        self.files.append(_File(name))
-        self.w = self._Writer(self.f, chunk_size=self.chunk_bytes, compression=self.compression)
+        self.files.append(BagFile(name))
+        self.w = self._Writer(self.f, chunk_size=self.chunk_bytes, compression=self.compression,
+                              enable_data_crcs=True)  # CRCs of chunks, summary and data section
         self.w.start(profile="ros2", library=LIBRARY)
         add_rosbag2_record(self.w, self.metadata())  # rosbag2 writes it when it opens a file, and at its close
         self._schema_ids: dict[str, int] = {}
@@ -292,7 +297,7 @@ class BagWriter:
         self.f.close()
         self._file_open = False
 
-    def _register(self, t: _Topic) -> None:
+    def _register(self, t: BagTopic) -> None:
         if t.type not in self._schema_ids:
             self._schema_ids[t.type] = self.w.register_schema(t.type, "ros2msg", self.schemas[t.type])
         t.channel_id = self.w.register_channel(t.name, "cdr", self._schema_ids[t.type],
@@ -308,7 +313,7 @@ class BagWriter:
             self.schemas[type_name] = message_definition(type_name).encode("utf-8")
         if qos_profiles is None:
             qos_profiles = [qos_profile("transient_local" if latched else "volatile", 1 if latched else 100)]
-        t = _Topic(topic, type_name, type_description_hash(type_name), [dict(q) for q in qos_profiles])
+        t = BagTopic(topic, type_name, type_description_hash(type_name), [dict(q) for q in qos_profiles])
         self.topics[topic] = t
         self._register(t)
 
@@ -502,3 +507,37 @@ def read_bag(path: str) -> BagData:
 def _add(data: BagData, schema, channel, msg) -> None:
     data.types[channel.topic] = schema.name if schema else ""
     data.messages.setdefault(channel.topic, []).append((msg.log_time, msg.publish_time, msg.data))
+
+
+def rewrite_with_summary(fpath: str, metadata: dict) -> int:
+    """Rewrite a cut .mcap whole: its recoverable messages in file order, then a summary and footer.
+
+    Schemas, channels (with their metadata), times and sequence numbers are kept; the
+    ``rosbag2`` record carries ``metadata``. Written beside the file, then moved over it.
+    Returns the number of messages.
+    """
+    Writer, comp = mcap_writer()
+    tmp = fpath + ".tmp"
+    scan = FileScan(fpath)
+    try:
+        with open(tmp, "wb") as f:
+            w = Writer(f, compression=comp.ZSTD, enable_data_crcs=True)
+            w.start(profile="ros2", library=LIBRARY)
+            schema_ids: dict[int, int] = {}
+            channel_ids: dict[int, int] = {}
+            for schema, channel, msg in iter_file(fpath, scan):
+                if channel.id not in channel_ids:
+                    if channel.schema_id not in schema_ids:
+                        schema_ids[channel.schema_id] = w.register_schema(schema.name, schema.encoding, schema.data)
+                    channel_ids[channel.id] = w.register_channel(channel.topic, channel.message_encoding,
+                                                                 schema_ids[channel.schema_id], channel.metadata)
+                w.add_message(channel_ids[channel.id], msg.log_time, msg.data, msg.publish_time, msg.sequence)
+            add_rosbag2_record(w, metadata)
+            w.finish()
+        os.replace(tmp, fpath)
+    except OSError as e:
+        raise BagError(f"rewriting {fpath!r} failed: {e.strerror}; the original is unchanged") from None
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return scan.count
