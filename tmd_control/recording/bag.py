@@ -322,11 +322,16 @@ class BagWriter:
         if self.finished:
             raise BagError(f"bag {self.directory!r} is finished; nothing more can be written")
         t = self.topics[topic]
+        if publish_time is None:
+            publish_time = log_time
+        if not (0 <= log_time < 2**64 and 0 <= publish_time < 2**64):
+            raise BagError(f"{topic}: log time {log_time} / publish time {publish_time} ns: MCAP times are "
+                           "unsigned 64-bit nanoseconds")
         try:
             if self._split_due(log_time):
                 self._close_file()
                 self._open_file()
-            self.w.add_message(t.channel_id, log_time, data, publish_time if publish_time is not None else log_time)
+            self.w.add_message(t.channel_id, log_time, data, publish_time)
             now = time.monotonic()
             if now - self._last_flush >= self.flush_s:
                 self.flush()
