@@ -1,13 +1,17 @@
 """The recorder as a process: nothing lost in lockstep, crash recovery, clear errors."""
+import json
 import os
 import signal
+import subprocess
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
-from ros_helpers import ROOT, wait_for
+from ros_helpers import ROOT, executable, wait_for
+from tmd_control.recording import cdr
 from tmd_control.recording.bag import read_bag
 
 pytestmark = pytest.mark.timeout(120)
@@ -15,10 +19,22 @@ CTRL_YAML = f"{ROOT}/config/controller.yaml"
 PLANT_YAML = f"{ROOT}/config/plant.yaml"
 
 
+def _installed_hash(type_name):
+    """The RIHS01 hash as the interface package installed it (share/<pkg>/msg/<Type>.json)."""
+    pkg, _, name = type_name.partition("/msg/")
+    for prefix in os.environ["AMENT_PREFIX_PATH"].split(":"):
+        path = os.path.join(prefix, "share", pkg, "msg", name + ".json")
+        if os.path.exists(path):
+            with open(path) as f:
+                return [h["hash_string"] for h in json.load(f)["type_hashes"] if h["type_name"] == type_name][0]
+    raise AssertionError(f"{type_name}: no installed type description")
+
+
 def test_lockstep_recording_loses_nothing(procs, tmp_path):
     from rosbags.highlevel import AnyReader
 
     bag = tmp_path / "lock"
+    wall_start = time.time_ns()
     rec = procs("tmd-recorder", "-p", f"out:={bag}", "-p", "time:=sim")
     assert wait_for(lambda: "ready" in rec.text(), 15)
     ctrl = procs("tmd-controller", "--params-file", CTRL_YAML, "-p", "control.mode:=lockstep")
@@ -32,19 +48,28 @@ def test_lockstep_recording_loses_nothing(procs, tmp_path):
     assert ctrl.wait(5) == 0
     rec.interrupt()
     assert rec.wait(10) == 0, rec.text()
+    wall_end = time.time_ns()
     # 2 s at 1 kHz: 2000 steps; the controller answers each and adds one zero force when it stops
     want = {"/relative_displacement": 2000, "/relative_velocity": 2000, "/ground_truth": 2000,
             "/disturbance_force": 2000, "/clock": 2000, "/actuator_force": 2001, "/design": 1}
     with AnyReader([Path(bag)]) as r:  # an independent reader
         got = {c.topic: c.msgcount for c in r.connections}
         types = {c.topic: c.msgtype for c in r.connections}
+        hashes = {c.topic: c.digest for c in r.connections}
+        durability = {c.topic: {q.durability.name for q in c.ext.offered_qos_profiles} for c in r.connections}
     assert {k: got[k] for k in want} == want
     assert types["/ground_truth"] == "sensor_msgs/msg/JointState" and types["/clock"] == "rosgraph_msgs/msg/Clock"
+    assert hashes == {t: _installed_hash(ty) for t, ty in types.items()}
+    # the publishers' offered QoS, as ros2 bag record stores it: design is latched, the rest volatile
+    assert durability["/design"] == {"TRANSIENT_LOCAL"} and durability["/ground_truth"] == {"VOLATILE"}
     meta = yaml.safe_load(open(bag / "metadata.yaml"))["rosbag2_bagfile_information"]
     assert {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]} == got
-    # simulated time: log time of step k is k ms
+    # simulated time: log time of step k is k ms; publish time is the wall-clock send time
     data = read_bag(str(bag))
-    assert [m[0] for m in data.messages["/ground_truth"][:3]] == [0, 1_000_000, 2_000_000]
+    truth = data.messages["/ground_truth"]
+    assert [m[0] for m in truth] == [k * 1_000_000 for k in range(2000)]
+    assert all(wall_start < m[1] < wall_end for m in truth)
+    assert all(a[1] <= b[1] for a, b in zip(truth, truth[1:]))  # sent in step order
 
 
 def test_sigkilled_recorder_leaves_a_recoverable_bag(procs, tmp_path):
@@ -63,6 +88,9 @@ def test_sigkilled_recorder_leaves_a_recoverable_bag(procs, tmp_path):
     assert not data.complete and "recovered" in data.note
     n = len(data.messages["/ground_truth"])
     assert n > 1000  # more than a second of the run survived
+    # receive time: log time; source (send) time: publish time, a little before it on one host
+    lag = np.array([m[0] - m[1] for m in data.messages["/ground_truth"]])
+    assert (lag >= 0).all() and np.median(lag) < 50_000_000
     from tmd_control.tools.analyze import analyze
 
     m, report = analyze(str(bag), out=str(tmp_path / "an"))
@@ -73,3 +101,45 @@ def test_unwritable_output_is_a_clear_error(procs):
     rec = procs("tmd-recorder", "-p", "out:=/proc/no/such/bag")
     assert rec.wait(20) == 1
     assert "cannot create bag" in rec.text() and "Traceback" not in rec.text()
+
+
+def test_sigkilled_recorder_during_a_split_loses_at_most_the_last_chunk_of_the_last_file(procs, tmp_path):
+    from mcap.reader import make_reader
+    from rosbags.highlevel import AnyReader
+
+    bag = tmp_path / "soak"
+    rec = procs("tmd-recorder", "-p", f"out:={bag}", "-p", "flush_period:=0.1", "-p", "max_bag_duration:=1")
+    assert wait_for(lambda: "ready" in rec.text(), 15)
+    ctrl = procs("tmd-controller", "--params-file", CTRL_YAML, "-p", "control.mode:=lockstep")
+    assert wait_for(lambda: "matched publisher of /actuator_force" in rec.text(), 20)
+    plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", "sim.mode:=lockstep", "-p", "sim.duration:=600.0",
+                  "-p", "sim.wait_for_recorder:=true")
+    assert wait_for(lambda: (bag / "soak_2.mcap").exists(), 60), rec.text()  # two splits done
+    time.sleep(0.5)
+    kill_ns = time.time_ns()
+    os.killpg(rec.p.pid, signal.SIGKILL)
+    rec.wait(5)
+    plant.interrupt()
+    ctrl.interrupt()
+    files = sorted(os.listdir(bag), key=lambda f: int(f.rsplit("_", 1)[1].split(".")[0]))
+    assert len(files) >= 3 and "metadata.yaml" not in files
+    for name in files[:-1]:  # every closed file is whole: summary read, every chunk CRC checked
+        with open(bag / name, "rb") as f:
+            reader = make_reader(f, validate_crcs=True)
+            assert reader.get_summary().statistics.message_count > 0
+            assert sum(1 for _ in reader.iter_messages()) == reader.get_summary().statistics.message_count
+    data = read_bag(str(bag))
+    assert not data.complete and data.note.startswith(files[-1] + " cut short")
+    truth = data.messages["/ground_truth"]
+    # lockstep: step k is stamped k ms; nothing is missing from the start to the end of what survived
+    stamps = np.array([cdr.decode_joint_state(m[2]).stamp_ns for m in truth])
+    assert (stamps == np.arange(len(stamps)) * 1_000_000).all()
+    # what is lost is the chunk in memory: at most flush_period (0.1 s) of receive time, plus the
+    # time the poll loop and the kill took (generous under load)
+    print(f"files {len(files)}, recovered {len(truth)} steps, last received {(kill_ns - truth[-1][0]) * 1e-6:.0f} ms "
+          "before the kill")
+    assert truth[-1][0] > kill_ns - 1_000_000_000
+    r = subprocess.run([executable("tmd-reindex"), "--rewrite", str(bag)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    with AnyReader([Path(bag)]) as reader:
+        assert {c.topic: c.msgcount for c in reader.connections}["/ground_truth"] == len(truth)
