@@ -5,98 +5,194 @@ rosbag2_bagfile_information:
     nanoseconds: 5999000001
   starting_time:
     nanoseconds_since_epoch: 0
-  message_count: 36019
+  message_count: 36034
   topics_with_message_count:
-  - topic_metadata:
-      name: /relative_displacement
-      type: sensor_msgs/msg/JointState
-      serialization_format: cdr
-      offered_qos_profiles: "- history: keep_last\n  depth: 100\n  reliability: reliable\n\
-        \  durability: volatile\n  deadline:\n    sec: 0\n    nsec: 0\n  lifespan:\n\
-        \    sec: 0\n    nsec: 0\n  liveliness: automatic\n  liveliness_lease_duration:\n\
-        \    sec: 0\n    nsec: 0\n  avoid_ros_namespace_conventions: false"
-      type_description_hash: ''
-    message_count: 6000
-  - topic_metadata:
-      name: /relative_velocity
-      type: sensor_msgs/msg/JointState
-      serialization_format: cdr
-      offered_qos_profiles: "- history: keep_last\n  depth: 100\n  reliability: reliable\n\
-        \  durability: volatile\n  deadline:\n    sec: 0\n    nsec: 0\n  lifespan:\n\
-        \    sec: 0\n    nsec: 0\n  liveliness: automatic\n  liveliness_lease_duration:\n\
-        \    sec: 0\n    nsec: 0\n  avoid_ros_namespace_conventions: false"
-      type_description_hash: ''
-    message_count: 6000
   - topic_metadata:
       name: /actuator_force
       type: geometry_msgs/msg/WrenchStamped
       serialization_format: cdr
-      offered_qos_profiles: "- history: keep_last\n  depth: 100\n  reliability: reliable\n\
-        \  durability: volatile\n  deadline:\n    sec: 0\n    nsec: 0\n  lifespan:\n\
-        \    sec: 0\n    nsec: 0\n  liveliness: automatic\n  liveliness_lease_duration:\n\
-        \    sec: 0\n    nsec: 0\n  avoid_ros_namespace_conventions: false"
-      type_description_hash: ''
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77
     message_count: 6001
-  - topic_metadata:
-      name: /ground_truth
-      type: sensor_msgs/msg/JointState
-      serialization_format: cdr
-      offered_qos_profiles: "- history: keep_last\n  depth: 100\n  reliability: reliable\n\
-        \  durability: volatile\n  deadline:\n    sec: 0\n    nsec: 0\n  lifespan:\n\
-        \    sec: 0\n    nsec: 0\n  liveliness: automatic\n  liveliness_lease_duration:\n\
-        \    sec: 0\n    nsec: 0\n  avoid_ros_namespace_conventions: false"
-      type_description_hash: ''
-    message_count: 6000
-  - topic_metadata:
-      name: /disturbance_force
-      type: geometry_msgs/msg/WrenchStamped
-      serialization_format: cdr
-      offered_qos_profiles: "- history: keep_last\n  depth: 100\n  reliability: reliable\n\
-        \  durability: volatile\n  deadline:\n    sec: 0\n    nsec: 0\n  lifespan:\n\
-        \    sec: 0\n    nsec: 0\n  liveliness: automatic\n  liveliness_lease_duration:\n\
-        \    sec: 0\n    nsec: 0\n  avoid_ros_namespace_conventions: false"
-      type_description_hash: ''
-    message_count: 6000
-  - topic_metadata:
-      name: /clock
-      type: rosgraph_msgs/msg/Clock
-      serialization_format: cdr
-      offered_qos_profiles: "- history: keep_last\n  depth: 100\n  reliability: reliable\n\
-        \  durability: volatile\n  deadline:\n    sec: 0\n    nsec: 0\n  lifespan:\n\
-        \    sec: 0\n    nsec: 0\n  liveliness: automatic\n  liveliness_lease_duration:\n\
-        \    sec: 0\n    nsec: 0\n  avoid_ros_namespace_conventions: false"
-      type_description_hash: ''
-    message_count: 6000
   - topic_metadata:
       name: /design
       type: std_msgs/msg/String
       serialization_format: cdr
-      offered_qos_profiles: "- history: keep_last\n  depth: 1\n  reliability: reliable\n\
-        \  durability: transient_local\n  deadline:\n    sec: 0\n    nsec: 0\n  lifespan:\n\
-        \    sec: 0\n    nsec: 0\n  liveliness: automatic\n  liveliness_lease_duration:\n\
-        \    sec: 0\n    nsec: 0\n  avoid_ros_namespace_conventions: false"
-      type_description_hash: ''
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: transient_local
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18
     message_count: 1
   - topic_metadata:
       name: /diagnostics
       type: diagnostic_msgs/msg/DiagnosticArray
       serialization_format: cdr
-      offered_qos_profiles: "- history: keep_last\n  depth: 100\n  reliability: reliable\n\
-        \  durability: volatile\n  deadline:\n    sec: 0\n    nsec: 0\n  lifespan:\n\
-        \    sec: 0\n    nsec: 0\n  liveliness: automatic\n  liveliness_lease_duration:\n\
-        \    sec: 0\n    nsec: 0\n  avoid_ros_namespace_conventions: false"
-      type_description_hash: ''
-    message_count: 17
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
+    message_count: 32
+  - topic_metadata:
+      name: /relative_displacement
+      type: sensor_msgs/msg/JointState
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
+    message_count: 6000
+  - topic_metadata:
+      name: /relative_velocity
+      type: sensor_msgs/msg/JointState
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
+    message_count: 6000
+  - topic_metadata:
+      name: /ground_truth
+      type: sensor_msgs/msg/JointState
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
+    message_count: 6000
+  - topic_metadata:
+      name: /disturbance_force
+      type: geometry_msgs/msg/WrenchStamped
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77
+    message_count: 6000
+  - topic_metadata:
+      name: /clock
+      type: rosgraph_msgs/msg/Clock
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
+    message_count: 6000
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
-  - reference_0.mcap
+  - run_0.mcap
   files:
-  - path: reference_0.mcap
+  - path: run_0.mcap
     starting_time:
       nanoseconds_since_epoch: 0
     duration:
       nanoseconds: 5999000001
-    message_count: 36019
+    message_count: 36034
   custom_data: null
   ros_distro: jazzy
