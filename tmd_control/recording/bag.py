@@ -461,6 +461,7 @@ def iter_file(fpath: str, scan: FileScan):
     A file without its closing magic (a writer killed before finish) is read up to its last
     complete chunk and ``scan.complete`` set False; any other problem is a BagError.
     """
+    mcap_writer()  # the pinned mcap library, or a clear error
     from mcap.exceptions import EndOfFile
     from mcap.reader import NonSeekingReader, make_reader
 
