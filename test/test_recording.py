@@ -114,7 +114,9 @@ def test_sigkilled_recorder_during_a_split_loses_at_most_the_last_chunk_of_the_l
     assert wait_for(lambda: "matched publisher of /actuator_force" in rec.text(), 20)
     plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", "sim.mode:=lockstep", "-p", "sim.duration:=600.0",
                   "-p", "sim.wait_for_recorder:=true")
-    assert wait_for(lambda: (bag / "soak_2.mcap").exists(), 60), rec.text()  # two splits done
+    assert wait_for(lambda: "matched publisher of /ground_truth" in rec.text(), 30), rec.text()
+    n0 = len(os.listdir(bag))  # files made before the plant ran (the controller's diagnostics)
+    assert wait_for(lambda: len(os.listdir(bag)) >= n0 + 2, 60), rec.text()  # two splits while the plant ran
     time.sleep(0.5)
     kill_ns = time.time_ns()
     os.killpg(rec.p.pid, signal.SIGKILL)
