@@ -60,6 +60,7 @@ def test_lockstep_recording_loses_nothing(procs, tmp_path):
     assert {k: got[k] for k in want} == want
     assert types["/ground_truth"] == "sensor_msgs/msg/JointState" and types["/clock"] == "rosgraph_msgs/msg/Clock"
     assert hashes == {t: _installed_hash(ty) for t, ty in types.items()}
+    assert "publishers use type hash" not in rec.text()  # the publishers' hashes are the installed ones
     # the publishers' offered QoS, as ros2 bag record stores it: design is latched, the rest volatile
     assert durability["/design"] == {"TRANSIENT_LOCAL"} and durability["/ground_truth"] == {"VOLATILE"}
     meta = yaml.safe_load(open(bag / "metadata.yaml"))["rosbag2_bagfile_information"]

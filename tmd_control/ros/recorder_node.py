@@ -152,8 +152,13 @@ class RecorderNode(Node):
         """Enter a topic in the bag with its publishers' offered QoS (rosbag2: at discovery)."""
         if name in self.bag.topics:
             return
-        qos = offered_qos(self.io.get_publishers_info_by_topic(name)) or None  # gone already: our own QoS
-        self.bag.add_topic(name, self.types[name], name in self.latched, qos)
+        infos = self.io.get_publishers_info_by_topic(name)
+        self.bag.add_topic(name, self.types[name], name in self.latched, offered_qos(infos) or None)  # none: ours
+        recorded = self.bag.topics[name].type_hash  # from the installed type description
+        other = {str(i.topic_type_hash) for i in infos} - {recorded}
+        if other:  # rosbag2 warns likewise (recorder.cpp, type_description_hash_for_topic)
+            self.get_logger().warning(f"{name}: publishers use type hash {sorted(other)}, this environment's "
+                                      f"{self.types[name]} is {recorded}; the bag records {recorded}")
 
     def _write(self, name, data, info, has_header, sim_stamped, is_clock) -> None:
         self._add_topic(name)
