@@ -26,17 +26,11 @@ def analysed(tmp_path_factory):
 
 def offline(law):
     """The reference scenario through the Rig and the law, without ROS or the bag."""
-    from tmd_control.ros.controller_node import SCHEMA as CS, build_active
-    from tmd_plant_sim.node import SCHEMA as PS, build_rig
-    from tmd_plant_sim.rig import run_lockstep
+    from tmd_control.core.controller import active_from_params
+    from tmd_plant_sim.rig import rig_from_params, run_lockstep
 
-    pv = {p.name: p.default for p in PS}
-    pv.update(yaml_params(SCENARIO, "tmd_plant_sim"))
-    cv = {p.name: p.default for p in CS}
-    cv.update(yaml_params(SCENARIO, "tmd_controller"))
-    cv["control.law"] = law
-    a = build_active(cv)
-    return run_lockstep(build_rig(pv), a.law, 6000, a.force_limit)
+    a = active_from_params({**yaml_params(SCENARIO, "tmd_controller"), "control.law": law})
+    return run_lockstep(rig_from_params(yaml_params(SCENARIO, "tmd_plant_sim")), a.law, 6000, a.force_limit)
 
 
 def test_reference_metrics(analysed):

@@ -35,11 +35,11 @@ def test_saturation_and_non_finite():
 def test_baselines():
     c = cfg(control=dict(law="pd", kp=5.0, kd=2.0))
     law = make_law(c.control, make_design(c, check_sampled=False).gains)
-    assert law(0.1, 0.3, -0.2, 0.5, 9.0) == pytest.approx(-5 * 0.1 - 2 * -0.2)
+    assert law(0.0, 0.1, 0.3, -0.2, 0.5, 9.0) == pytest.approx(-5 * 0.1 - 2 * -0.2)
     c = cfg(control=dict(law="skyhook", c_sky=30.0))
-    assert make_law(c.control, None)(0.1, 0.3, -0.2, 0.5, 0.25) == pytest.approx(-7.5)
+    assert make_law(c.control, None)(0.0, 0.1, 0.3, -0.2, 0.5, 0.25) == pytest.approx(-7.5)
     c = cfg(control=dict(law="passive"))
-    assert make_law(c.control, None)(1, 2, 3, 4, 5) == 0.0
+    assert make_law(c.control, None)(0, 1, 2, 3, 4, 5) == 0.0
 
 
 def desired_rhs_from_spec(plant, r1, r2, c1a, k1a, beta1a, c4a):

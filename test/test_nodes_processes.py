@@ -1,4 +1,5 @@
 """Both executables started as a user starts them, talking over ROS (plain pytest, no launch)."""
+import re
 import time
 
 import numpy as np
@@ -78,19 +79,11 @@ def test_sigint_publishes_zero_force_and_exits_quickly(procs, ros):
     assert "terminate called" not in p.text() and "Traceback" not in p.text()
 
 
-def _param_values(schema, path, node, extra=None):
-    values = {p.name: p.default for p in schema}
-    values.update(yaml_params(path, node))
-    values.update(extra or {})
-    return values
-
-
 def test_lockstep_run_equals_offline_simulation(procs, ros):
     from rclpy.node import Node
 
-    from tmd_control.ros.controller_node import SCHEMA as CS, build_active
-    from tmd_plant_sim.node import SCHEMA as PS, build_rig
-    from tmd_plant_sim.rig import run_lockstep
+    from tmd_control.core.controller import active_from_params
+    from tmd_plant_sim.rig import rig_from_params, run_lockstep
 
     duration, rate = 3.0, 1000
     from rclpy.serialization import deserialize_message
@@ -111,15 +104,14 @@ def test_lockstep_run_equals_offline_simulation(procs, ros):
     assert wait_for(lambda: len(raw) >= duration * rate, 5), len(raw)
     truth = [(m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec, m.position[1], m.effort[1])
              for m in (deserialize_message(b, JointState) for b in raw)]
-    assert "0 missed commands" in plant.text(), plant.text()
+    assert re.search(r"(?<!\d)0 missed commands", plant.text()), plant.text()
     stamps = np.array([t[0] for t in truth])
     assert np.array_equal(stamps, np.arange(int(duration * rate)) * 1_000_000)
     z1 = np.array([t[1] for t in truth])
     # offline: the same Rig and the same law, no ROS
-    pv = _param_values(PS, PLANT_YAML, "tmd_plant_sim", {"sim.mode": "lockstep", "sim.duration": duration})
-    cv = _param_values(CS, CTRL_YAML, "tmd_controller")
-    active = build_active(cv)
-    off = run_lockstep(build_rig(pv), active.law, int(duration * rate), active.force_limit)
+    pv = {**yaml_params(PLANT_YAML, "tmd_plant_sim"), "sim.mode": "lockstep", "sim.duration": duration}
+    active = active_from_params(yaml_params(CTRL_YAML, "tmd_controller"))
+    off = run_lockstep(rig_from_params(pv), active.law, int(duration * rate), active.force_limit)
     assert np.max(np.abs(off.z1)) > 1e-3  # something happened
     assert np.max(np.abs(z1 - off.z1)) <= 1e-12 * np.max(np.abs(off.z1))
     u = np.array([t[2] for t in truth])

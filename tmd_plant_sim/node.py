@@ -15,7 +15,6 @@ import threading
 import time
 
 import numpy as np
-import yaml
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
@@ -25,92 +24,18 @@ from sensor_msgs.msg import JointState
 
 from tmd_control.recording import cdr
 from tmd_control.ros import params as rp
-from tmd_control.core.params import ParameterError, PlantParams
+from tmd_control.core.params import ParameterError
 from tmd_control.runtime.rate_loop import FixedRateLoop, Ring
 from tmd_control.ros.polling import SENSOR_QOS, PolledSubscription, io_node
 from tmd_control.ros.process import run_node
 
-from tmd_plant_sim.disturbances import make_floor, make_profile
-from tmd_plant_sim.plant import DivergenceError, StepSizeError
-from tmd_plant_sim.rig import ActuatorModel, Rig, SensorModel
+from tmd_plant_sim.plant import DivergenceError
+from tmd_plant_sim.rig import PLANT_SIM, rig_from_params
 
 NODE_NAME = "tmd_plant_sim"
-P = rp.P
-SIM = [
-    P("sim.mode", "realtime", "realtime (wall clock) | lockstep (simulated time, waits for each force)",
-      read_only=True),
-    P("sim.rate_hz", 1000.0, "integration and sensor rate [Hz]", (1.0, 100000.0), read_only=True),
-    P("sim.duration", 0.0, "stop after this simulated time [s]; 0 = run until stopped", (0.0, 1e9),
-      read_only=True),
-    P("sim.command_timeout", 1.0, "lockstep: wait this long [s, wall] for each force", (0.0, 60.0)),
-    P("sim.wait_for_controller", 10.0, "wait this long [s, wall] for a controller to connect before "
-      "step 0 (then start anyway, with a warning); 0 = start at once", (0.0, 600.0), read_only=True),
-    P("sim.wait_for_recorder", False, "also wait for a recorder (a second subscriber of the sensors and "
-      "one of ground_truth) before step 0, so a bag holds the run from its start", read_only=True),
-    P("sim.integrator", "rk4", "rk4 | exact (linear plant only)", read_only=True),
-    P("sim.substeps", 0, "integration sub-steps per period, 0 = automatic from the stiffness", (0, 100000),
-      read_only=True),
-    P("sim.initial_state", [0.0, 0.0, 0.0, 0.0], "initial (x1 [m], x2 [m], p1 [kg m/s], p2 [kg m/s])",
-      read_only=True),
-    P("sim.seed", 0, "seed of the sensor noise and of disturbances that give none", (0, 2 ** 31 - 1),
-      read_only=True),
-    P("disturbance.floor", "", "floor displacement z0: a YAML mapping (or list) of the disturbance "
-      "library, e.g. '{type: noise, rms: 0.005, f_max: 5}'; empty = none", read_only=True),
-    P("disturbance.force", "", "force F on the main mass: a YAML mapping (or list), e.g. "
-      "'{type: pulse, amplitude: 20, width: 0.1, period: 5, count: 3, t0: 1}'", read_only=True),
-    P("sensor.noise_position", 0.0, "sensor noise standard deviation [m]", (0.0, 1.0), read_only=True),
-    P("sensor.noise_velocity", 0.0, "sensor noise standard deviation [m/s]", (0.0, 10.0), read_only=True),
-    P("sensor.quantization_position", 0.0, "quantisation step [m], 0 = none", (0.0, 1.0), read_only=True),
-    P("sensor.quantization_velocity", 0.0, "quantisation step [m/s], 0 = none", (0.0, 10.0), read_only=True),
-    P("sensor.delay_steps", 0, "sensor delay [samples]", (0, 1000), read_only=True),
-    P("actuator.force_limit", 0.0, "actuator saturation [N], 0 = none", (0.0, 1e9), read_only=True),
-    P("actuator.time_constant", 0.0, "first-order lag [s], 0 = none", (0.0, 10.0), read_only=True),
-    P("actuator.delay_steps", 0, "actuator delay [samples]", (0, 1000), read_only=True),
-]
-SCHEMA = rp.PLANT + SIM + rp.REALTIME
+SCHEMA = PLANT_SIM
 STATE_NAMES = ("main_mass", "tmd")
 TRUTH_NAMES = ("floor", "main_mass", "tmd")
-
-
-def _profile(text: str, seed: int, floor: bool):
-    """Parse a disturbance parameter (YAML text) into a profile; seed fills in a missing one."""
-    where = "disturbance.floor" if floor else "disturbance.force"
-    if not text.strip():
-        return make_profile(None)
-    try:
-        spec = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        raise ParameterError(f"{where} = {text!r} is not valid YAML: {e}") from None
-
-    def seeded(s):
-        return {"seed": seed, **s} if isinstance(s, dict) else s
-    spec = [seeded(s) for s in spec] if isinstance(spec, list) else seeded(spec)
-    try:
-        return make_floor(spec) if floor else make_profile(spec)
-    except ParameterError as e:
-        raise ParameterError(f"{where}: {e}") from None
-
-
-def build_rig(values: dict) -> Rig:
-    """A Rig from the node's flat parameter values; raises ParameterError on bad input."""
-    n = rp.nested(values)
-    plant = PlantParams.from_dict(n["plant"])
-    sim = n["sim"]
-    if sim["mode"] not in ("realtime", "lockstep"):
-        raise ParameterError(f"sim.mode = {sim['mode']!r}: expected realtime or lockstep")
-    x0 = list(sim["initial_state"])
-    if len(x0) != 4 or not all(math.isfinite(v) for v in x0):
-        raise ParameterError(f"sim.initial_state = {x0}: expected 4 finite numbers (x1, x2, p1, p2)")
-    seed = int(sim["seed"])
-    act = dict(n["actuator"])
-    if act.get("force_limit", 0.0) == 0.0:
-        act["force_limit"] = math.inf
-    try:
-        return Rig(plant, float(sim["rate_hz"]), _profile(n["disturbance"]["floor"], seed, True),
-                   _profile(n["disturbance"]["force"], seed, False), SensorModel.from_dict(n["sensor"]),
-                   ActuatorModel.from_dict(act), x0, seed, int(sim["substeps"]) or None, sim["integrator"])
-    except (StepSizeError, ValueError) as e:
-        raise ParameterError(str(e)) from None
 
 
 def _stamp(ns: int) -> Time:
@@ -124,9 +49,10 @@ class PlantNode(Node):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         rp.declare(self, SCHEMA)
+        rp.refuse_undeclared(self)
         values = rp.collect(self, SCHEMA)
         try:
-            self.rig = build_rig(values)
+            self.rig = rig_from_params(values)
         except ParameterError as e:
             raise ValueError(str(e)) from None
         self.mode = values["sim.mode"]

@@ -224,7 +224,7 @@ def simulate(plant: PlantParams, law: Law, rate_hz: float, duration: float, *,
         z0[k], _, _, v0[k], z1dot, _ = sim.absolute()
         F[k] = sim.force.value(sim.t)
         x1, x2, v1, v2 = sim.measure()
-        u_cmd[k], sat[k] = saturate(law(x1, x2, v1, v2, z1dot), force_limit)
+        u_cmd[k], sat[k] = saturate(law(sim.t, x1, x2, v1, v2, z1dot), force_limit)
         u_app[k] = u_cmd[k - delay_steps] if k >= delay_steps else 0.0
         if k < n:
             sim.advance(u_app[k])
@@ -250,7 +250,7 @@ def simulate_continuous(plant: PlantParams, law: Law, duration: float, h: float,
 
     def f(t, x):
         v0 = fl.rate(t)
-        u = law(x[0], x[1], x[2] / m1 - v0, x[3] / m2 - v0, x[2] / m1)
+        u = law(t, x[0], x[1], x[2] / m1 - v0, x[3] / m2 - v0, x[2] / m1)
         return rhs(plant, *x, u, fo.value(t), v0)
 
     n = int(round(duration / h))

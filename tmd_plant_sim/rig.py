@@ -14,25 +14,22 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any, Mapping
 
 import numpy as np
+import yaml
 
 from tmd_control.core.law import Law, saturate
-from tmd_control.core.params import ParameterError, PlantParams
+from tmd_control.core.params import ParameterError, PlantParams, check_keys, nest, number
+from tmd_control.core.schema import PLANT, REALTIME, P, defaults
 
-from tmd_plant_sim.disturbances import Profile
-from tmd_plant_sim.plant import PlantIntegrator
+from tmd_plant_sim.disturbances import Profile, make_floor, make_profile
+from tmd_plant_sim.plant import PlantIntegrator, StepSizeError
 
 
 def _value(section: str, data: Mapping[str, Any], key: str, default, *, minimum=0.0, integer=False):
-    v = data.get(key, default)
-    ok_type = isinstance(v, int) if integer else isinstance(v, (int, float))
-    if isinstance(v, bool) or not ok_type or not math.isfinite(v) or v < minimum:
-        kind = "a whole number" if integer else "a finite number"
-        raise ParameterError(f"{section}.{key} = {v!r}: expected {kind} >= {minimum:g}")
-    return int(v) if integer else float(v)
+    return number(f"{section}.{key}", data.get(key, default), minimum=minimum, integer=integer)
 
 
 @dataclass(frozen=True)
@@ -47,6 +44,7 @@ class SensorModel:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "SensorModel":
+        check_keys("sensor", d, [f.name for f in fields(cls)])
         return cls(*(_value("sensor", d, k, 0.0) for k in ("noise_position", "noise_velocity",
                                                             "quantization_position",
                                                             "quantization_velocity")),
@@ -63,6 +61,7 @@ class ActuatorModel:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "ActuatorModel":
+        check_keys("actuator", d, [f.name for f in fields(cls)])
         limit = d.get("force_limit", math.inf)
         if limit is None or (isinstance(limit, float) and (math.isinf(limit) or limit <= 0)):
             limit = math.inf
@@ -151,6 +150,83 @@ def run_lockstep(rig: Rig, law: Law, steps: int, force_limit: float = math.inf) 
         g = rig.truth()
         t[i], z1[i] = rig.t, g["z1"]
         x1[i], x2[i] = rig.sim.state[0], rig.sim.state[1]
-        u[i], _ = saturate(law(s[0], s[1], s[2], s[3], math.nan), force_limit)
+        u[i], _ = saturate(law(t[i], s[0], s[1], s[2], s[3], math.nan), force_limit)
         ua[i] = rig.advance(u[i])
     return RigRun(t, z1, x1, x2, u, ua)
+
+
+SIM = [
+    P("sim.mode", "realtime", "realtime (wall clock) | lockstep (simulated time, waits for each force)",
+      read_only=True),
+    P("sim.rate_hz", 1000.0, "integration and sensor rate [Hz]", (1.0, 100000.0), read_only=True),
+    P("sim.duration", 0.0, "stop after this simulated time [s]; 0 = run until stopped", (0.0, 1e9),
+      read_only=True),
+    P("sim.command_timeout", 1.0, "lockstep: wait this long [s, wall] for each force", (0.0, 60.0)),
+    P("sim.wait_for_controller", 10.0, "wait this long [s, wall] for a controller to connect before "
+      "step 0 (then start anyway, with a warning); 0 = start at once", (0.0, 600.0), read_only=True),
+    P("sim.wait_for_recorder", False, "also wait for a recorder (a second subscriber of the sensors and "
+      "one of ground_truth) before step 0, so a bag holds the run from its start", read_only=True),
+    P("sim.integrator", "rk4", "rk4 | exact (linear plant only)", read_only=True),
+    P("sim.substeps", 0, "integration sub-steps per period, 0 = automatic from the stiffness", (0, 100000),
+      read_only=True),
+    P("sim.initial_state", [0.0, 0.0, 0.0, 0.0], "initial (x1 [m], x2 [m], p1 [kg m/s], p2 [kg m/s])",
+      read_only=True),
+    P("sim.seed", 0, "seed of the sensor noise and of disturbances that give none", (0, 2 ** 31 - 1),
+      read_only=True),
+    P("disturbance.floor", "", "floor displacement z0: a YAML mapping (or list) of the disturbance "
+      "library, e.g. '{type: noise, rms: 0.005, f_max: 5}'; empty = none", read_only=True),
+    P("disturbance.force", "", "force F on the main mass: a YAML mapping (or list), e.g. "
+      "'{type: pulse, amplitude: 20, width: 0.1, period: 5, count: 3, t0: 1}'", read_only=True),
+    P("sensor.noise_position", 0.0, "sensor noise standard deviation [m]", (0.0, 1.0), read_only=True),
+    P("sensor.noise_velocity", 0.0, "sensor noise standard deviation [m/s]", (0.0, 10.0), read_only=True),
+    P("sensor.quantization_position", 0.0, "quantisation step [m], 0 = none", (0.0, 1.0), read_only=True),
+    P("sensor.quantization_velocity", 0.0, "quantisation step [m/s], 0 = none", (0.0, 10.0), read_only=True),
+    P("sensor.delay_steps", 0, "sensor delay [samples]", (0, 1000), read_only=True),
+    P("actuator.force_limit", 0.0, "actuator saturation [N], 0 = none", (0.0, 1e9), read_only=True),
+    P("actuator.time_constant", 0.0, "first-order lag [s], 0 = none", (0.0, 10.0), read_only=True),
+    P("actuator.delay_steps", 0, "actuator delay [samples]", (0, 1000), read_only=True),
+]
+PLANT_SIM = PLANT + SIM + REALTIME
+"""Every parameter of the tmd_plant_sim node."""
+
+
+def _profile(text: str, seed: int, floor: bool):
+    """Parse a disturbance parameter (YAML text) into a profile; seed fills in a missing one."""
+    where = "disturbance.floor" if floor else "disturbance.force"
+    if not text.strip():
+        return make_profile(None)
+    try:
+        spec = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise ParameterError(f"{where} = {text!r} is not valid YAML: {e}") from None
+
+    def seeded(s):
+        return {"seed": seed, **s} if isinstance(s, dict) else s
+    spec = [seeded(s) for s in spec] if isinstance(spec, list) else seeded(spec)
+    try:
+        return make_floor(spec) if floor else make_profile(spec)
+    except ParameterError as e:
+        raise ParameterError(f"{where}: {e}") from None
+
+
+def rig_from_params(values: Mapping[str, Any]) -> Rig:
+    """A Rig from the plant node's flat parameter values ('plant.m1': 10.0, ...); missing names
+    take the node's defaults (:data:`PLANT_SIM`). Raises ParameterError on bad input."""
+    n = nest({**defaults(PLANT_SIM), **values})
+    plant = PlantParams.from_dict(n["plant"])
+    sim = n["sim"]
+    if sim["mode"] not in ("realtime", "lockstep"):
+        raise ParameterError(f"sim.mode = {sim['mode']!r}: expected realtime or lockstep")
+    x0 = list(sim["initial_state"])
+    if len(x0) != 4 or not all(math.isfinite(v) for v in x0):
+        raise ParameterError(f"sim.initial_state = {x0}: expected 4 finite numbers (x1, x2, p1, p2)")
+    seed = int(sim["seed"])
+    act = dict(n["actuator"])
+    if act.get("force_limit", 0.0) == 0.0:
+        act["force_limit"] = math.inf
+    try:
+        return Rig(plant, float(sim["rate_hz"]), _profile(n["disturbance"]["floor"], seed, True),
+                   _profile(n["disturbance"]["force"], seed, False), SensorModel.from_dict(n["sensor"]),
+                   ActuatorModel.from_dict(act), x0, seed, int(sim["substeps"]) or None, sim["integrator"])
+    except (StepSizeError, ValueError) as e:
+        raise ParameterError(str(e)) from None

@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any, Mapping, Sequence
 
-from tmd_control.core.design import Design
+from tmd_control.core.design import Design, make_design
 from tmd_control.core.law import Law, make_law, saturate
+from tmd_control.core.params import ParameterError, config_from_dict, nest, number
+from tmd_control.core.schema import CONTROLLER, defaults
 
 JOINTS = ("main_mass", "tmd")  #: joint names of relative_displacement / relative_velocity
 
@@ -58,6 +60,23 @@ class Active:
     def build(cls, design: Design, sensor_timeout: float, max_stamp_skew: float) -> "Active":
         return cls(design, make_law(design.control, design.gains), design.control.force_limit,
                    sensor_timeout, max_stamp_skew)
+
+
+def active_from_params(values: Mapping[str, Any]) -> Active:
+    """The validated Active from the controller's flat ROS parameter values ('plant.m1': 10.0, ...).
+
+    Missing names take the node's defaults (:data:`tmd_control.core.schema.CONTROLLER`), so
+    offline code rebuilds a run without ROS. Raises ParameterError listing every failure,
+    including a law the rig cannot run.
+    """
+    n = nest({**defaults(CONTROLLER), **values})
+    control = n["control"]
+    cfg = config_from_dict({"plant": n["plant"], "design": n["design"], "control": control})
+    design = make_design(cfg)
+    if not design.valid:
+        raise ParameterError("design refused: " + "; ".join(f"{c.name}: {c.detail}" for c in design.failures))
+    return Active.build(design, number("control.sensor_timeout", control["sensor_timeout"], minimum=0.0),
+                        number("control.max_stamp_skew", control["max_stamp_skew"], minimum=0.0))
 
 
 @dataclass
@@ -147,7 +166,7 @@ class ControllerCore:
             c.last_problem = (f"displacement and velocity stamps differ by "
                               f"{abs(d.stamp_ns - v.stamp_ns) / 1e6:.3f} ms")
             return 0.0, d.stamp_ns, "skew"
-        u, sat = saturate(act.law(d.a, d.b, v.a, v.b, math.nan), act.force_limit)
+        u, sat = saturate(act.law(d.stamp_ns * 1e-9, d.a, d.b, v.a, v.b, math.nan), act.force_limit)
         if sat:
             c.saturated += 1
             return u, d.stamp_ns, "saturated"

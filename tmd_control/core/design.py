@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
+from typing import Any, Mapping
 
 import numpy as np
 
 from tmd_control.core import model
-from tmd_control.core.law import Gains
-from tmd_control.core.params import Config, ControlParams, DesignParams, ParameterError, PlantParams
+from tmd_control.core.law import Gains, law_spec
+from tmd_control.core.params import (Config, ControlParams, DesignParams, ParameterError, PlantParams,
+                                     config_from_dict)
 from tmd_control.core.sampled import SampledReport, sampled_stability
 
 
@@ -167,7 +169,20 @@ class Design:
 
     def kx(self) -> tuple[np.ndarray, float]:
         """Linear part of the configured law as u = Kx x + Kv v0 on the plant state."""
-        return model.law_state_gain(self.plant, self.control, np.array(self.gains.measurement_row()))
+        return model.law_state_gain(self.plant, self.control, self.gains)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "Design":
+        """Rebuild a recorded design (the :meth:`as_dict` object, as on the ``design`` topic):
+        the recorded plant, design and control parameters are validated and derived again.
+
+        Raises ParameterError when the object is not a design or a value is refused.
+        """
+        if not isinstance(d, Mapping) or not all(k in d for k in ("plant", "design")):
+            raise ParameterError(f"recorded design: expected an object with 'plant', 'design' and "
+                                 f"'control', got {type(d).__name__} {sorted(d) if isinstance(d, Mapping) else ''}")
+        return make_design(config_from_dict({"plant": d["plant"], "design": d["design"],
+                                             "control": d.get("control") or {}}))
 
     def as_dict(self) -> dict:
         """The ``tmd-design --json`` object without the frequency response."""
@@ -193,12 +208,15 @@ def make_design(config: Config, check_sampled: bool = True) -> Design:
     d = derive(plant, params)
     g = gains(plant, d)
     checks = _checks_design(plant, d)
+    refusal = law_spec(control.law).rig_refusal
+    if refusal:  # the node and tmd-design refuse it with this one message
+        checks.append(Check("law_runs_on_rig", False, math.nan, refusal))
     finite = all(math.isfinite(v) for v in g.as_dict().values())
     notes: list[str] = []
     poles: tuple[complex, ...] = ()
     sampled = None
     if finite:
-        Kx, Kv = model.law_state_gain(plant, control, np.array(g.measurement_row()))
+        Kx, Kv = model.law_state_gain(plant, control, g)
         A_cl, _, _ = model.closed_loop_matrices(plant, Kx, Kv)
         eig = np.linalg.eigvals(A_cl)
         poles = tuple(sorted((complex(z) for z in eig), key=lambda z: (z.real, z.imag)))

@@ -1,17 +1,25 @@
-"""The IDA-PBC feedback law (28)/(33) and the baselines, as pure float functions.
+"""The IDA-PBC feedback law (28)/(33) and the baselines, as pure float functions, and the
+registry :data:`LAWS` that is the one definition of every law the loop can run.
 
-Called once per control tick, so these use plain floats and no numpy: a call costs a
-few microseconds in CPython (see test/bench/law_cost.py).
+Called once per control tick, so these use plain floats and no numpy: the IDA-PBC law
+costs about 0.2 µs per call in CPython (see test/bench/law_cost.py).
 
     u = beta_delta*δ³ + beta_x1*x1³ + k_delta*δ + k_x1*x1 + c_delta*δ̇ + c_x1*ẋ1,
     δ = x2 - x1
+
+A law is a function ``law(t, x1, x2, ẋ1, ẋ2, ż1) -> u`` of the sample time t [s], the
+relative measurements and the absolute main-mass velocity ż1 (which only the simulation
+knows; the rig passes NaN). Adding a law is one :class:`LawSpec` entry in :data:`LAWS`:
+its force function, its linear state-feedback row (for the sampled-data and frequency
+analysis), its parameters and whether the rig can run it.
 """
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
-from tmd_control.core.params import ControlParams
+if TYPE_CHECKING:  # params imports this module; only the type is needed here
+    from tmd_control.core.params import ControlParams
 
 
 @dataclass(frozen=True, slots=True)
@@ -68,20 +76,91 @@ def saturate(u: float, limit: float) -> tuple[float, bool]:
     return u, False
 
 
-Law = Callable[[float, float, float, float, float], float]
-"""A controller: (x1, x2, ẋ1, ẋ2, ż1) → unsaturated force; ż1 is used by the skyhook only."""
+Law = Callable[[float, float, float, float, float, float], float]
+"""A controller: (t, x1, x2, ẋ1, ẋ2, ż1) → unsaturated force; ż1 is used by the skyhook only."""
+
+Row = tuple[tuple[float, float, float, float], float]
+"""Linear state feedback u = row · (x1, x2, ẋ1, ẋ2) + c_abs ż1, as (row, c_abs)."""
 
 
-def make_law(control: ControlParams, g: Gains) -> Law:
-    """The law ``control.law`` selects, as one function of (x1, x2, ẋ1, ẋ2, ż1)."""
-    if control.law == "ida_pbc":
-        return lambda x1, x2, v1, v2, z1dot: ida_pbc_force(x1, x2, v1, v2, g)
-    if control.law == "passive":
-        return lambda x1, x2, v1, v2, z1dot: 0.0
-    if control.law == "pd":
-        kp, kd = control.kp, control.kd
-        return lambda x1, x2, v1, v2, z1dot: pd_force(x1, v1, kp, kd)
-    if control.law == "skyhook":
-        c = control.c_sky
-        return lambda x1, x2, v1, v2, z1dot: skyhook_force(z1dot, c)
-    raise ValueError(f"control.law = {control.law!r} unknown")
+@dataclass(frozen=True)
+class LawParam:
+    """A parameter of one law: its key in the ``control`` section, default, meaning, least value."""
+
+    key: str
+    description: str
+    default: float = 0.0
+    minimum: float = 0.0
+
+
+@dataclass(frozen=True)
+class LawSpec:
+    """One control law: what it computes, its linearisation, its parameters, where it runs."""
+
+    name: str  #: the value of control.law
+    summary: str  #: one line for parameter descriptions and reports
+    force: Callable[["ControlParams", Gains], Law]  #: the force function for these parameters
+    row: Callable[["ControlParams", Gains], Row]  #: its linear state-feedback row
+    params: tuple[LawParam, ...] = ()
+    rig_refusal: str | None = None  #: why the rig cannot run it (None: it can)
+
+
+def _ida_pbc(control: "ControlParams", g: Gains) -> Law:
+    return lambda t, x1, x2, v1, v2, z1dot: ida_pbc_force(x1, x2, v1, v2, g)
+
+
+def _pd(control: "ControlParams", g: Gains) -> Law:
+    kp, kd = control.kp, control.kd
+    return lambda t, x1, x2, v1, v2, z1dot: pd_force(x1, v1, kp, kd)
+
+
+def _skyhook(control: "ControlParams", g: Gains) -> Law:
+    c = control.c_sky
+    return lambda t, x1, x2, v1, v2, z1dot: skyhook_force(z1dot, c)
+
+
+LAWS: dict[str, LawSpec] = {spec.name: spec for spec in (
+    LawSpec("ida_pbc", "IDA-PBC (28)/(33) with the design's gains",
+            _ida_pbc, lambda c, g: (g.measurement_row(), 0.0)),
+    LawSpec("passive", "the bare passive TMD, u = 0",
+            lambda c, g: (lambda t, x1, x2, v1, v2, z1dot: 0.0),
+            lambda c, g: ((0.0, 0.0, 0.0, 0.0), 0.0)),
+    LawSpec("pd", "relative PD baseline u = -kp x1 - kd ẋ1",
+            _pd, lambda c, g: ((-c.kp, 0.0, -c.kd, 0.0), 0.0),
+            (LawParam("kp", "relative PD stiffness [N/m] (law pd)"),
+             LawParam("kd", "relative PD damping [N s/m] (law pd)"))),
+    LawSpec("skyhook", "ideal skyhook u = -c_sky ż1 (simulation only)",
+            _skyhook, lambda c, g: ((0.0, 0.0, 0.0, 0.0), -c.c_sky),
+            (LawParam("c_sky", "ideal skyhook damper [N s/m] (law skyhook, simulation only)"),),
+            rig_refusal=("control.law = 'skyhook' needs the absolute velocity ż1, which the rig does not "
+                         "measure: it is for simulation only; use ida_pbc")),
+)}
+"""Every law by name: the one place a law is defined."""
+
+
+def law_spec(name: str) -> LawSpec:
+    """The registry entry of law ``name``; raises ParameterError listing the known laws."""
+    spec = LAWS.get(name)
+    if spec is None:
+        from tmd_control.core.params import ParameterError  # params imports this module
+        raise ParameterError(f"control.law = {name!r}: expected one of {list(LAWS)}")
+    return spec
+
+
+def law_params() -> tuple[LawParam, ...]:
+    """The parameters of every law, each once, in registry order."""
+    seen: dict[str, LawParam] = {}
+    for spec in LAWS.values():
+        for p in spec.params:
+            seen.setdefault(p.key, p)
+    return tuple(seen.values())
+
+
+def make_law(control: "ControlParams", g: Gains | None) -> Law:
+    """The law ``control.law`` selects, as one function of (t, x1, x2, ẋ1, ẋ2, ż1)."""
+    return law_spec(control.law).force(control, g)
+
+
+def state_feedback_row(control: "ControlParams", g: Gains | None) -> Row:
+    """Linear part of the selected law as (row on (x1, x2, ẋ1, ẋ2), coefficient on ż1)."""
+    return law_spec(control.law).row(control, g)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from tmd_control.core.law import Gains, state_feedback_row
 from tmd_control.core.params import ControlParams, PlantParams
 
 
@@ -36,25 +37,20 @@ def measurement_matrices(plant: PlantParams) -> tuple[np.ndarray, np.ndarray]:
     return Cm, Dm
 
 
-def law_state_gain(plant: PlantParams, control: ControlParams, gains_row: np.ndarray | None
+def law_state_gain(plant: PlantParams, control: ControlParams, gains: Gains | None
                    ) -> tuple[np.ndarray, float]:
     """Linear part of the selected law as u = Kx x + Kv v0.
 
-    ``gains_row`` is the IDA-PBC gain on (x1, x2, dx1/dt, dx2/dt)
-    (:meth:`tmd_control.law.Gains.measurement_row`); the baselines need none.
+    The law's row on the measurements (x1, x2, dx1/dt, dx2/dt) and on dz1/dt = p1/m1
+    comes from the registry (:func:`tmd_control.core.law.state_feedback_row`).
     """
+    row, c_abs = state_feedback_row(control, gains)
     Cm, Dm = measurement_matrices(plant)
-    if control.law == "passive":
-        return np.zeros(4), 0.0
-    if control.law == "pd":  # u = -kp x1 - kd dx1/dt
-        row = np.array([-control.kp, 0.0, -control.kd, 0.0])
-    elif control.law == "skyhook":  # u = -c_sky dz1/dt = -c_sky p1/m1 (absolute velocity)
-        return np.array([0.0, 0.0, -control.c_sky / plant.m1, 0.0]), 0.0
-    else:
-        if gains_row is None:
-            raise ValueError("law 'ida_pbc' needs its gain row")
-        row = np.asarray(gains_row, dtype=float)
-    return row @ Cm, float(row @ Dm)
+    row = np.asarray(row, dtype=float)
+    Kx = row @ Cm
+    if c_abs:
+        Kx = Kx + c_abs * np.array([0.0, 0.0, 1.0 / plant.m1, 0.0])
+    return Kx, float(row @ Dm)
 
 
 def closed_loop_matrices(plant: PlantParams, Kx: np.ndarray, Kv: float

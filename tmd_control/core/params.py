@@ -15,42 +15,64 @@ class ParameterError(ValueError):
     """A parameter is missing, of the wrong type, non-finite or out of range."""
 
 
-def _number(section: str, key: str, value: Any) -> float:
-    """Return ``value`` as a finite float or raise ParameterError naming it."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+def number(name: str, value: Any, *, minimum: float | None = None, strict: bool = False,
+           integer: bool = False, hint: str = "") -> Any:
+    """``value`` as a finite float (an int with ``integer``), >= ``minimum`` (> with ``strict``).
+
+    The one validation rule of every numeric parameter (plant, design, control, rig,
+    disturbances); raises ParameterError naming ``name``, the value, the rule and what to do.
+    """
+    kind = "a whole number" if integer else "a number"
+    ok_type = isinstance(value, int) if integer else isinstance(value, (int, float))
+    if isinstance(value, bool) or not ok_type:
+        key = name.rpartition(".")[2]
         raise ParameterError(
-            f"{section}.{key} = {value!r} ({type(value).__name__}): expected a number; "
-            f"write it as a plain number in the YAML file, e.g. {key}: 1.0")
-    value = float(value)
+            f"{name} = {value!r} ({type(value).__name__}): expected {kind}; "
+            f"write it as a plain number in the YAML file, e.g. {key}: {1 if integer else 1.0}")
     if not math.isfinite(value):
-        raise ParameterError(f"{section}.{key} = {value}: must be finite; give a real number")
-    return value
+        raise ParameterError(f"{name} = {value}: must be finite; give a real number")
+    if minimum is not None and (value <= minimum if strict else value < minimum):
+        raise ParameterError(f"{name} = {value:g}: must be {'>' if strict else '>='} {minimum:g}"
+                             f"{'; ' + hint if hint else ''}")
+    return int(value) if integer else float(value)
+
+
+def _number(section: str, key: str, value: Any) -> float:
+    return number(f"{section}.{key}", value)
 
 
 def _positive(section: str, key: str, value: Any) -> float:
-    value = _number(section, key, value)
-    if value <= 0.0:
-        raise ParameterError(f"{section}.{key} = {value:g}: must be > 0 (a physical "
-                             f"{'mass' if key.startswith('m') else 'coefficient'}); give a positive value")
-    return value
+    return number(f"{section}.{key}", value, minimum=0.0, strict=True, hint="give a positive value")
 
 
 def _nonnegative(section: str, key: str, value: Any) -> float:
-    value = _number(section, key, value)
-    if value < 0.0:
-        raise ParameterError(f"{section}.{key} = {value:g}: must be >= 0; give 0 for a linear spring")
-    return value
+    return number(f"{section}.{key}", value, minimum=0.0, hint="give 0 for none")
 
 
-def _check_keys(section: str, data: Mapping[str, Any], allowed: set[str], required: set[str]) -> None:
+def check_keys(section: str, data: Mapping[str, Any], allowed, required=()) -> None:
+    """Refuse a non-mapping, a key not in ``allowed`` (listing the known keys) or a missing one."""
     if not isinstance(data, Mapping):
         raise ParameterError(f"{section}: expected a mapping of parameters, got {type(data).__name__}")
-    unknown = sorted(set(data) - allowed)
+    unknown = sorted(set(data) - set(allowed))
     if unknown:
-        raise ParameterError(f"{section}: unknown parameter(s) {unknown}; allowed are {sorted(allowed)}")
-    missing = sorted(required - set(data))
+        raise ParameterError(f"{section}: unknown parameter(s) {unknown} (misspelt?); "
+                             f"known are {sorted(allowed)}")
+    missing = sorted(set(required) - set(data))
     if missing:
         raise ParameterError(f"{section}: missing parameter(s) {missing}; add them to the YAML file")
+
+
+def nest(values: Mapping[str, Any]) -> dict[str, Any]:
+    """Flat ROS parameter values to sections: {'plant.m1': 10.0, 'autostart': True} →
+    {'plant': {'m1': 10.0}, 'autostart': True}."""
+    out: dict[str, Any] = {}
+    for name, value in values.items():
+        section, dot, key = name.partition(".")
+        if dot:
+            out.setdefault(section, {})[key] = value
+        else:
+            out[name] = value
+    return out
 
 
 @dataclass(frozen=True)
@@ -74,7 +96,7 @@ class PlantParams:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "PlantParams":
         names = {f.name for f in fields(cls)}
-        _check_keys("plant", data, names, {"m1", "m2", "k1", "k2", "c1", "c2"})
+        check_keys("plant", data, names, {"m1", "m2", "k1", "k2", "c1", "c2"})
         values = {k: _positive("plant", k, data[k]) for k in ("m1", "m2", "k1", "k2", "c1", "c2")}
         for k in ("beta1", "beta2"):
             values[k] = _nonnegative("plant", k, data.get(k, 0.0))
@@ -100,7 +122,7 @@ class DesignParams:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "DesignParams":
         names = {f.name for f in fields(cls)}
-        _check_keys("design", data, names, {"r1", "r2", "c1a"})
+        check_keys("design", data, names, {"r1", "r2", "c1a"})
         rec = data.get("use_recommended", True)
         if not isinstance(rec, bool):
             raise ParameterError(f"design.use_recommended = {rec!r}: expected true or false")
@@ -123,44 +145,48 @@ class DesignParams:
         return cls(**values)
 
 
-LAWS = ("ida_pbc", "passive", "pd", "skyhook")
+LOOP_KEYS = ("mode", "sensor_timeout", "max_stamp_skew")
+"""control.* keys the controller's loop reads (:func:`tmd_control.core.controller.active_from_params`),
+not the design: accepted in a parameter file, not part of ControlParams."""
+
+NODE_SECTIONS = ("realtime", "tuning", "autostart")
+"""Other entries of the controller's parameter file: node settings, not the design."""
 
 
 @dataclass(frozen=True)
 class ControlParams:
-    """The sampled control loop: rate, delay, limits and which law runs."""
+    """The sampled control loop: rate, delay, limits and which law runs.
+
+    ``law`` and the law parameters (kp, kd, c_sky) are those of the registry
+    :data:`tmd_control.core.law.LAWS`; a new law's parameter is a field here too.
+    """
 
     rate_hz: float = 1000.0  #: control rate [Hz]
     delay_steps: int = 1  #: whole samples between the sensor sample and the force it produces
     force_limit: float = 100.0  #: actuator saturation |u| <= force_limit [N]
-    law: str = "ida_pbc"  #: one of LAWS
+    law: str = "ida_pbc"  #: a name of tmd_control.core.law.LAWS
     kp: float = 0.0  #: relative PD stiffness [N/m] (law 'pd')
     kd: float = 0.0  #: relative PD damping [N s/m] (law 'pd')
     c_sky: float = 0.0  #: ideal skyhook damper [N s/m] (law 'skyhook', simulation only)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "ControlParams":
+        from tmd_control.core.law import law_params, law_spec  # law imports this module
+
         names = {f.name for f in fields(cls)}
-        # other control.* keys (mode, sensor_timeout, ...) belong to the node, not to the design
-        data = {k: v for k, v in data.items() if k in names}
-        _check_keys("control", data, names, set())
+        check_keys("control", data, names | set(LOOP_KEYS))
         values: dict[str, Any] = {}
         if "rate_hz" in data:
             values["rate_hz"] = _positive("control", "rate_hz", data["rate_hz"])
         if "delay_steps" in data:
-            d = data["delay_steps"]
-            if isinstance(d, bool) or not isinstance(d, int) or d < 0:
-                raise ParameterError(f"control.delay_steps = {d!r}: expected a whole number >= 0")
-            values["delay_steps"] = d
+            values["delay_steps"] = number("control.delay_steps", data["delay_steps"], minimum=0, integer=True)
         if "force_limit" in data:
             values["force_limit"] = _positive("control", "force_limit", data["force_limit"])
         if "law" in data:
-            if data["law"] not in LAWS:
-                raise ParameterError(f"control.law = {data['law']!r}: expected one of {list(LAWS)}")
-            values["law"] = data["law"]
-        for k in ("kp", "kd", "c_sky"):
-            if k in data:
-                values[k] = _nonnegative("control", k, data[k])
+            values["law"] = law_spec(data["law"]).name
+        for p in law_params():
+            if p.key in data:
+                values[p.key] = number(f"control.{p.key}", data[p.key], minimum=p.minimum)
         return cls(**values)
 
 
@@ -174,13 +200,17 @@ class Config:
 
 
 def config_from_dict(params: Mapping[str, Any]) -> Config:
-    """Build a Config from the ``ros__parameters`` mapping (sections plant, design, control)."""
+    """Build a Config from the ``ros__parameters`` mapping (sections plant, design, control).
+
+    A section or key that is not known is refused with the known ones listed.
+    """
     if not isinstance(params, Mapping):
         raise ParameterError(f"parameters: expected a mapping, got {type(params).__name__}")
     for section in ("plant", "design"):
         if section not in params:
             raise ParameterError(f"missing section '{section}' in ros__parameters; "
                                  f"see config/controller.yaml for the layout")
+    check_keys("ros__parameters", params, ("plant", "design", "control") + NODE_SECTIONS)
     return Config(PlantParams.from_dict(params["plant"]),
                   DesignParams.from_dict(params["design"]),
                   ControlParams.from_dict(params.get("control", {}) or {}))

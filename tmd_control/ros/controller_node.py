@@ -23,16 +23,16 @@ from std_msgs.msg import String
 
 from tmd_control.ros import params as rp
 from tmd_control.recording import cdr
-from tmd_control.core.controller import Active, ControllerCore, Sample, parse_joints
-from tmd_control.core.design import make_design
+from tmd_control.core.controller import Active, ControllerCore, Sample, active_from_params, parse_joints
 from tmd_control.core.report import design_json
+from tmd_control.core.schema import CONTROLLER
 from tmd_control.core.frequency import log_grid
-from tmd_control.core.params import ParameterError, config_from_dict
+from tmd_control.core.params import ParameterError
 from tmd_control.runtime.rate_loop import FixedRateLoop
 from tmd_control.ros.polling import LATCHED_QOS, SENSOR_QOS, PolledSubscription, io_node
 from tmd_control.ros.process import run_node
 
-SCHEMA = rp.PLANT + rp.DESIGN + rp.CONTROL + rp.REALTIME
+SCHEMA = CONTROLLER
 NODE_NAME = "tmd_controller"
 
 
@@ -46,31 +46,15 @@ def sample_from_cdr(raw: bytes, received: float, field: str) -> Sample:
     return parse_joints(m.stamp_ns, received, m.name, getattr(m, field), f"{topic}.{field}")
 
 
-def build_active(values: dict) -> Active:
-    """Validated Active from flat parameter values; raises ParameterError listing every failure."""
-    nested = rp.nested(values)
-    control = nested["control"]
-    if control.get("law") == "skyhook":
-        raise ParameterError("control.law = 'skyhook' needs the absolute velocity ż1, which the rig "
-                             "does not measure: it is for simulation only; use ida_pbc")
-    cfg = config_from_dict({"plant": nested["plant"], "design": nested["design"], "control": control})
-    design = make_design(cfg)
-    if not design.valid:
-        raise ParameterError("design refused: " + "; ".join(f"{c.name}: {c.detail}" for c in design.failures))
-    return Active.build(design, float(control["sensor_timeout"]), float(control["max_stamp_skew"]))
-
-
 class ControllerNode(LifecycleNode):
     """Managed node: derive/validate at configure, run at activate, zero force when stopping."""
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
-        self.declare_parameter("autostart", True, rp.descriptor(
-            rp.P("autostart", True, "configure and activate at start"), True))
-        self.declare_parameter("tuning.allow_runtime", True, rp.descriptor(
-            rp.P("tuning.allow_runtime", True, "false freezes design and limit parameters at run time"), True))
+        rp.declare(self, rp.NODE)
         self.allow_runtime = bool(self.get_parameter("tuning.allow_runtime").value)
         rp.declare(self, SCHEMA, frozen=not self.allow_runtime)
+        rp.refuse_undeclared(self)
         self.mode = self.get_parameter("control.mode").value
         self.core: ControllerCore | None = None
         self.loop: FixedRateLoop | None = None
@@ -92,7 +76,7 @@ class ControllerNode(LifecycleNode):
             self.get_logger().error(f"control.mode = {self.mode!r}: expected realtime or lockstep")
             return TransitionCallbackReturn.FAILURE
         try:
-            active = build_active(rp.collect(self, SCHEMA))
+            active = active_from_params(rp.collect(self, SCHEMA))
         except ParameterError as e:
             for part in str(e).split("; "):
                 self.get_logger().error(part)
@@ -255,7 +239,7 @@ class ControllerNode(LifecycleNode):
         values = rp.collect(self, SCHEMA)
         values.update({p.name: p.value for p in params if p.name in values})
         try:
-            active = build_active(values)
+            active = active_from_params(values)
         except ParameterError as e:
             self.get_logger().warning(f"parameter change rejected, old gains kept: {e}")
             return SetParametersResult(successful=False, reason=str(e))

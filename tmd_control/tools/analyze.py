@@ -19,20 +19,17 @@ import numpy as np
 from tmd_control.core import frequency as fr
 from tmd_control.recording.bag import BagError
 from tmd_control.core.design import Design, desired_hamiltonian, make_design
-from tmd_control.core.params import ParameterError, config_from_dict
+from tmd_control.core.params import ParameterError
 from tmd_control.recording.rundata import RunData, load
 
 
 def design_from_json(d: dict | None) -> Design | None:
-    """Rebuild the recorded design (None when the bag has none or it does not parse)."""
+    """The recorded design (:meth:`Design.from_dict`), or None when the bag has none or it does not parse."""
     if not d:
         return None
     try:
-        design = dict(d["design"])
-        control = {k: v for k, v in d.get("control", {}).items() if k in
-                   ("rate_hz", "delay_steps", "force_limit", "law", "kp", "kd", "c_sky")}
-        return make_design(config_from_dict({"plant": d["plant"], "design": design, "control": control}))
-    except (KeyError, TypeError, ParameterError):
+        return Design.from_dict(d)
+    except ParameterError:
         return None
 
 

@@ -22,8 +22,8 @@ import numpy as np
 from tmd_control.recording.bag import BagError
 from tmd_control.core.design import Design
 from tmd_control.core.report import load_design
-from tmd_control.core.law import Gains, make_law, saturate
-from tmd_control.core.params import ControlParams, ParameterError
+from tmd_control.core.law import make_law, saturate
+from tmd_control.core.params import ParameterError
 from tmd_control.recording.rundata import load
 
 
@@ -38,11 +38,12 @@ def _samples(run) -> dict[int, tuple[float, float, float, float]]:
 
 
 def _law_from_json(d: dict):
-    g = Gains(**d["gains"])
-    c = d["control"]
-    control = ControlParams(rate_hz=c["rate_hz"], delay_steps=c["delay_steps"], force_limit=c["force_limit"],
-                            law=c["law"], kp=c.get("kp", 0.0), kd=c.get("kd", 0.0))
-    return make_law(control, g), control.force_limit
+    """The recorded design's law and force limit (:meth:`Design.from_dict`)."""
+    try:
+        design = Design.from_dict(d)
+    except ParameterError as e:
+        raise BagError(f"recorded design does not parse: {e}") from None
+    return make_law(design.control, design.gains), design.control.force_limit
 
 
 def replay_recorded(run) -> dict:
@@ -63,7 +64,7 @@ def replay_recorded(run) -> dict:
             continue
         i = max(0, bisect.bisect_right(times, int(log_time)) - 1)
         _, law, limit = laws[i]
-        want, _ = saturate(law(*s, float("nan")), limit)
+        want, _ = saturate(law(stamp * 1e-9, *s, float("nan")), limit)
         if u == 0.0 and want != 0.0:
             zero_ticks += 1  # the controller chose zero force (stale, bad or missing input)
             continue
@@ -80,7 +81,8 @@ def replay_new(run, design: Design) -> tuple[dict, np.ndarray, np.ndarray, np.nd
     samples = _samples(run)
     stamps = np.array(sorted(samples))
     law = make_law(design.control, design.gains)
-    new = np.array([saturate(law(*samples[s], float("nan")), design.control.force_limit)[0] for s in stamps])
+    new = np.array([saturate(law(s * 1e-9, *samples[s], float("nan")), design.control.force_limit)[0]
+                    for s in stamps])
     f = run.series.get("actuator_force")
     rec = np.full(len(stamps), np.nan)
     if f is not None:
