@@ -1,4 +1,5 @@
 """Design derivation and validation against the paper's numbers and hand calculation."""
+import json
 import math
 
 import numpy as np
@@ -210,3 +211,15 @@ def test_continuous_poles_equal_roots_of_hand_polynomial():
     got = np.sort_complex(np.array(make_design(cfg(design=dict(r1=r1, r2=r2, c1a=c1a))).poles))
     assert np.allclose(got, want, rtol=1e-9)
     assert math.isfinite(got[0].real)
+
+
+def test_recorded_design_decodes_to_the_same_design():
+    from tmd_control.core.design import Design
+
+    d = make_design(cfg(control=dict(law="pd", kp=3.0, kd=1.0, c_sky=2.0)))
+    back = Design.from_dict(json.loads(json.dumps(d.as_dict())))
+    assert back.gains == d.gains and back.control == d.control and back.plant == d.plant
+    with pytest.raises(ParameterError, match="recorded design"):
+        Design.from_dict({"gains": {}})
+    with pytest.raises(ParameterError, match="control.law = 'lqr'"):
+        Design.from_dict({**d.as_dict(), "control": {**d.as_dict()["control"], "law": "lqr"}})

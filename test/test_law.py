@@ -101,3 +101,30 @@ def test_plant_without_matching_law_is_not_the_desired_system():
     zero = lambda t: 0.0  # noqa: E731
     ref = solve_ivp(f, (0, 1.0), x0, t_eval=[1.0], args=(zero, zero), rtol=1e-10, atol=1e-12)
     assert np.max(np.abs(x[-1] - ref.y[:, -1])) > 1e-3
+
+
+@pytest.mark.parametrize("name", ["ida_pbc", "passive", "pd", "skyhook"])
+def test_registry_row_is_the_linear_part_of_the_force(name):
+    """Each law's state-feedback row (used by the analysis) gives the force its function computes."""
+    from tmd_control.core.law import LAWS, state_feedback_row
+
+    c = cfg(control=dict(law=name, kp=5.0, kd=2.0, c_sky=30.0))
+    g = make_design(c, check_sampled=False).gains  # linear plant: no cubic terms
+    law = make_law(c.control, g)
+    row, c_abs = state_feedback_row(c.control, g)
+    m, z1dot = (0.013, -0.021, 0.4, -0.7), 0.35
+    assert law(1.5, *m, z1dot) == pytest.approx(sum(r * x for r, x in zip(row, m)) + c_abs * z1dot, rel=1e-12)
+    assert set(LAWS) == {"ida_pbc", "passive", "pd", "skyhook"}
+
+
+def test_skyhook_refused_by_design_and_by_the_node_rules_with_one_message():
+    from tmd_control.core.controller import active_from_params
+    from tmd_control.core.law import LAWS
+    from tmd_control.core.params import ParameterError
+
+    d = make_design(cfg(control=dict(law="skyhook", c_sky=30.0)))
+    assert not d.valid
+    assert [(f.name, f.detail) for f in d.failures] == [("law_runs_on_rig", LAWS["skyhook"].rig_refusal)]
+    with pytest.raises(ParameterError) as e:
+        active_from_params({"control.law": "skyhook", "control.c_sky": 30.0})
+    assert LAWS["skyhook"].rig_refusal in str(e.value)

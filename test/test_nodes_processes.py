@@ -37,6 +37,26 @@ def test_invalid_design_is_refused_at_startup(procs, override, condition):
     assert "Traceback" not in out
 
 
+@pytest.mark.parametrize("exe, yaml_file, override, known", [
+    ("tmd-controller", CTRL_YAML, "control.force_limt:=5.0", "control.force_limit"),
+    ("tmd-plant-sim", PLANT_YAML, "sim.duraton:=1.0", "sim.duration"),
+])
+def test_undeclared_parameter_is_refused_at_startup(procs, exe, yaml_file, override, known):
+    p = procs(exe, "--params-file", yaml_file, "-p", override)
+    assert p.wait(20) == 1
+    out = p.text()
+    assert f"unknown parameter(s) ['{override.split(':=')[0]}']" in out and known in out, out
+    assert "Traceback" not in out
+
+
+def test_skyhook_is_refused_with_the_registry_message(procs):
+    from tmd_control.core.law import LAWS
+
+    p = procs("tmd-controller", "--params-file", CTRL_YAML, "-p", "control.law:=skyhook")
+    assert p.wait(20) == 1
+    assert LAWS["skyhook"].rig_refusal in p.text() and "Traceback" not in p.text()
+
+
 def test_bad_parameter_type_is_a_clear_error(procs):
     p = procs("tmd-controller", "--params-file", CTRL_YAML, "-p", "plant.m1:=ten")
     assert p.wait(20) == 1

@@ -42,3 +42,41 @@ def test_yaml_layouts(tmp_path):
     p.write_text("a: [unclosed\n")
     with pytest.raises(ParameterError, match="is not valid YAML"):
         load_yaml(str(p))
+
+
+def test_misspelt_key_is_refused_with_the_known_keys():
+    with pytest.raises(ParameterError, match=r"control: unknown parameter\(s\) \['force_limt'\].*'force_limit'"):
+        config_from_dict({"plant": PLANT, "design": DESIGN, "control": {"force_limt": 5}})
+    with pytest.raises(ParameterError, match=r"unknown parameter\(s\) \['desing'\]"):
+        config_from_dict({"plant": PLANT, "design": DESIGN, "desing": {}})
+    # the loop's own keys are known, not design parameters
+    c = config_from_dict({"plant": PLANT, "design": DESIGN,
+                          "control": {"mode": "lockstep", "sensor_timeout": 0.1, "force_limit": 5}})
+    assert c.control.force_limit == 5.0
+
+
+def test_one_numeric_rule():
+    from tmd_control.core.params import number
+
+    assert number("a.b", 3) == 3.0 and isinstance(number("a.b", 3), float)
+    assert number("a.n", 4, minimum=0, integer=True) == 4
+    with pytest.raises(ParameterError, match=r"a.n = 2.5 \(float\): expected a whole number"):
+        number("a.n", 2.5, integer=True)
+    with pytest.raises(ParameterError, match=r"a.b = 0: must be > 0"):
+        number("a.b", 0.0, minimum=0.0, strict=True)
+
+
+def test_flat_parameters_rebuild_the_run_without_ros():
+    """active_from_params / rig_from_params are pure: no ROS module gets imported."""
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "from tmd_control.core.controller import active_from_params\n"
+            "from tmd_plant_sim.rig import rig_from_params\n"
+            "a = active_from_params({'control.law': 'pd', 'control.kp': 5.0})\n"
+            "r = rig_from_params({'sim.rate_hz': 500.0})\n"
+            "assert a.law(0.0, 0.1, 0.0, 0.0, 0.0, 0.0) == -0.5 and r.period == 0.002\n"
+            "assert not [m for m in sys.modules if m.startswith(('rclpy', 'rcl_interfaces'))]\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr

@@ -13,26 +13,21 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from tmd_control.core.params import ParameterError
+from tmd_control.core.params import ParameterError, number
 
 G = 9.80665  #: standard gravity [m/s²], for records in g
 
 
 def _num(spec: Mapping[str, Any], key: str, default: float | None = None, *, positive=False,
          nonneg=False) -> float:
+    """spec[key] (or ``default``) checked by the core's one numeric rule (:func:`number`)."""
     where = f"disturbance '{spec.get('type')}'"
     if key not in spec:
         if default is None:
             raise ParameterError(f"{where}: missing '{key}'; add {key}: <number>")
         return default
-    v = spec[key]
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ParameterError(f"{where}: {key} = {v!r} must be a finite number")
-    if positive and v <= 0:
-        raise ParameterError(f"{where}: {key} = {v} must be > 0")
-    if nonneg and v < 0:
-        raise ParameterError(f"{where}: {key} = {v} must be >= 0")
-    return float(v)
+    return number(f"{where}: {key}", spec[key], minimum=0.0 if positive or nonneg else None,
+                  strict=positive)
 
 
 class Profile:

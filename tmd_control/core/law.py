@@ -133,7 +133,7 @@ LAWS: dict[str, LawSpec] = {spec.name: spec for spec in (
             _skyhook, lambda c, g: ((0.0, 0.0, 0.0, 0.0), -c.c_sky),
             (LawParam("c_sky", "ideal skyhook damper [N s/m] (law skyhook, simulation only)"),),
             rig_refusal=("control.law = 'skyhook' needs the absolute velocity ż1, which the rig does not "
-                         "measure: it is for simulation only; use ida_pbc")),
+                         "measure: it is for simulation only, so run ida_pbc on the rig")),
 )}
 """Every law by name: the one place a law is defined."""
 
