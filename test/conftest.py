@@ -50,3 +50,19 @@ def procs(tmp_path):
 @pytest.fixture
 def config_dir():
     return os.path.join(ROOT, "config")
+
+
+ROS_FIXTURES = {"procs", "ros"}  #: fixtures that start rclpy or node processes
+ROS_MODULES = {"test_colcon", "test_tmd_run", "test_controller_node", "test_nodes_processes",
+               "test_recording"}  #: modules whose every test runs ROS
+SLOW_MODULES = {"test_colcon", "test_tmd_run"}
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark ROS tests ``ros`` (by module or by fixture) and the long runs ``slow``."""
+    for item in items:
+        module = item.module.__name__.rpartition(".")[2]
+        if module in ROS_MODULES or ROS_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.ros)
+        if module in SLOW_MODULES:
+            item.add_marker(pytest.mark.slow)

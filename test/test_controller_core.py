@@ -59,8 +59,12 @@ def test_one_sample_race_uses_the_newest_common_pair(core):
 
 
 def test_swap_is_whole(core):
+    # u = c_x1 ẋ1 + c_delta (ẋ2 - ẋ1) with c_x1 = c1 - c1a, c_delta = (1 - r1/r2) c2 - 2 c4a/r2
+    # = (1 - 1000) 2 - 2 (-2)/1e-3 = 2002 (recommended c4a = -c2 r1 = -2)
+    put(core, 1, (0.0, 0.0), (0.01, 0.0))
+    assert core.tick(0.001)[0] == pytest.approx((10 - 50) * 0.01 + 2002 * -0.01)  # c1a = 50
     old = core.active
     d = make_design(cfg(design=dict(r2=1e-3, c1a=60.0), control=dict(rate_hz=1000.0)))
     core.swap(Active.build(d, 0.02, 0.0015))
     assert core.active is not old and core.active.design.params.c1a == 60.0
-    assert isinstance(Sample(0, 0.0).error, type(None))
+    assert core.tick(0.001)[0] == pytest.approx((10 - 60) * 0.01 + 2002 * -0.01)  # the next tick: c1a = 60

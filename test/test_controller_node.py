@@ -136,6 +136,8 @@ def test_bad_input_gives_zero_force_and_recovers(ros):
 
     def last_force():
         return rig.forces[-1][1] if rig.forces else None
+    problem = {"nan": "non-finite value", "names": "joint names ['a', 'b']", "length": "1 values for 2 names",
+               "stale": "ms old (> 50 ms)"}
     try:
         for kind in ("good", "nan", "good", "names", "good", "length", "good", "stale", "good"):
             mode["kind"] = kind
@@ -144,12 +146,13 @@ def test_bad_input_gives_zero_force_and_recovers(ros):
                 (kind, last_force())
             time.sleep(0.1)
             assert abs(last_force() - want) < 1e-9, kind  # and it stays there
+            if kind in problem:  # each bad input is named for what it is
+                assert problem[kind] in node.core.counters.last_problem, (kind, node.core.counters.last_problem)
     finally:
         stop.set()
         th.join(1)
     c = node.core.counters
     assert c.bad > 0 and c.stale > 0 and c.ok > 0
-    assert "joint names ['a', 'b']" in c.last_problem or "values for" in c.last_problem or "old" in c.last_problem
 
 
 def test_live_tuning_rejects_invalid_and_applies_valid(ros):

@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -26,6 +26,7 @@ from tmd_control.recording import cdr
 from tmd_control.ros import params as rp
 from tmd_control.core.params import ParameterError
 from tmd_control.runtime.rate_loop import FixedRateLoop, Ring
+from tmd_control.ros.diagnostics import diagnostic_array
 from tmd_control.ros.polling import SENSOR_QOS, PolledSubscription, io_node
 from tmd_control.ros.process import run_node
 
@@ -230,26 +231,17 @@ class PlantNode(Node):
         self._take_force(raw, realtime=False)
 
     def _publish_diagnostics(self) -> None:
-        st = DiagnosticStatus(name=f"{NODE_NAME}: simulation", hardware_id="tmd_rig")
         values = {"mode": self.mode, "sim_time_s": self.rig.t, "steps": self.rig.k,
                   "commands": self.commands, "missed_commands": self.missed}
         if self.loop is not None:
-            try:
-                values.update(self.loop.stats.summary(last=2000))
-            except RuntimeError:
-                pass
+            values.update(self.loop.stats.summary(last=2000))
         if len(self.latency):
             lat = self.latency.last(2000) / 1e3
             values.update(command_latency_p50_us=float(np.percentile(lat, 50)),
                           command_latency_p99_us=float(np.percentile(lat, 99)))
-        st.level = DiagnosticStatus.ERROR if self.fatal else (
-            DiagnosticStatus.WARN if self.missed else DiagnosticStatus.OK)
-        st.message = self.fatal or ("finished" if self.finished else "running")
-        st.values = [KeyValue(key=k, value=f"{v:.6g}" if isinstance(v, float) else str(v))
-                     for k, v in values.items()]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(arr)
+        level = "error" if self.fatal else ("warn" if self.missed else "ok")
+        message = self.fatal or ("finished" if self.finished else "running")
+        self.pub_diag.publish(diagnostic_array(self, f"{NODE_NAME}: simulation", level, message, values))
 
 
 def main(argv=None) -> None:

@@ -1,4 +1,4 @@
-"""The nonlinear 2-DOF plant (spec Section 1), its integrator and an offline closed loop.
+"""The nonlinear 2-DOF plant (docs/ida-pbc-spec.md §1), its integrator and an offline closed loop.
 
 State x = (x1, x2, p1, p2): relative displacements x_i = z_i - z0 and absolute momenta
 p_i = m_i ż_i. Inputs: actuator force u (held between control samples), force

@@ -129,7 +129,7 @@ def _checks_design(plant: PlantParams, d: Derived) -> list[Check]:
     c2, r1, r2, c1a, c4a = plant.c2, d.r1, d.r2, d.c1a, d.c4a
     lhs = c2 * r2 * (2 * c2 * r1 + c1a * r1 + 2 * c4a - c2 * r2)
     rhs = (c2 * r1 + c4a) ** 2
-    det = lhs - rhs  # = det Cd exactly (spec Section 2)
+    det = lhs - rhs  # = det Cd exactly (docs/ida-pbc-spec.md §2)
     cd_ok = bool(det > 0 and r2 * c2 > 0) if math.isfinite(det) else False
     if r1 != 0 and math.isclose(c4a, -c2 * r1, rel_tol=1e-12, abs_tol=1e-15):
         hint = (f"with c4a = -c2 r1 (26) this is Lemma 1's r2/r1 < c1a/c2 (27): r2/r1 = {r2 / r1:g}, "

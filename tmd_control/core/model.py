@@ -1,4 +1,4 @@
-"""Linear state-space model of the plant (spec Section 1), for analysis (no ROS imports).
+"""Linear state-space model of the plant (docs/ida-pbc-spec.md §1), for analysis (no ROS imports).
 
 State x = (x1, x2, p1, p2): relative displacements and absolute momenta (10).
 Inputs: the actuator force plus the disturbance force (u + F) and the floor velocity

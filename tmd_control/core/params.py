@@ -77,7 +77,7 @@ def nest(values: Mapping[str, Any]) -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class PlantParams:
-    """The 2-DOF plant of Figure 4 (spec Section 1), SI units."""
+    """The 2-DOF plant of Figure 4 (docs/ida-pbc-spec.md §1), SI units."""
 
     m1: float  #: main mass [kg]
     m2: float  #: TMD mass [kg]
@@ -105,7 +105,7 @@ class PlantParams:
 
 @dataclass(frozen=True)
 class DesignParams:
-    """Free parameters of the desired skyhook system (spec Section 2).
+    """Free parameters of the desired skyhook system (docs/ida-pbc-spec.md §2).
 
     With ``use_recommended`` c4a = -c2 r1 (26) and k1a = k1/r1 (29) are filled in by
     :func:`tmd_control.design.derive`; then c4a and k1a here are None.

@@ -1,4 +1,4 @@
-"""Sampled-data loop: the plant discretised exactly with zero-order hold (spec Section 6).
+"""Sampled-data loop: the plant discretised exactly with zero-order hold (docs/ida-pbc-spec.md §6).
 
 The controller samples the measurements at t_k = k Ts and the force computed from
 sample k is applied, held, over [t_{k+d}, t_{k+d+1}) (d = ``delay_steps``). Then

@@ -14,7 +14,7 @@ import sys
 import threading
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
@@ -29,6 +29,7 @@ from tmd_control.core.schema import CONTROLLER
 from tmd_control.core.frequency import log_grid
 from tmd_control.core.params import ParameterError
 from tmd_control.runtime.rate_loop import FixedRateLoop
+from tmd_control.ros.diagnostics import controller_health, diagnostic_array
 from tmd_control.ros.polling import LATCHED_QOS, SENSOR_QOS, PolledSubscription, io_node
 from tmd_control.ros.process import run_node
 
@@ -258,30 +259,14 @@ class ControllerNode(LifecycleNode):
         if self.pub_diag is None or self.core is None:
             return
         c = self.core.counters
-        st = DiagnosticStatus(name=f"{NODE_NAME}: control loop", hardware_id="tmd_rig")
         values = {"state": "active" if self.active_flag else "inactive", "mode": self.mode,
                   "ok_ticks": c.ok, "saturated": c.saturated, "stale_input": c.stale,
                   "missing_input": c.missing, "bad_input": c.bad, "stamp_skew": c.skew,
                   "last_problem": c.last_problem}
         if self.loop is not None:
-            try:
-                values.update(self.loop.stats.summary(last=2000))
-            except RuntimeError:
-                pass  # a deque changed under us; next second
-        level = DiagnosticStatus.OK
-        st.message = "running"
-        if self.fatal:
-            level, st.message = DiagnosticStatus.ERROR, self.fatal
-        elif not self.active_flag:
-            level, st.message = DiagnosticStatus.WARN, "inactive: zero force"
-        elif c.stale or c.bad or c.missing or c.skew:
-            level, st.message = DiagnosticStatus.WARN, f"zero force on bad input: {c.last_problem}"
-        st.level = level
-        st.values = [KeyValue(key=k, value=f"{v:.6g}" if isinstance(v, float) else str(v))
-                     for k, v in values.items()]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(arr)
+            values.update(self.loop.stats.summary(last=2000))
+        level, message = controller_health(self.fatal, self.active_flag, c)
+        self.pub_diag.publish(diagnostic_array(self, f"{NODE_NAME}: control loop", level, message, values))
 
 
 class _Controller(ControllerNode):

@@ -14,7 +14,7 @@ from rclpy.signals import SignalHandlerOptions
 def run_node(node_factory, argv=None) -> int:
     """Init rclpy without its signal handlers, spin in a thread, stop in order on SIGINT/SIGTERM.
 
-    Order (DEVELOPERS.md): stop our threads, executor.shutdown(timeout), join the spin
+    Order (docs/architecture.md, "Process life"): stop our threads, executor.shutdown(timeout), join the spin
     thread, destroy_node(), rclpy.try_shutdown(). Returns the process exit status.
     """
     # the fixed-rate loop thread shares the GIL with the executor thread: with Python's default

@@ -5,7 +5,7 @@
 
 SCENARIO.yaml is one ROS parameter file with a section per node (tmd_controller,
 tmd_plant_sim, tmd_recorder); each process gets the same file. Without a scenario the
-embedded default runs the same seeded disturbance twice, passive TMD then IDA-PBC, and
+default (config/controller.yaml + plant.yaml + run_default.yaml) runs the same seeded disturbance twice, passive TMD then IDA-PBC, and
 writes a comparison report. Every child runs in its own process group and is stopped
 on the way out, on Ctrl-C and when another one fails; its log is kept and the tail of
 a failed one is shown. Exit 0 on success, 1 when a node fails, 130 on Ctrl-C.
@@ -21,25 +21,7 @@ import time
 
 import yaml
 
-DEFAULT_SCENARIO = """\
-# tmd-run's default scenario: the paper's plant (k2 = 3), config/controller.yaml's design at 1 kHz,
-# floor noise (5 mm RMS, 0.2-5 Hz) for 12 s and three 20 N force pulses, then 8 s at rest.
-tmd_controller:
-  ros__parameters:
-    plant: {m1: 10.0, m2: 0.2, k1: 10.0, k2: 3.0, c1: 10.0, c2: 2.0, beta1: 0.0, beta2: 0.0}
-    design: {r1: 1.0, r2: 0.001, c1a: 100.0, c4a: -2.0, k1a: 40.0, beta1a: 0.0, use_recommended: false}
-    control: {rate_hz: 1000.0, delay_steps: 1, force_limit: 200.0, law: ida_pbc, mode: realtime}
-tmd_plant_sim:
-  ros__parameters:
-    plant: {m1: 10.0, m2: 0.2, k1: 10.0, k2: 3.0, c1: 10.0, c2: 2.0, beta1: 0.0, beta2: 0.0}
-    sim: {mode: realtime, rate_hz: 1000.0, duration: 20.0, seed: 7, wait_for_recorder: true}
-    disturbance:
-      floor: "{type: noise, rms: 0.005, f_min: 0.2, f_max: 5.0, duration: 12.0, fade_out: 1.0}"
-      force: "{type: pulse, amplitude: 20.0, width: 0.1, t0: 2.0, period: 4.0, count: 3, shape: half_sine}"
-tmd_recorder:
-  ros__parameters:
-    time: wall
-"""
+from tmd_control.core.scenario import default_scenario
 
 NODES = (("recorder", "tmd_control.ros.recorder_node"), ("controller", "tmd_control.ros.controller_node"),
          ("plant", "tmd_plant_sim.node"))
@@ -159,12 +141,16 @@ def main(argv: list[str] | None = None) -> int:
     os.makedirs(out, exist_ok=True)
     scenario = os.path.join(out, "scenario.yaml")
     try:
-        text = open(args.scenario, encoding="utf-8").read() if args.scenario else DEFAULT_SCENARIO
+        if args.scenario:
+            text = open(args.scenario, encoding="utf-8").read()
+        else:
+            text = ("# tmd-run's default scenario: config/controller.yaml + plant.yaml + run_default.yaml\n"
+                    + yaml.safe_dump(default_scenario(), sort_keys=False))
         doc = yaml.safe_load(text)
         missing = [n for n in ("tmd_controller", "tmd_plant_sim") if n not in (doc or {})]
         if missing:
             raise ValueError(f"no section(s) {missing}")
-    except (OSError, ValueError, yaml.YAMLError) as e:
+    except (OSError, ValueError, yaml.YAMLError) as e:  # ParameterError is a ValueError
         print(f"tmd-run: scenario {args.scenario!r} unusable: {e}", file=sys.stderr)
         return 1
     with open(scenario, "w", encoding="utf-8") as f:

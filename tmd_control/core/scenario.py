@@ -1,0 +1,63 @@
+"""The shipped parameter files and tmd-run's default scenario built from them (no ROS imports).
+
+The YAML files in ``config/`` are the one source of the default design, the paper's plant
+and the default simulation; the code reads them from the installed package share
+(``share/tmd_control/config``, found through the ament index) or, in a source tree or an
+editable install, from the repository's ``config/``.
+"""
+from __future__ import annotations
+
+import os
+
+from tmd_control.core.params import ParameterError
+
+PACKAGE = "tmd_control"
+
+
+def config_dir() -> str:
+    """The folder holding the shipped ``*.yaml``: the package share if installed, else ``config/``."""
+    here = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "config")
+    if os.path.isfile(os.path.join(here, "controller.yaml")):
+        return here  # a source tree or an editable install: the files being edited
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+        try:
+            return os.path.join(get_package_share_directory(PACKAGE), "config")
+        except PackageNotFoundError:
+            pass
+    except ImportError:
+        pass
+    raise ParameterError(f"cannot find the shipped config/*.yaml (not in {here!r} and no installed "
+                         f"'{PACKAGE}' package share); reinstall the package or pass a scenario file")
+
+
+def config_path(name: str) -> str:
+    """Path of a shipped parameter file, e.g. ``config_path('controller.yaml')``."""
+    path = os.path.join(config_dir(), name)
+    if not os.path.isfile(path):
+        raise ParameterError(f"shipped parameter file {path!r} is missing; reinstall the package")
+    return path
+
+
+def _read(name: str) -> dict:
+    import yaml  # local import: the pure core stays importable without PyYAML
+
+    with open(config_path(name), encoding="utf-8") as f:
+        return yaml.safe_load(f) or {}
+
+
+def _merge(base: dict, over: dict) -> dict:
+    """``base`` with ``over`` laid on top, mapping by mapping."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def default_scenario() -> dict:
+    """tmd-run's default: controller.yaml + plant.yaml + run_default.yaml, one ROS parameter
+    document with a section per node; both nodes get controller.yaml's plant."""
+    ctrl, plant, run = _read("controller.yaml"), _read("plant.yaml"), _read("run_default.yaml")
+    doc = _merge({"tmd_controller": ctrl["tmd_controller"], "tmd_plant_sim": plant["tmd_plant_sim"]}, run)
+    doc["tmd_plant_sim"]["ros__parameters"]["plant"] = dict(ctrl["tmd_controller"]["ros__parameters"]["plant"])
+    return doc
