@@ -138,3 +138,54 @@ def test_errors_are_clear():
         dist.make_profile({"type": "iso8608", "road_class": "Z", "speed": 1})
     with pytest.raises(ParameterError, match="cannot read CSV"):
         dist.make_profile({"type": "record", "file": "/nonexistent.csv"})
+
+
+def _jump(p, t_edge, h=1e-7):
+    """|s(t_edge + h) - s(t_edge - h)| less what the rate explains: ~0 where s is continuous."""
+    left, right = p.value(t_edge - h), p.value(t_edge + h)
+    slope = max(abs(p.rate(t_edge - h)), abs(p.rate(t_edge + h)))
+    return abs(right - left) - 2 * h * slope * 1.01
+
+
+# every profile type, with its start and end times: (spec, start, end or None)
+FLOORS = [
+    ({"type": "none"}, 0.0, None),
+    ({"type": "step", "amplitude": 0.01, "t0": 0.3, "rise_time": 0.2}, 0.3, 0.5),
+    ({"type": "pulse", "amplitude": 0.01, "width": 0.3, "t0": 0.2, "period": 1.0, "count": 2}, 0.2, 1.5),
+    ({"type": "impulse", "impulse": 0.001, "width": 0.05, "t0": 1.0}, 1.0, 1.05),
+    ({"type": "sine", "amplitude": 0.01, "frequency": 1.7, "fade_in": 0.5}, 0.0, None),
+    ({"type": "multisine", "amplitude": 0.01, "f_max": 5.0, "f_min": 0.5, "duration": 3.0}, 0.0, 3.0),
+    ({"type": "noise", "rms": 0.005, "f_max": 5.0, "t0": 0.5, "duration": 3.0, "fade_out": 0.5}, 0.5, 3.5),
+    ({"type": "iso8608", "speed": 10.0, "components": 50, "duration": 2.0}, 0.0, 2.0),
+]
+JUMPING = [  # what the floor must refuse, and where it jumps
+    ({"type": "step", "amplitude": 0.01, "t0": 0.3}, 0.3),
+    ({"type": "pulse", "amplitude": 0.01, "width": 0.3, "shape": "rect"}, 0.0),
+    ({"type": "chirp", "amplitude": 0.01, "f0": 1.0, "f1": 40.0, "duration": 5.0}, 5.0),  # ends at 9.67 mm
+    ({"type": "noise", "rms": 0.005, "f_max": 5.0, "duration": 12.0, "fade_out": 0.0, "seed": 7}, 12.0),
+    ({"type": "sine", "amplitude": 0.01, "frequency": 1.0, "phase_deg": 90.0}, 0.0),  # a cosine: starts at A
+]
+
+
+@pytest.mark.parametrize("spec, start, end", FLOORS, ids=lambda s: s["type"] if isinstance(s, dict) else "")
+def test_floor_profiles_are_continuous_at_start_and_end(spec, start, end):
+    p = dist.make_floor(spec)
+    for t in (start, end) if end is not None else (start,):
+        assert _jump(p, t) <= 1e-12, (spec["type"], t, p.value(t - 1e-7), p.value(t + 1e-7))
+
+
+@pytest.mark.parametrize("spec, t_jump", JUMPING, ids=lambda s: s["type"] if isinstance(s, dict) else "")
+def test_jumping_floor_is_refused(spec, t_jump):
+    p = dist.make_profile(spec)  # fine as a force
+    assert _jump(p, t_jump) > 1e-6  # it does jump there (checked numerically)
+    with pytest.raises(ParameterError, match=r"jumps \(the floor needs a finite velocity\)"):
+        dist.make_floor(spec)
+
+
+def test_chirp_end_jump_is_reported_with_its_size():
+    spec = {"type": "chirp", "amplitude": 0.01, "f0": 1.0, "f1": 40.0, "duration": 5.0}
+    p = dist.make_profile(spec)
+    v_end = 0.01 * np.sin(2 * np.pi * 1.0 * 5.0 / np.log(40.0) * (40.0 - 1.0))  # A sin φ(T), log sweep
+    assert p.value(5.0 - 1e-9) == pytest.approx(v_end, abs=1e-8)
+    with pytest.raises(ParameterError, match=f"jumping from {v_end:.4g} to 0"):
+        dist.make_floor(spec)

@@ -33,7 +33,14 @@ def _num(spec: Mapping[str, Any], key: str, default: float | None = None, *, pos
 class Profile:
     """A signal s(t) with its derivative; subclasses implement both, vectorised over t."""
 
-    continuous = True  #: False when s(t) jumps (allowed for forces, not for the floor)
+    def jumps(self) -> list[str]:
+        """Where s(t) jumps, one line each (allowed for forces, not for the floor); [] if none."""
+        return []
+
+    @property
+    def continuous(self) -> bool:
+        """True when s(t) is continuous at every time, its start and end included."""
+        return not self.jumps()
 
     def value(self, t):
         raise NotImplementedError
@@ -56,7 +63,9 @@ class Sum(Profile):
 
     def __init__(self, parts: list[Profile]):
         self.parts = parts
-        self.continuous = all(p.continuous for p in parts)
+
+    def jumps(self) -> list[str]:
+        return [j for p in self.parts for j in p.jumps()]
 
     def value(self, t):
         return sum(p.value(t) for p in self.parts)
@@ -77,7 +86,11 @@ class Step(Profile):
 
     def __init__(self, amplitude: float, t0: float = 0.0, rise_time: float = 0.0):
         self.a, self.t0, self.rise = amplitude, t0, rise_time
-        self.continuous = rise_time > 0
+
+    def jumps(self) -> list[str]:
+        if self.rise > 0 or self.a == 0:
+            return []
+        return [f"a step jumps by {self.a:g} at t = {self.t0:g} s; give it a rise_time > 0"]
 
     def value(self, t):
         if self.rise > 0:
@@ -107,7 +120,11 @@ class Pulse(Profile):
                  count: int = 1, shape: str = "half_sine"):
         self.a, self.w, self.t0, self.period, self.count, self.shape = (
             amplitude, width, t0, period, count, shape)
-        self.continuous = shape == "half_sine"
+
+    def jumps(self) -> list[str]:
+        if self.shape == "half_sine" or self.a == 0:
+            return []
+        return [f"a rect pulse jumps by {self.a:g} at t = {self.t0:g} s; give it shape half_sine"]
 
     def _phase(self, t):
         t = np.asarray(t, dtype=float) - self.t0
@@ -144,8 +161,21 @@ class SumOfCosines(Profile):
         self.phi = np.asarray(phases, dtype=float)
         self.t0, self.fade = t0, fade_in
         self._cache: dict[float, tuple[float, float]] = {}
-        # a fade-in keeps the floor continuous when the sum is nonzero at t0
-        self.continuous = fade_in > 0 or abs(float(np.sum(self.a * np.cos(self.phi)))) < 1e-15
+
+    def jumps(self) -> list[str]:
+        """A sum nonzero at its start (no fade_in) or at its end (no fade_out) jumps there."""
+        tol = 1e-9 * float(np.sum(np.abs(self.a)))
+        out = []
+        if self.fade <= 0:
+            v = float(self._raw(self.t0)[0])
+            if abs(v) > tol:
+                out.append(f"starts at t = {self.t0:g} s by jumping from 0 to {v:.4g}; give fade_in > 0")
+        if math.isfinite(self.t_end) and self.fade_out <= 0:
+            v = float(self._raw(self.t0 + self.t_end)[0])
+            if abs(v) > tol:
+                out.append(f"ends at t = {self.t0 + self.t_end:g} s by jumping from {v:.4g} to 0; "
+                           f"give fade_out > 0")
+        return out
 
     def _raw(self, t):
         tau = np.asarray(t, dtype=float) - self.t0
@@ -195,6 +225,14 @@ class Chirp(Profile):
         self.a, self.f0, self.f1, self.T, self.t0 = amplitude, f0, f1, duration, t0
         self.L = math.log(f1 / f0)
 
+    def jumps(self) -> list[str]:
+        """A chirp starts at sin 0 = 0 but ends at A sin φ(T), in general not 0."""
+        v = float(self.value(self.t0 + self.T))
+        if abs(v) > 1e-9 * abs(self.a):
+            return [f"a chirp ends at t = {self.t0 + self.T:g} s by jumping from {v:.4g} to 0; use it as a "
+                    f"force, or a multisine/noise with duration and fade_out > 0 for the floor"]
+        return []
+
     def _phase(self, t):
         tau = np.asarray(t, dtype=float) - self.t0
         on = (tau >= 0) & (tau <= self.T)
@@ -233,6 +271,13 @@ class Recorded(Profile):
         self.t0 = t0
         self.spline = CubicHermiteSpline(t, disp, vel)
         self.d_end = float(disp[-1])
+        self.d_start = float(disp[0])
+
+    def jumps(self) -> list[str]:
+        """Before the record the value is 0, after it the last value is held: only the start can jump."""
+        if abs(self.d_start) > 1e-12:
+            return [f"a record starts at t = {self.t0:g} s by jumping from 0 to {self.d_start:.4g}"]
+        return []
 
     def value(self, t):
         tau = np.asarray(t, dtype=float) - self.t0
@@ -441,7 +486,8 @@ def make_profile(spec: Any) -> Profile:
 def make_floor(spec: Any) -> Profile:
     """A floor displacement profile; refuses one that jumps (the plant needs a finite ż0)."""
     p = make_profile(spec)
-    if not p.continuous:
-        raise ParameterError(f"floor displacement {spec!r} jumps: the floor needs a finite velocity; "
-                             f"give a step a rise_time > 0, a pulse shape half_sine, or a fade_in > 0")
+    jumps = p.jumps()
+    if jumps:
+        raise ParameterError(f"floor displacement {spec!r} jumps (the floor needs a finite velocity): "
+                             + "; ".join(jumps))
     return p
