@@ -17,7 +17,7 @@ from typing import Callable
 import numpy as np
 
 from tmd_control.core import model
-from tmd_control.core.law import Law, saturate
+from tmd_control.core.law import Law
 from tmd_control.core.params import PlantParams
 from tmd_control.core.sampled import zoh_discretise
 
@@ -81,11 +81,23 @@ def substeps_for(h: float, lam: float, substeps: int | None, what: str) -> int:
     return substeps
 
 
+def rk4_step(f: Callable, t: float, x: tuple, h: float) -> tuple:
+    """One classical Runge-Kutta step of ẋ = f(t, x) for a 4-tuple x: the one RK4 of the project."""
+    th = t + 0.5 * h
+    k1 = f(t, x)
+    k2 = f(th, tuple(x[i] + 0.5 * h * k1[i] for i in range(4)))
+    k3 = f(th, tuple(x[i] + 0.5 * h * k2[i] for i in range(4)))
+    k4 = f(t + h, tuple(x[i] + h * k3[i] for i in range(4)))
+    return tuple(x[i] + h / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) for i in range(4))
+
+
 class PlantIntegrator:
     """The plant advanced one control period at a time with the force held (ZOH).
 
     ``integrator`` 'rk4' (any plant) or 'exact' (linear plant only: e^{A h} with u, F and
     v0 held over each sub-step, F and v0 taken at the sub-step's midpoint).
+
+    It owns the simulated clock: step ``k`` (periods integrated so far) and t = t0 + k·period.
     """
 
     def __init__(self, plant: PlantParams, period: float, floor: Profile | None = None,
@@ -99,7 +111,8 @@ class PlantIntegrator:
         self.floor = floor or Zero()
         self.force = force or Zero()
         self.state = tuple(float(v) for v in x0)
-        self.t = t0
+        self.t0 = t0
+        self.k = 0  #: periods integrated so far
         self._given_substeps = substeps
         self._lam0 = max_eigen_modulus(model.plant_matrices(plant)[0])
         self.substeps = substeps_for(period, self._lam0, substeps, "open-loop plant")
@@ -107,6 +120,11 @@ class PlantIntegrator:
             A, b, d = model.plant_matrices(plant)
             self._Ad, Bd = zoh_discretise(A, np.column_stack([b, d]), period / self.substeps)
             self._Bu, self._Bv = Bd[:, 0], Bd[:, 1]
+
+    @property
+    def t(self) -> float:
+        """Simulated time t0 + k·period [s] (a product, no drift from repeated addition)."""
+        return self.t0 + self.k * self.period
 
     def measure(self) -> tuple[float, float, float, float]:
         """Relative (x1, x2, ẋ1, ẋ2) now, as the sensors see them."""
@@ -133,9 +151,9 @@ class PlantIntegrator:
         x = self.state
         t = self.t
         for i in range(n):
-            ti = self.t + i * h
+            ti = t + i * h
             x = self._rk4(x, ti, h, u) if self.integrator == "rk4" else self._exact(x, ti, h, u)
-        self.t = t + self.period
+        self.k += 1
         if not all(math.isfinite(v) and abs(v) < STATE_LIMIT for v in x):
             raise DivergenceError(f"plant state diverged at t = {self.t:.6g} s: state = {x}; "
                                   f"check the design's sampled-data stability and the force limit")
@@ -144,14 +162,7 @@ class PlantIntegrator:
 
     def _rk4(self, x, t, h, u):
         p, fl, fo = self.plant, self.floor, self.force
-        th = t + 0.5 * h
-        v0a, v0b, v0c = fl.rate(t), fl.rate(th), fl.rate(t + h)
-        Fa, Fb, Fc = fo.value(t), fo.value(th), fo.value(t + h)
-        k1 = rhs(p, *x, u, Fa, v0a)
-        k2 = rhs(p, *(x[i] + 0.5 * h * k1[i] for i in range(4)), u, Fb, v0b)
-        k3 = rhs(p, *(x[i] + 0.5 * h * k2[i] for i in range(4)), u, Fb, v0b)
-        k4 = rhs(p, *(x[i] + h * k3[i] for i in range(4)), u, Fc, v0c)
-        return tuple(x[i] + h / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) for i in range(4))
+        return rk4_step(lambda ti, xi: rhs(p, *xi, u, fo.value(ti), fl.rate(ti)), t, x, h)
 
     def _exact(self, x, t, h, u):
         th = t + 0.5 * h
@@ -207,30 +218,16 @@ def simulate(plant: PlantParams, law: Law, rate_hz: float, duration: float, *,
              force_limit: float = math.inf, progress: Callable[[float], None] | None = None
              ) -> SimResult:
     """Closed loop offline: sample at rate_hz, saturate at force_limit, apply the force
-    delay_steps samples later, held (ZOH)."""
-    Ts = 1.0 / rate_hz
+    delay_steps samples later, held (ZOH). The ideal Rig (exact sensors, an actuator with
+    only that delay) in :func:`tmd_plant_sim.rig.run_lockstep`, the one offline loop; the
+    law also gets the true ż1 (the skyhook baseline needs it)."""
+    from tmd_plant_sim.rig import ActuatorModel, Rig, run_lockstep  # rig builds on this module
+
     n = int(round(duration * rate_hz))
-    sim = PlantIntegrator(plant, Ts, floor, force, x0, substeps, integrator)
-    state = np.empty((n + 1, 4))
-    z0 = np.empty(n + 1)
-    v0 = np.empty(n + 1)
-    F = np.empty(n + 1)
-    u_app = np.zeros(n + 1)
-    u_cmd = np.zeros(n + 1)
-    sat = np.zeros(n + 1, dtype=bool)
-    for k in range(n + 1):
-        sim.t = k * Ts  # no drift from repeated addition
-        state[k] = sim.state
-        z0[k], _, _, v0[k], z1dot, _ = sim.absolute()
-        F[k] = sim.force.value(sim.t)
-        x1, x2, v1, v2 = sim.measure()
-        u_cmd[k], sat[k] = saturate(law(sim.t, x1, x2, v1, v2, z1dot), force_limit)
-        u_app[k] = u_cmd[k - delay_steps] if k >= delay_steps else 0.0
-        if k < n:
-            sim.advance(u_app[k])
-            if progress and k % 1000 == 0:
-                progress(k / n)
-    return SimResult(np.arange(n + 1) * Ts, state, z0, v0, F, u_app, u_cmd, sat, plant)
+    rig = Rig(plant, rate_hz, floor, force, actuator=ActuatorModel(delay_steps=delay_steps), x0=x0,
+              substeps=substeps, integrator=integrator)
+    r = run_lockstep(rig, law, n + 1, force_limit, absolute_velocity=True, progress=progress)
+    return SimResult(r.t, r.state, r.z0, r.v0, r.F, r.u_applied, r.u, r.saturated, plant)
 
 
 def simulate_continuous(plant: PlantParams, law: Law, duration: float, h: float, *,
@@ -258,11 +255,6 @@ def simulate_continuous(plant: PlantParams, law: Law, duration: float, h: float,
     x = tuple(float(v) for v in x0)
     out[0] = x
     for k in range(n):
-        t = k * h
-        k1 = f(t, x)
-        k2 = f(t + h / 2, tuple(x[i] + h / 2 * k1[i] for i in range(4)))
-        k3 = f(t + h / 2, tuple(x[i] + h / 2 * k2[i] for i in range(4)))
-        k4 = f(t + h, tuple(x[i] + h * k3[i] for i in range(4)))
-        x = tuple(x[i] + h / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) for i in range(4))
+        x = rk4_step(f, k * h, x, h)
         out[k + 1] = x
     return np.arange(n + 1) * h, out

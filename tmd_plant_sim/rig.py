@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, fields
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 import yaml
@@ -86,7 +86,6 @@ class Rig:
         self.sim = PlantIntegrator(plant, self.period, floor, force, x0, substeps, integrator)
         self.sensor, self.actuator = sensor, actuator
         self.rng = np.random.default_rng(seed)
-        self.k = 0
         self._meas = deque(maxlen=sensor.delay_steps + 1)
         self._cmd = deque([0.0] * actuator.delay_steps, maxlen=actuator.delay_steps + 1)
         self.u_applied = 0.0
@@ -94,13 +93,17 @@ class Rig:
         self._alpha = 1.0 - math.exp(-self.period / tau) if tau > 0 else 1.0
 
     @property
+    def k(self) -> int:
+        """Step index: periods integrated so far (the integrator's clock)."""
+        return self.sim.k
+
+    @property
     def t(self) -> float:
-        """Simulated time of step k [s]."""
-        return self.k * self.period
+        """Simulated time of step k [s] (the integrator's clock)."""
+        return self.sim.t
 
     def sample(self) -> tuple[float, float, float, float, int]:
         """Sensor output at step k: (x1, x2, ẋ1, ẋ2, step index it was measured at)."""
-        self.sim.t = self.t
         self._meas.append((self.k, *self.sim.measure()))
         k_m, x1, x2, v1, v2 = self._meas[0]
         s = self.sensor
@@ -113,7 +116,6 @@ class Rig:
 
     def truth(self) -> dict[str, float]:
         """Ground truth at step k: absolute z, ż of floor, main mass, TMD, and F."""
-        self.sim.t = self.t
         z0, z1, z2, v0, v1, v2 = self.sim.absolute()
         return {"z0": z0, "z1": z1, "z2": z2, "v0": v0, "v1": v1, "v2": v2,
                 "F": float(self.sim.force.value(self.t))}
@@ -122,37 +124,61 @@ class Rig:
         """Apply the command through the actuator and integrate one period; returns the force applied."""
         self._cmd.append(float(u_cmd))
         u = self._cmd.popleft() if self.actuator.delay_steps else self._cmd.pop()
-        self.u_applied += self._alpha * (u - self.u_applied)
+        if self._alpha == 1.0:  # no lag: the command passes unchanged
+            self.u_applied = u
+        else:
+            self.u_applied += self._alpha * (u - self.u_applied)
         self.u_applied, _ = saturate(self.u_applied, self.actuator.force_limit)
-        self.sim.t = self.t
         self.sim.advance(self.u_applied)
-        self.k += 1
         return self.u_applied
 
 
 @dataclass
 class RigRun:
-    """An offline lockstep run, one row per step."""
+    """An offline closed-loop run, one row per control step k (t_k = k Ts)."""
 
-    t: np.ndarray
-    z1: np.ndarray
-    x1: np.ndarray
-    x2: np.ndarray
-    u: np.ndarray  #: force computed by the law (after its saturation)
-    u_applied: np.ndarray
+    t: np.ndarray  #: sample times [s]
+    state: np.ndarray  #: (N, 4) plant state (x1, x2, p1, p2) at t_k
+    z0: np.ndarray  #: floor displacement [m]
+    v0: np.ndarray  #: floor velocity [m/s]
+    F: np.ndarray  #: force disturbance at t_k [N]
+    u: np.ndarray  #: force computed by the law from the sample at t_k (after its saturation) [N]
+    saturated: np.ndarray  #: the computed force hit force_limit
+    u_applied: np.ndarray  #: force the actuator applied over [t_k, t_k+1) [N]
+
+    @property
+    def x1(self) -> np.ndarray:
+        return self.state[:, 0]
+
+    @property
+    def x2(self) -> np.ndarray:
+        return self.state[:, 1]
+
+    @property
+    def z1(self) -> np.ndarray:
+        """Absolute main-mass displacement z1 = x1 + z0."""
+        return self.state[:, 0] + self.z0
 
 
-def run_lockstep(rig: Rig, law: Law, steps: int, force_limit: float = math.inf) -> RigRun:
-    """The loop the lockstep ROS run performs, offline: sample, law, saturate, advance."""
-    t, z1, x1, x2, u, ua = (np.empty(steps) for _ in range(6))
+def run_lockstep(rig: Rig, law: Law, steps: int, force_limit: float = math.inf, *,
+                 absolute_velocity: bool = False, progress: Callable[[float], None] | None = None) -> RigRun:
+    """The one offline closed loop, as the lockstep ROS run performs it: sample, law, saturate, advance.
+
+    The law gets ż1 = NaN like on the rig, or the true ż1 with ``absolute_velocity``.
+    """
+    t, z0, v0, F, u, ua = (np.empty(steps) for _ in range(6))
+    state = np.empty((steps, 4))
+    sat = np.zeros(steps, dtype=bool)
     for i in range(steps):
         s = rig.sample()
         g = rig.truth()
-        t[i], z1[i] = rig.t, g["z1"]
-        x1[i], x2[i] = rig.sim.state[0], rig.sim.state[1]
-        u[i], _ = saturate(law(t[i], s[0], s[1], s[2], s[3], math.nan), force_limit)
+        t[i], state[i], z0[i], v0[i], F[i] = rig.t, rig.sim.state, g["z0"], g["v0"], g["F"]
+        z1dot = g["v1"] if absolute_velocity else math.nan
+        u[i], sat[i] = saturate(law(t[i], s[0], s[1], s[2], s[3], z1dot), force_limit)
         ua[i] = rig.advance(u[i])
-    return RigRun(t, z1, x1, x2, u, ua)
+        if progress and i % 1000 == 0:
+            progress(i / steps)
+    return RigRun(t, state, z0, v0, F, u, sat, ua)
 
 
 SIM = [
