@@ -80,3 +80,24 @@ def test_flat_parameters_rebuild_the_run_without_ros():
             "assert not [m for m in sys.modules if m.startswith(('rclpy', 'rcl_interfaces'))]\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
+
+
+def test_default_scenario_is_built_from_the_shipped_files():
+    """tmd-run's default: controller.yaml's design and plant, plant.yaml's simulation, run_default.yaml's run."""
+    from ros_helpers import ROOT, yaml_params
+    from tmd_control.core.controller import active_from_params
+    from tmd_control.core.scenario import config_dir, default_scenario
+    from tmd_plant_sim.rig import rig_from_params
+
+    assert config_dir() == f"{ROOT}/config"  # the source tree's files, not a stale installed copy
+    doc = default_scenario()
+    ctrl, plant = doc["tmd_controller"]["ros__parameters"], doc["tmd_plant_sim"]["ros__parameters"]
+    assert plant["plant"] == ctrl["plant"] == {"m1": 10.0, "m2": 0.2, "k1": 10.0, "k2": 3.0, "c1": 10.0, "c2": 2.0,
+                                               "beta1": 0.0, "beta2": 0.0}  # the paper's plant
+    assert plant["sim"]["duration"] == 20.0 and plant["sim"]["seed"] == 7 and plant["sim"]["rate_hz"] == 1000.0
+    assert "fade_out: 1.0" in plant["disturbance"]["floor"] and doc["tmd_recorder"]["ros__parameters"]["time"] == "wall"
+    from ros_helpers import flatten
+
+    assert active_from_params(flatten(ctrl)).design.valid
+    assert rig_from_params(flatten(plant)).period == 1e-3
+    assert flatten(ctrl) == yaml_params(f"{ROOT}/config/controller.yaml", "tmd_controller")

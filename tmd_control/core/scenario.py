@@ -2,12 +2,13 @@
 
 The YAML files in ``config/`` are the one source of the default design, the paper's plant
 and the default simulation; the code reads them from the installed package share
-(``share/tmd_control/config``, found through the ament index) or, in a source tree or an
+(``<prefix>/share/tmd_control/config``) or, in a source tree or an
 editable install, from the repository's ``config/``.
 """
 from __future__ import annotations
 
 import os
+import sys
 
 from tmd_control.core.params import ParameterError
 
@@ -15,20 +16,20 @@ PACKAGE = "tmd_control"
 
 
 def config_dir() -> str:
-    """The folder holding the shipped ``*.yaml``: the package share if installed, else ``config/``."""
-    here = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "config")
-    if os.path.isfile(os.path.join(here, "controller.yaml")):
-        return here  # a source tree or an editable install: the files being edited
-    try:
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-        try:
-            return os.path.join(get_package_share_directory(PACKAGE), "config")
-        except PackageNotFoundError:
-            pass
-    except ImportError:
-        pass
-    raise ParameterError(f"cannot find the shipped config/*.yaml (not in {here!r} and no installed "
-                         f"'{PACKAGE}' package share); reinstall the package or pass a scenario file")
+    """The folder holding the shipped ``*.yaml``: the repository's ``config/`` in a source tree or
+    editable install, else ``<prefix>/share/tmd_control/config`` of a colcon or pip install."""
+    package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # .../tmd_control
+    candidates = [os.path.join(os.path.dirname(package), "config")]
+    d = package
+    while os.path.dirname(d) != d:  # colcon: <prefix>/lib/python3.X/site-packages/tmd_control
+        d = os.path.dirname(d)
+        candidates.append(os.path.join(d, "share", PACKAGE, "config"))
+    candidates.append(os.path.join(sys.prefix, "share", PACKAGE, "config"))  # a wheel's data_files
+    for c in candidates:
+        if os.path.isfile(os.path.join(c, "controller.yaml")):
+            return c
+    raise ParameterError(f"cannot find the shipped config/*.yaml (looked in {candidates[0]!r} and "
+                         f"share/{PACKAGE}/config above the package); reinstall the package or pass a scenario file")
 
 
 def config_path(name: str) -> str:
