@@ -56,6 +56,14 @@ class PlantNode(Node):
             self.rig = rig_from_params(values)
         except ParameterError as e:
             raise ValueError(str(e)) from None
+        self._read_settings(values)
+        self._create_interfaces()
+        self.create_timer(1.0, self._publish_diagnostics)
+        self.loop = None
+        self.thread = None
+
+    def _read_settings(self, values: dict) -> None:
+        """The run's settings and counters (the Rig holds the physics)."""
         self.mode = values["sim.mode"]
         self.rate = float(values["sim.rate_hz"])
         self.period_ns = int(round(1e9 / self.rate))
@@ -73,6 +81,9 @@ class PlantNode(Node):
         self._force = 0.0
         self._force_stamp = -1
         self._stop = threading.Event()
+
+    def _create_interfaces(self) -> None:
+        """The fixed topics; the force arrives by callback (lockstep) or by polling (realtime)."""
         self.pub_disp = self.create_publisher(JointState, "relative_displacement", SENSOR_QOS)
         self.pub_vel = self.create_publisher(JointState, "relative_velocity", SENSOR_QOS)
         self.pub_truth = self.create_publisher(JointState, "ground_truth", SENSOR_QOS)
@@ -85,9 +96,6 @@ class PlantNode(Node):
         else:  # the realtime loop takes the newest force itself at each tick (see tmd_control.ros.polling)
             self.io = io_node(self)
             self.poll_force = PolledSubscription(self.io, WrenchStamped, "actuator_force", SENSOR_QOS)
-        self.create_timer(1.0, self._publish_diagnostics)
-        self.loop = None
-        self.thread = None
 
     # --- process life (run_node) ------------------------------------------------------------
     def start(self) -> int:
@@ -113,11 +121,7 @@ class PlantNode(Node):
             self._cv.notify_all()
         if self.loop is not None:
             self.loop.stop(1.0)
-            st = self.loop.stats.summary()
-            if len(self.latency):
-                lat = self.latency.last() / 1e3
-                st.update(command_latency_p50_us=float(np.percentile(lat, 50)),
-                          command_latency_p99_us=float(np.percentile(lat, 99)))
+            st = {**self.loop.stats.summary(), **self._latency_summary()}
             self.get_logger().info("loop summary: " + json.dumps({k: round(v, 3) for k, v in st.items()}))
         if self.thread is not None:
             self.thread.join(1.5)
@@ -126,6 +130,14 @@ class PlantNode(Node):
             self.io = None
         self.get_logger().info(f"stopped at t = {self.rig.t:.3f} s after {self.rig.k} steps, "
                                f"{self.missed} missed commands")
+
+    def _latency_summary(self, last: int | None = None) -> dict[str, float]:
+        """Sensor-stamp-to-force latency p50/p99 [µs] of the newest ``last`` commands (realtime)."""
+        if not len(self.latency):
+            return {}
+        lat = self.latency.last(last) / 1e3
+        return {"command_latency_p50_us": float(np.percentile(lat, 50)),
+                "command_latency_p99_us": float(np.percentile(lat, 99))}
 
     def _failed(self, e: BaseException) -> None:
         self.fatal = f"{type(e).__name__}: {e}" if not isinstance(e, DivergenceError) else str(e)
@@ -188,25 +200,26 @@ class PlantNode(Node):
                     return
                 stamp = k * self.period_ns
                 self._publish_step(stamp)
-                deadline = time.monotonic() + self.timeout
-                with self._cv:
-                    while self._force_stamp != stamp and not self._stop.is_set():
-                        left = deadline - time.monotonic()
-                        if left <= 0:
-                            self.missed += 1
-                            self.get_logger().warning(
-                                f"no force for step {k} within {self.timeout:g} s: holding {self._force:g} N "
-                                f"({self.missed} missed)")
-                            break
-                        self._cv.wait(left)
-                    u = self._force
+                u = self._wait_for_force(k, stamp)
                 if self._stop.is_set():
                     return
                 self.rig.advance(u)
-        except DivergenceError as e:
+        except Exception as e:  # divergence or any other failure: reported, never a silent death
             self._failed(e)
-        except Exception as e:  # report any other failure instead of dying silently
-            self._failed(e)
+
+    def _wait_for_force(self, k: int, stamp: int) -> float:
+        """The force stamped for step k, or after ``sim.command_timeout`` the last one (a miss)."""
+        deadline = time.monotonic() + self.timeout
+        with self._cv:
+            while self._force_stamp != stamp and not self._stop.is_set():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    self.missed += 1
+                    self.get_logger().warning(f"no force for step {k} within {self.timeout:g} s: holding "
+                                              f"{self._force:g} N ({self.missed} missed)")
+                    break
+                self._cv.wait(left)
+            return self._force
 
     def _take_force(self, raw: bytes, realtime: bool) -> None:
         try:
@@ -235,10 +248,7 @@ class PlantNode(Node):
                   "commands": self.commands, "missed_commands": self.missed}
         if self.loop is not None:
             values.update(self.loop.stats.summary(last=2000))
-        if len(self.latency):
-            lat = self.latency.last(2000) / 1e3
-            values.update(command_latency_p50_us=float(np.percentile(lat, 50)),
-                          command_latency_p99_us=float(np.percentile(lat, 99)))
+        values.update(self._latency_summary(last=2000))
         level = "error" if self.fatal else ("warn" if self.missed else "ok")
         message = self.fatal or ("finished" if self.finished else "running")
         self.pub_diag.publish(diagnostic_array(self, f"{NODE_NAME}: simulation", level, message, values))

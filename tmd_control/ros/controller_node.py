@@ -68,6 +68,7 @@ class ControllerNode(LifecycleNode):
         self.diag_timer = None
         self.t_activated = 0.0
         self._pub_lock = threading.Lock()
+        self._lockstep_lock = threading.Lock()
         self._last_warn = -1e9
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -83,6 +84,13 @@ class ControllerNode(LifecycleNode):
                 self.get_logger().error(part)
             return TransitionCallbackReturn.FAILURE
         self.core = ControllerCore(active)
+        self._create_interfaces()
+        self._publish_design()
+        self._log_design(active)
+        return TransitionCallbackReturn.SUCCESS
+
+    def _create_interfaces(self) -> None:
+        """Publishers, the sensor inputs of the mode (polled in realtime, callbacks in lockstep), diagnostics."""
         self.pub_force = self.create_publisher(WrenchStamped, "actuator_force", SENSOR_QOS)
         self.pub_design = self.create_publisher(String, "design", LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -97,13 +105,13 @@ class ControllerNode(LifecycleNode):
                 self.create_subscription(JointState, "relative_velocity", self._on_vel, SENSOR_QOS,
                                          raw=True)]
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
-        self._publish_design()
+
+    def _log_design(self, active: Active) -> None:
         d = active.design
         self.get_logger().info(
             f"design valid: r1={d.params.r1:g} r2={d.params.r2:g} c1a={d.params.c1a:g}, "
             f"{d.control.rate_hz:g} Hz, spectral radius {d.sampled.spectral_radius:.6f}, "
             f"largest stable delay {d.sampled.max_stable_delay_steps}, law {d.control.law}, mode {self.mode}")
-        return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.t_activated = time.monotonic()
@@ -117,6 +125,8 @@ class ControllerNode(LifecycleNode):
             for w in self.loop.start():
                 self.get_logger().warning(w)
         self.active_flag = True
+        if self.mode == "lockstep":
+            self._lockstep()  # a pair that arrived between configure and activate is answered now
         return super().on_activate(state)
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -217,13 +227,14 @@ class ControllerNode(LifecycleNode):
     def _lockstep(self) -> None:
         """Lockstep: one force per new displacement/velocity pair with equal stamps."""
         core = self.core
-        if self.mode != "lockstep" or not self.active_flag or core.disp is None or core.vel is None:
-            return
-        s = core.disp.stamp_ns
-        if s != core.vel.stamp_ns or s <= self.last_lockstep_stamp:
-            return
-        self.last_lockstep_stamp = s
-        u, _, status = core.tick(time.monotonic())
+        with self._lockstep_lock:  # the executor's callbacks and on_activate both answer
+            if self.mode != "lockstep" or not self.active_flag or core.disp is None or core.vel is None:
+                return
+            s = core.disp.stamp_ns
+            if s != core.vel.stamp_ns or s <= self.last_lockstep_stamp:
+                return
+            self.last_lockstep_stamp = s
+            u, _, status = core.tick(time.monotonic())
         self._publish_force(u, s)
         if status not in ("ok", "saturated"):
             self._warn_zero(status)
