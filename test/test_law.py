@@ -128,3 +128,15 @@ def test_skyhook_refused_by_design_and_by_the_node_rules_with_one_message():
     with pytest.raises(ParameterError) as e:
         active_from_params({"control.law": "skyhook", "control.c_sky": 30.0})
     assert LAWS["skyhook"].rig_refusal in str(e.value)
+
+
+def test_every_law_parameter_is_a_control_parameter():
+    from dataclasses import fields
+
+    from tmd_control.core.law import law_params
+    from tmd_control.core.params import ControlParams
+    from tmd_control.core.schema import CONTROL
+
+    names = {f.name for f in fields(ControlParams)}
+    assert {p.key for p in law_params()} == {"kp", "kd", "c_sky"} <= names
+    assert {f"control.{k}" for k in ("kp", "kd", "c_sky", "law")} <= {p.name for p in CONTROL}  # declared by the node

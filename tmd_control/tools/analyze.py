@@ -18,9 +18,10 @@ import numpy as np
 
 from tmd_control.core import frequency as fr
 from tmd_control.recording.bag import BagError
-from tmd_control.core.design import Design, desired_hamiltonian, make_design
+from tmd_control.core.design import Design, desired_hamiltonian
 from tmd_control.core.params import ParameterError
 from tmd_control.recording.rundata import RunData, load
+from tmd_control.tools.analysis_report import plots, write_report
 
 
 def design_from_json(d: dict | None) -> Design | None:
@@ -214,170 +215,6 @@ def metrics(run: RunData, compares: list[RunData]) -> dict:
     return m
 
 
-def _save(fig, outdir: str, name: str) -> str:
-    import matplotlib.pyplot as plt
-
-    fig.tight_layout()
-    path = os.path.join(outdir, name)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
-
-
-def _plots(run, compares, design, fdata, pas, outdir) -> list[str]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    files = []
-    g = run.series.get("ground_truth")
-    if g is not None:
-        t = run.t("ground_truth")
-        fig, ax = plt.subplots(4, 1, figsize=(10, 10), sharex=True, dpi=110)
-        law = (run.design or {}).get("control", {}).get("law", "this run")
-        for other in compares:
-            go = other.series.get("ground_truth")
-            if go is not None:
-                olaw = (other.design or {}).get("control", {}).get("law", "compared")
-                ax[0].plot(other.t("ground_truth"), go.values["z1"] * 1e3, lw=0.8, color="gray", label=f"z1, {olaw}")
-        ax[0].plot(t, g.values["z1"] * 1e3, lw=0.9, color="tab:red", label=f"z1, {law}")
-        ax[0].plot(t, g.values["z0"] * 1e3, lw=0.6, color="tab:green", alpha=0.6, label="floor z0")
-        ax[0].set_ylabel("displacement [mm]")
-        ax[0].legend(loc="upper right", fontsize=8)
-        if "actuator_force" in run.series:
-            ax[1].plot(run.t("actuator_force"), run.series["actuator_force"].values["u"], lw=0.6, label="u (actuator)")
-        if "disturbance_force" in run.series:
-            ax[1].plot(run.t("disturbance_force"), run.series["disturbance_force"].values["F"], lw=0.8,
-                       label="F (disturbance)")
-        ax[1].set_ylabel("force [N]")
-        ax[1].legend(loc="upper right", fontsize=8)
-        ax[2].plot(t, (g.values["z2"] - g.values["z1"]) * 1e3, lw=0.7, color="tab:purple")
-        ax[2].set_ylabel("TMD stroke δ [mm]")
-        if pas.get("available"):
-            E = pas["series"]
-            top = float(np.nanmax(E)) if np.any(E > 0) else 1.0
-            ax[3].semilogy(t, np.maximum(E, 1e-9 * top), lw=0.8)
-            ax[3].set_ylim(1e-6 * top, 2 * top)
-            for sgm in pas["segments"]:
-                ax[3].axvspan(sgm["t_start_s"], sgm["t_end_s"], color="tab:green", alpha=0.1)
-            ax[3].set_ylabel(f"{pas['storage']} [J] (shaded: unforced)")
-        ax[3].set_xlabel("time [s]")
-        for a in ax:
-            a.grid(alpha=0.3)
-        files.append(_save(fig, outdir, "time_history.png"))
-    if fdata and any(k in fdata for k in ("F", "z0")):
-        panels = [(n, lab) for n, lab in (("F", "F → z1 [m/N]"), ("z0", "z0 → z1 [m/m]")) if n in fdata]
-        fig, axes = plt.subplots(1, max(1, len(panels)), figsize=(6 * max(1, len(panels)), 5), dpi=110,
-                                 squeeze=False)
-        for ax, (name, label) in zip(axes[0], panels):
-            d = fdata[name]
-            w = 2 * np.pi * np.array(d["f_hz"])
-            good = (d["coherence"] > 0.9) & d["excited"]
-            ax.semilogx(w, fr.db(d["H"]), ".", ms=2, color="lightgray", label="H1 estimate")
-            ax.semilogx(w[good], fr.db(d["H"][good]), ".", ms=3, color="black",
-                        label="H1, excited band, coherence > 0.9")
-            if "continuous" in d:
-                ax.semilogx(w, fr.db(d["continuous"]), color="tab:blue", label="model, continuous")
-                ax.semilogx(w, fr.db(d["sampled"]), "--", color="tab:red", label="model, sampled-data")
-            ax.set_title(label)
-            ax.set_xlabel("Angular frequency ω [rad/s]")
-            ax.set_ylabel("Gain [dB]")
-            ax.grid(True, which="both", alpha=0.3)
-            ax.legend(fontsize=8)
-        files.append(_save(fig, outdir, "frf.png"))
-    s = run.series.get("actuator_force")
-    if s is not None and len(s) > 10:
-        fig, ax = plt.subplots(1, 2, figsize=(11, 4), dpi=110)
-        d = np.diff(s.log_time) * 1e-3
-        ax[0].hist(d, bins=100, log=True)
-        ax[0].set_xlabel("actuator_force period at the recorder [µs]")
-        ax[0].set_ylabel("count")
-        lat = (s.log_time - s.stamp) * 1e-3
-        if np.any(lat != 0):
-            ax[1].hist(lat, bins=100, log=True, color="tab:orange")
-            ax[1].set_xlabel("sensor stamp → command received [µs]")
-        else:
-            ax[1].text(0.1, 0.5, "simulated time (lockstep):\nno latency to measure", transform=ax[1].transAxes)
-        for a in ax:
-            a.grid(alpha=0.3)
-        files.append(_save(fig, outdir, "timing.png"))
-    return files
-
-
-def _fmt(v, unit="", scale=1.0, digits=4):
-    return "n/a" if v is None else f"{v * scale:.{digits}g}{unit}"
-
-
-def write_report(m: dict, fdata, pas, files, outdir) -> str:
-    lines = [f"# Run report: `{m['bag']}`", ""]
-    if not m["complete"]:
-        lines += [f"**The bag was cut short** ({m['note']}); the numbers below cover what was recovered.", ""]
-    if m["missing_topics"]:
-        lines += [f"Missing topics (not analysed): {', '.join(m['missing_topics'])}.", ""]
-    d = m.get("design")
-    if d:
-        c, p = d["control"], d["design"]
-        lines += [f"Law **{c['law']}** at {c['rate_hz']:g} Hz (delay {c['delay_steps']} sample), design r1 = {p['r1']:g}, "
-                  f"r2 = {p['r2']:g}, c1a = {p['c1a']:g}; skyhook c3a = {d['derived']['c3a']:.6g}; "
-                  f"sampled-data spectral radius {d['sampled']['spectral_radius']:.6f}. "
-                  f"Design changes during the run: {m['design_changes']}.", ""]
-    lines += ["## Vibration", "", "| quantity | RMS | peak |", "|---|---|---|"]
-    for k, label, unit, sc in (("z1", "main mass z1", " mm", 1e3), ("x1", "relative x1", " mm", 1e3),
-                               ("delta", "TMD stroke δ", " mm", 1e3), ("u", "actuator force u", " N", 1.0)):
-        if k in m:
-            lines.append(f"| {label} | {_fmt(m[k]['rms'], unit, sc)} | {_fmt(m[k]['peak'], unit, sc)} |")
-    if "saturation_fraction" in m:
-        lines += ["", f"Force at its limit in {m['saturation_fraction'] * 100:.2f} % of the commands."]
-    if m["attenuation"]:
-        lines += ["", "| attenuation of z1 | RMS ratio | RMS [dB] |", "|---|---|---|"]
-        for k, a in m["attenuation"].items():
-            lines.append(f"| {k} | {a['z1_rms_ratio']:.3f} | {a['z1_rms_db']:+.1f} |")
-    t = m["timing"]
-    lines += ["", "## Control-loop timing (from the recorded actuator_force)", ""]
-    if t.get("available"):
-        lines += [f"{t['messages']} commands, achieved {_fmt(t['achieved_rate_hz'], ' Hz')}; period error p50 "
-                  f"{t['period_err_p50_us']:.0f} µs, p99 {t['period_err_p99_us']:.0f} µs, max {t['period_err_max_us']:.0f} µs; "
-                  f"{t['deadline_misses']} periods over 1.5× nominal."]
-        if "latency_p50_us" in t:
-            lines.append(f"Sensor stamp → command at the recorder: p50 {t['latency_p50_us']:.0f} µs, "
-                         f"p99 {t['latency_p99_us']:.0f} µs.")
-        else:
-            lines.append("Simulated time (lockstep): periods are exact by construction; no latency to measure.")
-    else:
-        lines.append("No actuator_force recorded.")
-    lines += ["", "## Frequency response (H1 estimator)", ""]
-    if fdata:
-        for name, label in (("F", "F → z1"), ("z0", "z0 → z1")):
-            if name in fdata and "agreement" in fdata[name]:
-                a = fdata[name]["agreement"]
-                band = f"{a['band_hz'][0]:.3g}-{a['band_hz'][1]:.3g} Hz" if a["band_hz"] else "no band"
-                lines.append(f"- {label}: {a['bins_with_coherence_over_0.9']} excited bins ({band}) with coherence > 0.9; "
-                             f"|estimate - sampled-data model| median {_fmt(a['median_abs_error_db'], ' dB', digits=2)}, "
-                             f"max {_fmt(a['max_abs_error_db'], ' dB', digits=2)}.")
-    else:
-        lines.append("Too short or no excitation for an estimate.")
-    lines += ["", "## Passivity", ""]
-    if pas.get("available") and pas["segments"]:
-        lines.append(f"Storage {pas['storage']} along the ground truth in the unforced parts (F = 0, ż0 = 0):")
-        lines.append("")
-        lines += ["| from [s] | to [s] | end/start | steps increasing | largest step increase |", "|---|---|---|---|---|"]
-        for s in pas["segments"]:
-            lines.append(f"| {s['t_start_s']:.2f} | {s['t_end_s']:.2f} | {_fmt(s['end_over_start'])} | "
-                         f"{s['steps_increasing_fraction'] * 100:.2f} % | {_fmt(s['largest_step_increase_relative'])} |")
-        lines += ["", "Continuous-time passivity (Theorems 1, 2) says the storage never increases; the sampled loop "
-                  "with ZOH and delay only approximates it, so a small fraction of increasing steps is expected."]
-    else:
-        lines.append("No unforced segment of 0.5 s or more in this run." if pas.get("available") else pas.get("reason", ""))
-    lines += ["", "## Plots", ""] + [f"![{os.path.basename(f)}]({os.path.basename(f)})" for f in files]
-    lines += ["", "## Messages", "", "| topic | count |", "|---|---|"]
-    lines += [f"| {k} | {v} |" for k, v in sorted(m["message_counts"].items())]
-    path = os.path.join(outdir, "report.md")
-    with open(path, "w", encoding="utf-8") as f:
-        f.write("\n".join(lines) + "\n")
-    return path
-
-
 def _jsonable(o):
     if isinstance(o, dict):
         return {k: _jsonable(v) for k, v in o.items() if k != "series"}
@@ -402,7 +239,7 @@ def analyze(bag: str, compare: list[str] = (), out: str | None = None) -> tuple[
     pas = passivity(run, design)
     m["frf"] = {k: v.get("agreement") for k, v in (fdata or {}).items() if isinstance(v, dict)}
     m["passivity"] = {k: v for k, v in pas.items() if k != "series"}
-    files = _plots(run, others, design, fdata, pas, out)
+    files = plots(run, others, fdata, pas, out)
     with open(os.path.join(out, "metrics.json"), "w", encoding="utf-8") as f:
         json.dump(_jsonable(m), f, indent=1)
     return m, write_report(m, fdata, pas, files, out)
