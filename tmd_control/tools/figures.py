@@ -59,13 +59,11 @@ def printed_closed_loop_tf(d: Design) -> tuple[np.ndarray, np.ndarray]:
     return num, den
 
 
-def write_figures(outdir: str) -> list[str]:
+def _single_mass_figures(outdir: str) -> list[str]:
+    """Figures 2 and 3: the single-mass trade-off of Section 2 (m1 = 1)."""
     from tmd_control.tools.plots import bode_curves
 
-    os.makedirs(outdir, exist_ok=True)
-    omega = fr.log_grid(1e-3, 1e4, 1200)
     written = []
-    # Figures 2 and 3: the single-mass trade-off of Section 2 (m1 = 1)
     w2 = fr.log_grid(1e-2, 1e2, 600)
     for fig, cases, which, title in (
             ("fig2_single_mass_force.png", [(1, 1), (10, 1), (1, 10)], 0,
@@ -80,6 +78,14 @@ def write_figures(outdir: str) -> list[str]:
         path = os.path.join(outdir, fig)
         bode_curves(curves, w2, path, title, ylim=(-80, 40))
         written.append(path)
+    return written
+
+
+def _paper_case_figures(outdir: str, omega: np.ndarray) -> tuple[list[str], list[str]]:
+    """Figures 6 and 7 (k2 = 3 and 50) with two neighbouring designs; returns (files, note lines)."""
+    from tmd_control.tools.plots import bode_curves
+
+    written = []
     notes = ["# The paper's figures, reproduced from the model", "",
              "Plant m1 = 10, m2 = 0.2, k1 = 10, c1 = 10, c2 = 2; design r1 = 1, r2 = 1e-4, c1a = 500, "
              "c4a = -c2 r1 (26), k1a = k1/r1 (29) (paper Section 4.4). All curves come from the "
@@ -114,11 +120,16 @@ def write_figures(outdir: str) -> list[str]:
                 notes.append(f"- {label}: |Gz| rises above |Gz0| at {w:.0f} rad/s ({level:.1f} dB there), "
                              f"highest |Gz| above that, up to the fast pole: {plateau:.1f} dB")
         notes.append("")
+    return written, notes
+
+
+def _departures() -> list[str]:
+    """Note lines on where the model departs from the paper's text, with the numbers."""
     d = paper_design(3.0)
     num_p, den_p = printed_closed_loop_tf(d)
     num, _, den = fr.closed_loop_tf(d.plant, d.derived)
     GF_ss, _ = fr.closed_loop(d, np.array([1e-6]))
-    notes += [
+    return [
         "## Where the model departs from the text", "",
         "- The text says |Gz| > |Gz0| only above about 400 rad/s and stays under -50 dB there. "
         "With the printed numbers the model crosses much lower and sits on a plateau near -32 dB up to "
@@ -134,6 +145,16 @@ def write_figures(outdir: str) -> list[str]:
         "- The paper's case is continuous-time. Its fast pole (about -2,059 rad/s) makes the sampled "
         "loop with ZOH unstable at 1 kHz and 2 kHz with one sample of delay; "
         "`tmd-design config/paper_k2_3.yaml --rate 1000` says so.", ""]
+
+
+def write_figures(outdir: str) -> list[str]:
+    """Figures 2, 3, 6, 7 and paper_notes.md into ``outdir``; returns the files written."""
+    os.makedirs(outdir, exist_ok=True)
+    omega = fr.log_grid(1e-3, 1e4, 1200)
+    written = _single_mass_figures(outdir)
+    files, notes = _paper_case_figures(outdir, omega)
+    written += files
+    notes += _departures()
     path = os.path.join(outdir, "paper_notes.md")
     with open(path, "w", encoding="utf-8") as f:
         f.write("\n".join(notes))
