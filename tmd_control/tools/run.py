@@ -125,7 +125,7 @@ def run_once(scenario: str, out: str, label: str, duration: float, extra: dict[s
     return bag
 
 
-def main(argv: list[str] | None = None) -> int:
+def _arguments(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="tmd-run", description=__doc__.splitlines()[0])
     ap.add_argument("scenario", nargs="?", help="ROS parameter file with the three nodes' sections")
     ap.add_argument("--out", help="output folder (default bags/run_YYYYmmdd_HHMMSS)")
@@ -133,7 +133,40 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mode", choices=("realtime", "lockstep"), help="override the scenario's mode")
     ap.add_argument("--compare-passive", action="store_true",
                     help="also run the scenario with control.law passive and compare (always on without SCENARIO)")
-    args = ap.parse_args(argv)
+    return ap.parse_args(argv)
+
+
+def read_scenario(path: str | None) -> tuple[str, dict]:
+    """(text, document) of the scenario file, or of the default built from the shipped YAML.
+
+    Raises OSError, ValueError (ParameterError included) or yaml.YAMLError when unusable.
+    """
+    if path:
+        text = open(path, encoding="utf-8").read()
+    else:
+        text = ("# tmd-run's default scenario: config/controller.yaml + plant.yaml + run_default.yaml\n"
+                + yaml.safe_dump(default_scenario(), sort_keys=False))
+    doc = yaml.safe_load(text)
+    missing = [n for n in ("tmd_controller", "tmd_plant_sim") if n not in (doc or {})]
+    if missing:
+        raise ValueError(f"no section(s) {missing}")
+    return text, doc
+
+
+def _report(bags: list[str], out: str) -> None:
+    """Analyse the last bag against the others and print the attenuation."""
+    from tmd_control.tools.analyze import analyze
+
+    print("tmd-run: analysing ...")
+    main_bag, others = bags[-1], bags[:-1]
+    m, report = analyze(main_bag, others, os.path.join(out, "report"))
+    for k, a in m["attenuation"].items():
+        print(f"  z1 RMS {k}: {a['z1_rms_db']:+.1f} dB")
+    print(f"tmd-run: report: {report}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _arguments(argv)
     out = args.out or os.path.join("bags", time.strftime("run_%Y%m%d_%H%M%S"))
     if os.path.exists(out) and os.listdir(out):
         print(f"tmd-run: {out!r} exists and is not empty; choose another --out", file=sys.stderr)
@@ -141,15 +174,7 @@ def main(argv: list[str] | None = None) -> int:
     os.makedirs(out, exist_ok=True)
     scenario = os.path.join(out, "scenario.yaml")
     try:
-        if args.scenario:
-            text = open(args.scenario, encoding="utf-8").read()
-        else:
-            text = ("# tmd-run's default scenario: config/controller.yaml + plant.yaml + run_default.yaml\n"
-                    + yaml.safe_dump(default_scenario(), sort_keys=False))
-        doc = yaml.safe_load(text)
-        missing = [n for n in ("tmd_controller", "tmd_plant_sim") if n not in (doc or {})]
-        if missing:
-            raise ValueError(f"no section(s) {missing}")
+        text, doc = read_scenario(args.scenario)
     except (OSError, ValueError, yaml.YAMLError) as e:  # ParameterError is a ValueError
         print(f"tmd-run: scenario {args.scenario!r} unusable: {e}", file=sys.stderr)
         return 1
@@ -170,8 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"tmd-run: {mode} run{'s' if compare else ''} of {duration:g} s, output in {out}")
     bags = []
     try:
-        laws = ("passive", "ida_pbc") if compare else (None,)
-        for law in laws:
+        for law in ("passive", "ida_pbc") if compare else (None,):
             extra = {k: list(v) for k, v in extra_mode.items()}
             if law:
                 extra["controller"] += ["-p", f"control.law:={law}"]
@@ -182,14 +206,7 @@ def main(argv: list[str] | None = None) -> int:
     except RunFailed as e:
         print(f"\ntmd-run: {e}", file=sys.stderr)
         return 1
-    from tmd_control.tools.analyze import analyze
-
-    print("tmd-run: analysing ...")
-    main_bag, others = bags[-1], bags[:-1]
-    m, report = analyze(main_bag, others, os.path.join(out, "report"))
-    for k, a in m["attenuation"].items():
-        print(f"  z1 RMS {k}: {a['z1_rms_db']:+.1f} dB")
-    print(f"tmd-run: report: {report}")
+    _report(bags, out)
     return 0
 
 
