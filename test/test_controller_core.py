@@ -4,7 +4,7 @@ import math
 import pytest
 
 from conftest import cfg
-from tmd_control.core.controller import Active, ControllerCore, Sample, parse_joints
+from tmd_control.core.controller import Active, ControllerCore, parse_joints
 from tmd_control.core.design import make_design
 
 NAMES = ["main_mass", "tmd"]
