@@ -56,6 +56,11 @@ ROS_FIXTURES = {"procs", "ros"}  #: fixtures that start rclpy or node processes
 ROS_MODULES = {"test_colcon", "test_tmd_run", "test_controller_node", "test_nodes_processes",
                "test_recording"}  #: modules whose every test runs ROS
 SLOW_MODULES = {"test_colcon", "test_tmd_run"}
+SLOW_TESTS = {  #: pure tests of 5 s or more on a loaded 2-core machine (long simulations, CLI subprocesses)
+    "test_iso8608_psd_matches_class_mean", "test_sampled_response_matches_time_domain_simulation",
+    "test_feedback_turns_plant_into_desired_system", "test_analyze_cli_errors_and_foreign_bags",
+    "test_replay_with_new_parameters", "test_reference_metrics", "test_figures_reproduce_the_spec_numbers",
+    "test_unusable_input_exits_1", "test_exact_and_rk4_agree_with_held_force_and_disturbances"}
 
 
 def pytest_collection_modifyitems(config, items):
@@ -64,5 +69,5 @@ def pytest_collection_modifyitems(config, items):
         module = item.module.__name__.rpartition(".")[2]
         if module in ROS_MODULES or ROS_FIXTURES & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.ros)
-        if module in SLOW_MODULES:
+        if module in SLOW_MODULES or item.originalname in SLOW_TESTS:
             item.add_marker(pytest.mark.slow)
