@@ -41,7 +41,7 @@ def test_paper_case_gains_by_hand():
 
 
 def test_paper_case_poles_match_spec():
-    # spec Section 4: about -2059, -1.46, -0.228, -0.0219 rad/s
+    # docs/ida-pbc-spec.md §4: about -2059, -1.46, -0.228, -0.0219 rad/s
     poles = sorted(z.real for z in make_design(cfg()).poles)
     for got, want in zip(poles, [-2059, -1.46, -0.228, -0.0219]):
         assert got == pytest.approx(want, rel=5e-3)

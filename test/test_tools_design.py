@@ -78,7 +78,7 @@ def test_figures_reproduce_the_spec_numbers(tmp_path):
         assert os.path.getsize(tmp_path / f) > 20000
     notes = (tmp_path / "paper_notes.md").read_text()
     import re
-    # spec Section 4: printed case crosses at about 41 rad/s near -32 dB; c1a = 50: about 414 rad/s,
+    # docs/ida-pbc-spec.md §4: printed case crosses at about 41 rad/s near -32 dB; c1a = 50: about 414 rad/s,
     # -52 dB; r2 = 1e-5: about 404 rad/s, -52 dB
     k2_3 = notes.split("## k2 = 50")[0]
     found = re.findall(r"rises above \|Gz0\| at (\d+) rad/s \((-?[\d.]+) dB", k2_3)
