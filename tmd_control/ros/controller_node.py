@@ -14,7 +14,7 @@ import sys
 import threading
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
@@ -23,16 +23,17 @@ from std_msgs.msg import String
 
 from tmd_control.ros import params as rp
 from tmd_control.recording import cdr
-from tmd_control.core.controller import Active, ControllerCore, Sample, parse_joints
-from tmd_control.core.design import make_design
+from tmd_control.core.controller import Active, ControllerCore, Sample, active_from_params, parse_joints
 from tmd_control.core.report import design_json
+from tmd_control.core.schema import CONTROLLER
 from tmd_control.core.frequency import log_grid
-from tmd_control.core.params import ParameterError, config_from_dict
+from tmd_control.core.params import ParameterError
 from tmd_control.runtime.rate_loop import FixedRateLoop
+from tmd_control.ros.diagnostics import controller_health, diagnostic_array
 from tmd_control.ros.polling import LATCHED_QOS, SENSOR_QOS, PolledSubscription, io_node
 from tmd_control.ros.process import run_node
 
-SCHEMA = rp.PLANT + rp.DESIGN + rp.CONTROL + rp.REALTIME
+SCHEMA = CONTROLLER
 NODE_NAME = "tmd_controller"
 
 
@@ -46,31 +47,15 @@ def sample_from_cdr(raw: bytes, received: float, field: str) -> Sample:
     return parse_joints(m.stamp_ns, received, m.name, getattr(m, field), f"{topic}.{field}")
 
 
-def build_active(values: dict) -> Active:
-    """Validated Active from flat parameter values; raises ParameterError listing every failure."""
-    nested = rp.nested(values)
-    control = nested["control"]
-    if control.get("law") == "skyhook":
-        raise ParameterError("control.law = 'skyhook' needs the absolute velocity ż1, which the rig "
-                             "does not measure: it is for simulation only; use ida_pbc")
-    cfg = config_from_dict({"plant": nested["plant"], "design": nested["design"], "control": control})
-    design = make_design(cfg)
-    if not design.valid:
-        raise ParameterError("design refused: " + "; ".join(f"{c.name}: {c.detail}" for c in design.failures))
-    return Active.build(design, float(control["sensor_timeout"]), float(control["max_stamp_skew"]))
-
-
 class ControllerNode(LifecycleNode):
     """Managed node: derive/validate at configure, run at activate, zero force when stopping."""
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
-        self.declare_parameter("autostart", True, rp.descriptor(
-            rp.P("autostart", True, "configure and activate at start"), True))
-        self.declare_parameter("tuning.allow_runtime", True, rp.descriptor(
-            rp.P("tuning.allow_runtime", True, "false freezes design and limit parameters at run time"), True))
+        rp.declare(self, rp.NODE)
         self.allow_runtime = bool(self.get_parameter("tuning.allow_runtime").value)
         rp.declare(self, SCHEMA, frozen=not self.allow_runtime)
+        rp.refuse_undeclared(self)
         self.mode = self.get_parameter("control.mode").value
         self.core: ControllerCore | None = None
         self.loop: FixedRateLoop | None = None
@@ -83,6 +68,7 @@ class ControllerNode(LifecycleNode):
         self.diag_timer = None
         self.t_activated = 0.0
         self._pub_lock = threading.Lock()
+        self._lockstep_lock = threading.Lock()
         self._last_warn = -1e9
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -92,12 +78,19 @@ class ControllerNode(LifecycleNode):
             self.get_logger().error(f"control.mode = {self.mode!r}: expected realtime or lockstep")
             return TransitionCallbackReturn.FAILURE
         try:
-            active = build_active(rp.collect(self, SCHEMA))
+            active = active_from_params(rp.collect(self, SCHEMA))
         except ParameterError as e:
             for part in str(e).split("; "):
                 self.get_logger().error(part)
             return TransitionCallbackReturn.FAILURE
         self.core = ControllerCore(active)
+        self._create_interfaces()
+        self._publish_design()
+        self._log_design(active)
+        return TransitionCallbackReturn.SUCCESS
+
+    def _create_interfaces(self) -> None:
+        """Publishers, the sensor inputs of the mode (polled in realtime, callbacks in lockstep), diagnostics."""
         self.pub_force = self.create_publisher(WrenchStamped, "actuator_force", SENSOR_QOS)
         self.pub_design = self.create_publisher(String, "design", LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -112,13 +105,13 @@ class ControllerNode(LifecycleNode):
                 self.create_subscription(JointState, "relative_velocity", self._on_vel, SENSOR_QOS,
                                          raw=True)]
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
-        self._publish_design()
+
+    def _log_design(self, active: Active) -> None:
         d = active.design
         self.get_logger().info(
             f"design valid: r1={d.params.r1:g} r2={d.params.r2:g} c1a={d.params.c1a:g}, "
             f"{d.control.rate_hz:g} Hz, spectral radius {d.sampled.spectral_radius:.6f}, "
             f"largest stable delay {d.sampled.max_stable_delay_steps}, law {d.control.law}, mode {self.mode}")
-        return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.t_activated = time.monotonic()
@@ -132,6 +125,8 @@ class ControllerNode(LifecycleNode):
             for w in self.loop.start():
                 self.get_logger().warning(w)
         self.active_flag = True
+        if self.mode == "lockstep":
+            self._lockstep()  # a pair that arrived between configure and activate is answered now
         return super().on_activate(state)
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -232,13 +227,14 @@ class ControllerNode(LifecycleNode):
     def _lockstep(self) -> None:
         """Lockstep: one force per new displacement/velocity pair with equal stamps."""
         core = self.core
-        if self.mode != "lockstep" or not self.active_flag or core.disp is None or core.vel is None:
-            return
-        s = core.disp.stamp_ns
-        if s != core.vel.stamp_ns or s <= self.last_lockstep_stamp:
-            return
-        self.last_lockstep_stamp = s
-        u, _, status = core.tick(time.monotonic())
+        with self._lockstep_lock:  # the executor's callbacks and on_activate both answer
+            if self.mode != "lockstep" or not self.active_flag or core.disp is None or core.vel is None:
+                return
+            s = core.disp.stamp_ns
+            if s != core.vel.stamp_ns or s <= self.last_lockstep_stamp:
+                return
+            self.last_lockstep_stamp = s
+            u, _, status = core.tick(time.monotonic())
         self._publish_force(u, s)
         if status not in ("ok", "saturated"):
             self._warn_zero(status)
@@ -255,7 +251,7 @@ class ControllerNode(LifecycleNode):
         values = rp.collect(self, SCHEMA)
         values.update({p.name: p.value for p in params if p.name in values})
         try:
-            active = build_active(values)
+            active = active_from_params(values)
         except ParameterError as e:
             self.get_logger().warning(f"parameter change rejected, old gains kept: {e}")
             return SetParametersResult(successful=False, reason=str(e))
@@ -274,30 +270,14 @@ class ControllerNode(LifecycleNode):
         if self.pub_diag is None or self.core is None:
             return
         c = self.core.counters
-        st = DiagnosticStatus(name=f"{NODE_NAME}: control loop", hardware_id="tmd_rig")
         values = {"state": "active" if self.active_flag else "inactive", "mode": self.mode,
                   "ok_ticks": c.ok, "saturated": c.saturated, "stale_input": c.stale,
                   "missing_input": c.missing, "bad_input": c.bad, "stamp_skew": c.skew,
                   "last_problem": c.last_problem}
         if self.loop is not None:
-            try:
-                values.update(self.loop.stats.summary(last=2000))
-            except RuntimeError:
-                pass  # a deque changed under us; next second
-        level = DiagnosticStatus.OK
-        st.message = "running"
-        if self.fatal:
-            level, st.message = DiagnosticStatus.ERROR, self.fatal
-        elif not self.active_flag:
-            level, st.message = DiagnosticStatus.WARN, "inactive: zero force"
-        elif c.stale or c.bad or c.missing or c.skew:
-            level, st.message = DiagnosticStatus.WARN, f"zero force on bad input: {c.last_problem}"
-        st.level = level
-        st.values = [KeyValue(key=k, value=f"{v:.6g}" if isinstance(v, float) else str(v))
-                     for k, v in values.items()]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(arr)
+            values.update(self.loop.stats.summary(last=2000))
+        level, message = controller_health(self.fatal, self.active_flag, c)
+        self.pub_diag.publish(diagnostic_array(self, f"{NODE_NAME}: control loop", level, message, values))
 
 
 class _Controller(ControllerNode):

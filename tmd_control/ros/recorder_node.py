@@ -80,6 +80,7 @@ class RecorderNode(Node):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         rp.declare(self, SCHEMA)
+        rp.refuse_undeclared(self)
         values = rp.collect(self, SCHEMA)
         self.sim_time = values["time"] == "sim"
         if values["time"] not in ("wall", "sim"):

@@ -5,7 +5,7 @@
 
 SCENARIO.yaml is one ROS parameter file with a section per node (tmd_controller,
 tmd_plant_sim, tmd_recorder); each process gets the same file. Without a scenario the
-embedded default runs the same seeded disturbance twice, passive TMD then IDA-PBC, and
+default (config/controller.yaml + plant.yaml + run_default.yaml) runs the same seeded disturbance twice, passive TMD then IDA-PBC, and
 writes a comparison report. Every child runs in its own process group and is stopped
 on the way out, on Ctrl-C and when another one fails; its log is kept and the tail of
 a failed one is shown. Exit 0 on success, 1 when a node fails, 130 on Ctrl-C.
@@ -21,25 +21,7 @@ import time
 
 import yaml
 
-DEFAULT_SCENARIO = """\
-# tmd-run's default scenario: the paper's plant (k2 = 3), config/controller.yaml's design at 1 kHz,
-# floor noise (5 mm RMS, 0.2-5 Hz) for 12 s and three 20 N force pulses, then 8 s at rest.
-tmd_controller:
-  ros__parameters:
-    plant: {m1: 10.0, m2: 0.2, k1: 10.0, k2: 3.0, c1: 10.0, c2: 2.0, beta1: 0.0, beta2: 0.0}
-    design: {r1: 1.0, r2: 0.001, c1a: 100.0, c4a: -2.0, k1a: 40.0, beta1a: 0.0, use_recommended: false}
-    control: {rate_hz: 1000.0, delay_steps: 1, force_limit: 200.0, law: ida_pbc, mode: realtime}
-tmd_plant_sim:
-  ros__parameters:
-    plant: {m1: 10.0, m2: 0.2, k1: 10.0, k2: 3.0, c1: 10.0, c2: 2.0, beta1: 0.0, beta2: 0.0}
-    sim: {mode: realtime, rate_hz: 1000.0, duration: 20.0, seed: 7, wait_for_recorder: true}
-    disturbance:
-      floor: "{type: noise, rms: 0.005, f_min: 0.2, f_max: 5.0, duration: 12.0, fade_out: 1.0}"
-      force: "{type: pulse, amplitude: 20.0, width: 0.1, t0: 2.0, period: 4.0, count: 3, shape: half_sine}"
-tmd_recorder:
-  ros__parameters:
-    time: wall
-"""
+from tmd_control.core.scenario import default_scenario
 
 NODES = (("recorder", "tmd_control.ros.recorder_node"), ("controller", "tmd_control.ros.controller_node"),
          ("plant", "tmd_plant_sim.node"))
@@ -143,7 +125,7 @@ def run_once(scenario: str, out: str, label: str, duration: float, extra: dict[s
     return bag
 
 
-def main(argv: list[str] | None = None) -> int:
+def _arguments(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="tmd-run", description=__doc__.splitlines()[0])
     ap.add_argument("scenario", nargs="?", help="ROS parameter file with the three nodes' sections")
     ap.add_argument("--out", help="output folder (default bags/run_YYYYmmdd_HHMMSS)")
@@ -151,7 +133,40 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mode", choices=("realtime", "lockstep"), help="override the scenario's mode")
     ap.add_argument("--compare-passive", action="store_true",
                     help="also run the scenario with control.law passive and compare (always on without SCENARIO)")
-    args = ap.parse_args(argv)
+    return ap.parse_args(argv)
+
+
+def read_scenario(path: str | None) -> tuple[str, dict]:
+    """(text, document) of the scenario file, or of the default built from the shipped YAML.
+
+    Raises OSError, ValueError (ParameterError included) or yaml.YAMLError when unusable.
+    """
+    if path:
+        text = open(path, encoding="utf-8").read()
+    else:
+        text = ("# tmd-run's default scenario: config/controller.yaml + plant.yaml + run_default.yaml\n"
+                + yaml.safe_dump(default_scenario(), sort_keys=False))
+    doc = yaml.safe_load(text)
+    missing = [n for n in ("tmd_controller", "tmd_plant_sim") if n not in (doc or {})]
+    if missing:
+        raise ValueError(f"no section(s) {missing}")
+    return text, doc
+
+
+def _report(bags: list[str], out: str) -> None:
+    """Analyse the last bag against the others and print the attenuation."""
+    from tmd_control.tools.analyze import analyze
+
+    print("tmd-run: analysing ...")
+    main_bag, others = bags[-1], bags[:-1]
+    m, report = analyze(main_bag, others, os.path.join(out, "report"))
+    for k, a in m["attenuation"].items():
+        print(f"  z1 RMS {k}: {a['z1_rms_db']:+.1f} dB")
+    print(f"tmd-run: report: {report}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _arguments(argv)
     out = args.out or os.path.join("bags", time.strftime("run_%Y%m%d_%H%M%S"))
     if os.path.exists(out) and os.listdir(out):
         print(f"tmd-run: {out!r} exists and is not empty; choose another --out", file=sys.stderr)
@@ -159,12 +174,8 @@ def main(argv: list[str] | None = None) -> int:
     os.makedirs(out, exist_ok=True)
     scenario = os.path.join(out, "scenario.yaml")
     try:
-        text = open(args.scenario, encoding="utf-8").read() if args.scenario else DEFAULT_SCENARIO
-        doc = yaml.safe_load(text)
-        missing = [n for n in ("tmd_controller", "tmd_plant_sim") if n not in (doc or {})]
-        if missing:
-            raise ValueError(f"no section(s) {missing}")
-    except (OSError, ValueError, yaml.YAMLError) as e:
+        text, doc = read_scenario(args.scenario)
+    except (OSError, ValueError, yaml.YAMLError) as e:  # ParameterError is a ValueError
         print(f"tmd-run: scenario {args.scenario!r} unusable: {e}", file=sys.stderr)
         return 1
     with open(scenario, "w", encoding="utf-8") as f:
@@ -184,8 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"tmd-run: {mode} run{'s' if compare else ''} of {duration:g} s, output in {out}")
     bags = []
     try:
-        laws = ("passive", "ida_pbc") if compare else (None,)
-        for law in laws:
+        for law in ("passive", "ida_pbc") if compare else (None,):
             extra = {k: list(v) for k, v in extra_mode.items()}
             if law:
                 extra["controller"] += ["-p", f"control.law:={law}"]
@@ -196,14 +206,7 @@ def main(argv: list[str] | None = None) -> int:
     except RunFailed as e:
         print(f"\ntmd-run: {e}", file=sys.stderr)
         return 1
-    from tmd_control.tools.analyze import analyze
-
-    print("tmd-run: analysing ...")
-    main_bag, others = bags[-1], bags[:-1]
-    m, report = analyze(main_bag, others, os.path.join(out, "report"))
-    for k, a in m["attenuation"].items():
-        print(f"  z1 RMS {k}: {a['z1_rms_db']:+.1f} dB")
-    print(f"tmd-run: report: {report}")
+    _report(bags, out)
     return 0
 
 
