@@ -23,9 +23,8 @@ import threading
 import time
 
 import numpy as np
-import yaml
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -33,101 +32,23 @@ from sensor_msgs.msg import JointState
 
 from tmd_control.recording import cdr
 from tmd_control.ros import params as rp
-from tmd_control.core.params import ParameterError, PlantParams
+from tmd_control.core.params import ParameterError
 from tmd_control.runtime.rate_loop import FixedRateLoop, Ring
+from tmd_control.ros.diagnostics import diagnostic_array
 from tmd_control.ros.polling import SENSOR_QOS, PolledSubscription, io_node
 from tmd_control.ros.process import run_node
 
-from tmd_plant_sim.disturbances import make_floor, make_profile
-from tmd_plant_sim.plant import DivergenceError, StepSizeError
-
-
-class LagError(RuntimeError):
-    """The realtime plant fell further behind physical time than sim.max_lag."""
-from tmd_plant_sim.rig import ActuatorModel, Rig, SensorModel
+from tmd_plant_sim.plant import DivergenceError
+from tmd_plant_sim.rig import PLANT_SIM, rig_from_params
 
 NODE_NAME = "tmd_plant_sim"
-P = rp.P
-SIM = [
-    P("sim.mode", "realtime", "realtime (wall clock) | lockstep (simulated time, waits for each force)",
-      read_only=True),
-    P("sim.rate_hz", 1000.0, "integration and sensor rate [Hz]", (1.0, 100000.0), read_only=True),
-    P("sim.duration", 0.0, "stop after this simulated time [s]; 0 = run until stopped", (0.0, 1e9),
-      read_only=True),
-    P("sim.command_timeout", 1.0, "lockstep: wait this long [s, wall] for each force", (0.0, 60.0)),
-    P("sim.wait_for_controller", 10.0, "wait this long [s, wall] for a controller to connect before "
-      "step 0 (then start anyway, with a warning); 0 = start at once", (0.0, 600.0), read_only=True),
-    P("sim.wait_for_recorder", False, "also wait for a recorder (a second subscriber of the sensors and "
-      "one of ground_truth) before step 0, so a bag holds the run from its start", read_only=True),
-    P("sim.integrator", "rk4", "rk4 | exact (linear plant only)", read_only=True),
-    P("sim.substeps", 0, "integration sub-steps per period, 0 = automatic from the stiffness", (0, 100000),
-      read_only=True),
-    P("sim.initial_state", [0.0, 0.0, 0.0, 0.0], "initial (x1 [m], x2 [m], p1 [kg m/s], p2 [kg m/s])",
-      read_only=True),
-    P("sim.seed", 0, "seed of the sensor noise and of disturbances that give none", (0, 2 ** 31 - 1),
-      read_only=True),
-    P("disturbance.floor", "", "floor displacement z0: a YAML mapping (or list) of the disturbance "
-      "library, e.g. '{type: noise, rms: 0.005, f_max: 5}'; empty = none", read_only=True),
-    P("disturbance.force", "", "force F on the main mass: a YAML mapping (or list), e.g. "
-      "'{type: pulse, amplitude: 20, width: 0.1, period: 5, count: 3, t0: 1}'", read_only=True),
-    P("sensor.noise_position", 0.0, "sensor noise standard deviation [m]", (0.0, 1.0), read_only=True),
-    P("sensor.noise_velocity", 0.0, "sensor noise standard deviation [m/s]", (0.0, 10.0), read_only=True),
-    P("sensor.quantization_position", 0.0, "quantisation step [m], 0 = none", (0.0, 1.0), read_only=True),
-    P("sensor.quantization_velocity", 0.0, "quantisation step [m/s], 0 = none", (0.0, 10.0), read_only=True),
-    P("sensor.delay_steps", 0, "sensor delay [samples]", (0, 1000), read_only=True),
-    P("actuator.force_limit", 0.0, "actuator saturation [N], 0 = none", (0.0, 1e9), read_only=True),
-    P("actuator.time_constant", 0.0, "first-order lag [s], 0 = none", (0.0, 10.0), read_only=True),
-    P("actuator.delay_steps", 0, "actuator delay [samples]", (0, 1000), read_only=True),
-    P("actuator.command_timeout", 0.05, "the drive's command watchdog [s of plant time]: no new command for "
-      "this long and the command drops to zero (a fault, in /diagnostics) until commands return; "
-      "0 disables it (warned)", (0.0, 1.0), read_only=True),
-    P("sim.max_lag", 0.5, "realtime: stop with an error when the plant falls this far [s] behind physical "
-      "time (it catches up in whole steps below it)", (0.01, 10.0), read_only=True),
-]
-SCHEMA = rp.PLANT + SIM + rp.REALTIME
+SCHEMA = PLANT_SIM
 STATE_NAMES = ("main_mass", "tmd")
 TRUTH_NAMES = ("floor", "main_mass", "tmd")
 
 
-def _profile(text: str, seed: int, floor: bool):
-    """Parse a disturbance parameter (YAML text) into a profile; seed fills in a missing one."""
-    where = "disturbance.floor" if floor else "disturbance.force"
-    if not text.strip():
-        return make_profile(None)
-    try:
-        spec = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        raise ParameterError(f"{where} = {text!r} is not valid YAML: {e}") from None
-
-    def seeded(s):
-        return {"seed": seed, **s} if isinstance(s, dict) else s
-    spec = [seeded(s) for s in spec] if isinstance(spec, list) else seeded(spec)
-    try:
-        return make_floor(spec) if floor else make_profile(spec)
-    except ParameterError as e:
-        raise ParameterError(f"{where}: {e}") from None
-
-
-def build_rig(values: dict) -> Rig:
-    """A Rig from the node's flat parameter values; raises ParameterError on bad input."""
-    n = rp.nested(values)
-    plant = PlantParams.from_dict(n["plant"])
-    sim = n["sim"]
-    if sim["mode"] not in ("realtime", "lockstep"):
-        raise ParameterError(f"sim.mode = {sim['mode']!r}: expected realtime or lockstep")
-    x0 = list(sim["initial_state"])
-    if len(x0) != 4 or not all(math.isfinite(v) for v in x0):
-        raise ParameterError(f"sim.initial_state = {x0}: expected 4 finite numbers (x1, x2, p1, p2)")
-    seed = int(sim["seed"])
-    act = dict(n["actuator"])
-    if act.get("force_limit", 0.0) == 0.0:
-        act["force_limit"] = math.inf
-    try:
-        return Rig(plant, float(sim["rate_hz"]), _profile(n["disturbance"]["floor"], seed, True),
-                   _profile(n["disturbance"]["force"], seed, False), SensorModel.from_dict(n["sensor"]),
-                   ActuatorModel.from_dict(act), x0, seed, int(sim["substeps"]) or None, sim["integrator"])
-    except (StepSizeError, ValueError) as e:
-        raise ParameterError(str(e)) from None
+class LagError(RuntimeError):
+    """The realtime plant fell further behind physical time than sim.max_lag."""
 
 
 def _stamp(ns: int) -> Time:
@@ -141,11 +62,20 @@ class PlantNode(Node):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         rp.declare(self, SCHEMA)
+        rp.refuse_undeclared(self)
         values = rp.collect(self, SCHEMA)
         try:
-            self.rig = build_rig(values)
+            self.rig = rig_from_params(values)
         except ParameterError as e:
             raise ValueError(str(e)) from None
+        self._read_settings(values)
+        self._create_interfaces()
+        self.create_timer(1.0, self._publish_diagnostics)
+        self.loop = None
+        self.thread = None
+
+    def _read_settings(self, values: dict) -> None:
+        """The run's settings and counters (the Rig holds the physics)."""
         self.mode = values["sim.mode"]
         self.rate = float(values["sim.rate_hz"])
         self.period_ns = int(round(1e9 / self.rate))
@@ -169,6 +99,9 @@ class PlantNode(Node):
         self._force = 0.0
         self._force_stamp = -1
         self._stop = threading.Event()
+
+    def _create_interfaces(self) -> None:
+        """The fixed topics; the force arrives by callback (lockstep) or by polling (realtime)."""
         self.pub_disp = self.create_publisher(JointState, "relative_displacement", SENSOR_QOS)
         self.pub_vel = self.create_publisher(JointState, "relative_velocity", SENSOR_QOS)
         self.pub_truth = self.create_publisher(JointState, "ground_truth", SENSOR_QOS)
@@ -181,9 +114,6 @@ class PlantNode(Node):
         else:  # the realtime loop takes the newest force itself at each tick (see tmd_control.ros.polling)
             self.io = io_node(self)
             self.poll_force = PolledSubscription(self.io, WrenchStamped, "actuator_force", SENSOR_QOS)
-        self.create_timer(1.0, self._publish_diagnostics)
-        self.loop = None
-        self.thread = None
 
     # --- process life (run_node) ------------------------------------------------------------
     def interrupt(self) -> None:
@@ -220,11 +150,8 @@ class PlantNode(Node):
             if not self.loop.stop(1.0):
                 self.get_logger().error("plant loop thread did not stop within 1 s; waiting for it")
                 self.loop.stop(5.0)
-            st = {**self.loop.stats.summary(), **self._lag_summary()}
-            if len(self.latency):
-                lat = self.latency.last() / 1e3
-                st.update(command_latency_p50_us=float(np.percentile(lat, 50)),
-                          command_latency_p99_us=float(np.percentile(lat, 99)))
+            st = {**self.loop.stats.summary(), **self._latency_summary(), **self._lag_summary(),
+                  "watchdog_faults": self.rig.watchdog_faults}
             self.get_logger().info("loop summary: " + json.dumps({k: round(v, 3) for k, v in st.items()}))
         if self.thread is not None:
             self.thread.join(1.5)
@@ -236,6 +163,14 @@ class PlantNode(Node):
             self.io = None
         self.get_logger().info(f"stopped at t = {self.rig.t:.3f} s after {self.rig.k} steps, "
                                f"{self.missed} missed commands")
+
+    def _latency_summary(self, last: int | None = None) -> dict[str, float]:
+        """Sensor-stamp-to-force latency p50/p99 [µs] of the newest ``last`` commands (realtime)."""
+        if not len(self.latency):
+            return {}
+        lat = self.latency.last(last) / 1e3
+        return {"command_latency_p50_us": float(np.percentile(lat, 50)),
+                "command_latency_p99_us": float(np.percentile(lat, 99))}
 
     def _lag_summary(self, last: int | None = None) -> dict[str, float]:
         """How late the realtime plant ran: lag p99/max [µs] of the newest steps, catch-up counts."""
@@ -357,26 +292,27 @@ class PlantNode(Node):
                     return
                 stamp = k * self.period_ns
                 self._publish_step(stamp)
-                deadline = time.monotonic() + self.timeout
-                got = True
-                with self._cv:
-                    while self._force_stamp != stamp and not self._stop.is_set():
-                        left = deadline - time.monotonic()
-                        if left <= 0:
-                            self.missed += 1
-                            got = False
-                            self.get_logger().warning(
-                                f"no force for step {k} within {self.timeout:g} s: the drive holds {self._force:g} N "
-                                f"until its watchdog ({self.missed} missed)")
-                            break
-                        self._cv.wait(left)
+                got = self._wait_for_force(k, stamp)
                 if self._stop.is_set():
                     return
                 self._advance(got)
-        except DivergenceError as e:
+        except Exception as e:  # divergence or any other failure: reported, never a silent death
             self._failed(e)
-        except Exception as e:  # report any other failure instead of dying silently
-            self._failed(e)
+
+    def _wait_for_force(self, k: int, stamp: int) -> bool:
+        """Wait for the force stamped for step k (it becomes ``_force``): True when it came, False
+        after ``sim.command_timeout`` (a miss: the drive holds the last one until its watchdog)."""
+        deadline = time.monotonic() + self.timeout
+        with self._cv:
+            while self._force_stamp != stamp and not self._stop.is_set():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    self.missed += 1
+                    self.get_logger().warning(f"no force for step {k} within {self.timeout:g} s: the drive "
+                                              f"holds {self._force:g} N until its watchdog ({self.missed} missed)")
+                    return False
+                self._cv.wait(left)
+            return True
 
     def _take_force(self, raw: bytes, realtime: bool) -> None:
         try:
@@ -401,29 +337,18 @@ class PlantNode(Node):
         self._take_force(raw, realtime=False)
 
     def _publish_diagnostics(self) -> None:
-        st = DiagnosticStatus(name=f"{NODE_NAME}: simulation", hardware_id="tmd_rig")
-        values = {"mode": self.mode, "sim_time_s": self.rig.t, "steps": self.rig.k,
+        rig = self.rig
+        values = {"mode": self.mode, "sim_time_s": rig.t, "steps": rig.k,
                   "commands": self.commands, "missed_commands": self.missed,
-                  "watchdog_faults": self.rig.watchdog_faults, "watchdog_active": self.rig.watchdog_tripped,
-                  **self._lag_summary(last=2000)}
+                  "watchdog_faults": rig.watchdog_faults, "watchdog_active": rig.watchdog_tripped}
         if self.loop is not None:
-            try:
-                values.update(self.loop.stats.summary(last=2000))
-            except RuntimeError:
-                pass
-        if len(self.latency):
-            lat = self.latency.last(2000) / 1e3
-            values.update(command_latency_p50_us=float(np.percentile(lat, 50)),
-                          command_latency_p99_us=float(np.percentile(lat, 99)))
-        st.level = DiagnosticStatus.ERROR if self.fatal else (
-            DiagnosticStatus.WARN if self.missed or self.rig.watchdog_tripped else DiagnosticStatus.OK)
-        st.message = self.fatal or ("command watchdog: zero force, no commands" if self.rig.watchdog_tripped
-                                    else "finished" if self.finished else "running")
-        st.values = [KeyValue(key=k, value=f"{v:.6g}" if isinstance(v, float) else str(v))
-                     for k, v in values.items()]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(arr)
+            values.update(self.loop.stats.summary(last=2000))
+        values.update(self._latency_summary(last=2000))
+        values.update(self._lag_summary(last=2000))
+        level = "error" if self.fatal else ("warn" if self.missed or rig.watchdog_tripped else "ok")
+        message = self.fatal or ("command watchdog: no commands, zero force" if rig.watchdog_tripped
+                                 else "finished" if self.finished else "running")
+        self.pub_diag.publish(diagnostic_array(self, f"{NODE_NAME}: simulation", level, message, values))
 
 
 def main(argv=None) -> None:

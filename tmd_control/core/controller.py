@@ -20,12 +20,17 @@ plausible range (``max_position``, ``max_velocity``) is refused as bad input.
 """
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any, Mapping, Sequence
 
-from tmd_control.core.design import Design
+from tmd_control.core.design import Design, make_design
+from tmd_control.core.frequency import log_grid
 from tmd_control.core.law import Law, make_law, saturate
+from tmd_control.core.params import ParameterError, config_from_dict, nest, number
+from tmd_control.core.report import design_json
+from tmd_control.core.schema import CONTROLLER, defaults
 
 JOINTS = ("main_mass", "tmd")  #: joint names of relative_displacement / relative_velocity
 #: a well-formed 2-joint JointState is about 100 bytes; anything much larger is refused unread
@@ -96,6 +101,38 @@ class Active:
               **policy) -> "Active":
         return cls(design, make_law(design.control, design.gains), design.control.force_limit,
                    InputPolicy(sensor_timeout, max_stamp_skew, **policy))
+
+
+def active_from_params(values: Mapping[str, Any]) -> Active:
+    """The validated Active from the controller's flat ROS parameter values ('plant.m1': 10.0, ...).
+
+    Missing names take the node's defaults (:data:`tmd_control.core.schema.CONTROLLER`), so
+    offline code rebuilds a run without ROS. Raises ParameterError listing every failure,
+    including a law the rig cannot run.
+    """
+    n = nest({**defaults(CONTROLLER), **values})
+    control = n["control"]
+    cfg = config_from_dict({"plant": n["plant"], "design": n["design"], "control": control})
+    design = make_design(cfg)
+    if not design.valid:
+        raise ParameterError("design refused: " + "; ".join(f"{c.name}: {c.detail}" for c in design.failures))
+    return Active.build(design, number("control.sensor_timeout", control["sensor_timeout"], minimum=0.0),
+                        number("control.max_stamp_skew", control["max_stamp_skew"], minimum=0.0),
+                        max_future=number("control.max_future_stamp", control["max_future_stamp"], minimum=0.0),
+                        max_position=number("control.max_position", control["max_position"], minimum=0.0),
+                        max_velocity=number("control.max_velocity", control["max_velocity"], minimum=0.0))
+
+
+def derive_for_tuning(values: Mapping[str, Any]) -> tuple:
+    """Live tuning's work, done by the design worker process: (Design, InputPolicy, design JSON).
+
+    :func:`active_from_params` plus the ``design`` topic's report (its frequency responses
+    over a log grid): 6-9 ms of numpy/scipy and JSON that, in the loop's process, held the
+    executor thread's GIL. The node rebuilds the Active from the Design (its law, ~1 µs).
+    Raises ParameterError (sent back as the refusal) like active_from_params.
+    """
+    active = active_from_params(values)
+    return active.design, active.policy, json.dumps(design_json(active.design, log_grid(points=100)))
 
 
 @dataclass
@@ -229,7 +266,7 @@ class ControllerCore:
             c.last_problem = (f"displacement and velocity stamps differ by "
                               f"{abs(d.stamp_ns - v.stamp_ns) / 1e6:.3f} ms")
             return 0.0, d.stamp_ns, "skew"
-        u, sat = saturate(act.law(d.a, d.b, v.a, v.b, math.nan), act.force_limit)
+        u, sat = saturate(act.law(d.stamp_ns * 1e-9, d.a, d.b, v.a, v.b, math.nan), act.force_limit)
         if sat:
             c.saturated += 1
             return u, d.stamp_ns, "saturated"

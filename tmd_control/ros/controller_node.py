@@ -3,8 +3,12 @@
 configure: read parameters, derive and validate the design (refused if any condition
 fails, each one logged). activate: start the fixed-rate loop (realtime) or answer each
 sensor pair (lockstep). Every tick publishes ``actuator_force`` stamped with the sensor
-stamp; bad, stale or missing input gives zero force. Live parameter changes are applied
-only when the whole new design validates. No control math lives here.
+stamp; bad, stale or missing input gives zero force (the time base and the input checks
+are the core's: tmd_control.core.controller). Live parameter changes are derived and
+validated in a worker process (the loop never waits on them) and applied only when the
+whole new design validates; safety limits are read-only unless ``safety.allow_runtime``.
+The final zero force when stopping is the last command this node publishes. No control
+math lives here.
 """
 from __future__ import annotations
 
@@ -18,7 +22,7 @@ import sys
 import threading
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
@@ -27,18 +31,20 @@ from std_msgs.msg import String
 
 from tmd_control.ros import params as rp
 from tmd_control.recording import cdr
-from tmd_control.core.controller import MAX_MESSAGE_BYTES, Active, ControllerCore, Sample, parse_joints
-from tmd_control.core.design import make_design
+from tmd_control.core.controller import (MAX_MESSAGE_BYTES, Active, ControllerCore, Sample, active_from_params,
+                                         derive_for_tuning, parse_joints)
 from tmd_control.core.report import design_json
+from tmd_control.core.schema import CONTROLLER
 from tmd_control.core.frequency import log_grid
-from tmd_control.core.params import ParameterError, config_from_dict
 from tmd_control.core.law import make_law
+from tmd_control.core.params import ParameterError
 from tmd_control.runtime.design_worker import DesignWorker, WorkerError
 from tmd_control.runtime.rate_loop import FixedRateLoop
+from tmd_control.ros.diagnostics import controller_health, diagnostic_array
 from tmd_control.ros.polling import LATCHED_QOS, SENSOR_QOS, PolledSubscription, io_node
 from tmd_control.ros.process import run_node
 
-SCHEMA = rp.PLANT + rp.DESIGN + rp.CONTROL + rp.REALTIME
+SCHEMA = CONTROLLER
 NODE_NAME = "tmd_controller"
 
 
@@ -59,49 +65,17 @@ def sample_from_cdr(raw: bytes, received_ns: int, field: str) -> Sample:
     return parse_joints(m.stamp_ns, received_ns, m.name, getattr(m, field), f"{topic}.{field}")
 
 
-def derive_for_tuning(values: dict) -> tuple:
-    """The design worker's job (another process): (Design, InputPolicy, design topic JSON) or a refusal.
-
-    What live tuning used to do in the executor thread, holding the loop process's GIL for
-    tens of milliseconds on a loaded machine; the node rebuilds the Active (its law, ~1 µs).
-    """
-    active = build_active(values)
-    return active.design, active.policy, json.dumps(design_json(active.design, log_grid(points=100)))
-
-
-def build_active(values: dict) -> Active:
-    """Validated Active from flat parameter values; raises ParameterError listing every failure."""
-    nested = rp.nested(values)
-    control = nested["control"]
-    if control.get("law") == "skyhook":
-        raise ParameterError("control.law = 'skyhook' needs the absolute velocity ż1, which the rig "
-                             "does not measure: it is for simulation only; use ida_pbc")
-    cfg = config_from_dict({"plant": nested["plant"], "design": nested["design"], "control": control})
-    design = make_design(cfg)
-    if not design.valid:
-        raise ParameterError("design refused: " + "; ".join(f"{c.name}: {c.detail}" for c in design.failures))
-    return Active.build(design, float(control["sensor_timeout"]), float(control["max_stamp_skew"]),
-                        max_future=float(control["max_future_stamp"]),
-                        max_position=float(control["max_position"]),
-                        max_velocity=float(control["max_velocity"]))
-
-
 class ControllerNode(LifecycleNode):
     """Managed node: derive/validate at configure, run at activate, zero force when stopping."""
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
-        self.declare_parameter("autostart", True, rp.descriptor(
-            rp.P("autostart", True, "configure and activate at start"), True))
-        self.declare_parameter("tuning.allow_runtime", True, rp.descriptor(
-            rp.P("tuning.allow_runtime", True, "false freezes design and limit parameters at run time"), True))
-        self.declare_parameter("safety.allow_runtime", False, rp.descriptor(
-            rp.P("safety.allow_runtime", False, "true lets the safety limits (force limit, sensor timeout, "
-                 "stamp and range checks) change at run time, within their bounds"), True))
+        rp.declare(self, rp.NODE)
         self.allow_runtime = bool(self.get_parameter("tuning.allow_runtime").value)
         self.allow_safety = bool(self.get_parameter("safety.allow_runtime").value)
         rp.declare(self, SCHEMA, frozen=not self.allow_runtime, safety_frozen=not self.allow_safety)
-        self.worker: DesignWorker | None = None
+        rp.refuse_undeclared(self)
+        self.worker: DesignWorker | None = None  # live tuning's derivation, in its own process
         self.tuning = {"accepted": 0, "refused": 0, "worker_errors": 0}
         self.mode = self.get_parameter("control.mode").value
         self.core: ControllerCore | None = None
@@ -115,8 +89,8 @@ class ControllerNode(LifecycleNode):
         self.diag_timer = None
         self.t_activated = 0.0
         self._pub_lock = threading.Lock()
+        self._lockstep_lock = threading.Lock()  # lockstep: one answer at a time, none after the final zero
         self._closed = False  # set with the final zero force: nothing is published after it
-        self._step_lock = threading.Lock()  # lockstep: one answer at a time
         self._last_warn = -1e9
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -126,14 +100,21 @@ class ControllerNode(LifecycleNode):
             self.get_logger().error(f"control.mode = {self.mode!r}: expected realtime or lockstep")
             return TransitionCallbackReturn.FAILURE
         try:
-            active = build_active(rp.collect(self, SCHEMA))
+            active = active_from_params(rp.collect(self, SCHEMA))
         except ParameterError as e:
             for part in str(e).split("; "):
                 self.get_logger().error(part)
             return TransitionCallbackReturn.FAILURE
         self.core = ControllerCore(active)
-        if self.allow_runtime and self.worker is None:  # live tuning derives in its own process
+        if self.allow_runtime and self.worker is None:
             self.worker = DesignWorker(derive_for_tuning)
+        self._create_interfaces()
+        self._publish_design()
+        self._log_design(active)
+        return TransitionCallbackReturn.SUCCESS
+
+    def _create_interfaces(self) -> None:
+        """Publishers, the sensor inputs of the mode (polled in realtime, callbacks in lockstep), diagnostics."""
         self.pub_force = self.create_publisher(WrenchStamped, "actuator_force", SENSOR_QOS)
         self.pub_design = self.create_publisher(String, "design", LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -148,13 +129,13 @@ class ControllerNode(LifecycleNode):
                 self.create_subscription(JointState, "relative_velocity", self._on_vel, SENSOR_QOS,
                                          raw=True)]
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
-        self._publish_design()
+
+    def _log_design(self, active: Active) -> None:
         d = active.design
         self.get_logger().info(
             f"design valid: r1={d.params.r1:g} r2={d.params.r2:g} c1a={d.params.c1a:g}, "
             f"{d.control.rate_hz:g} Hz, spectral radius {d.sampled.spectral_radius:.6f}, "
             f"largest stable delay {d.sampled.max_stable_delay_steps}, law {d.control.law}, mode {self.mode}")
-        return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.t_activated = time.monotonic()
@@ -170,7 +151,7 @@ class ControllerNode(LifecycleNode):
         self._closed = False
         self.active_flag = True
         if self.mode == "lockstep":
-            self._lockstep()  # a pair that arrived before activation is answered now
+            self._lockstep()  # a pair that arrived between configure and activate is answered now
         return super().on_activate(state)
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -190,6 +171,7 @@ class ControllerNode(LifecycleNode):
         return super().destroy_node()
 
     def close_worker(self) -> None:
+        """Stop the design worker process (closing its pipe ends it)."""
         if self.worker is not None:
             self.worker.close()
             self.worker = None
@@ -214,10 +196,10 @@ class ControllerNode(LifecycleNode):
     def stop_and_zero(self) -> None:
         """Stop the loop, then publish zero force once: the last command this node ever publishes.
 
-        The loop thread is joined (never dropped while it runs: after 1 s it is waited for
-        longer, with an error); the lockstep callback is excluded by its lock; the final
-        zero closes the publishing gate under the publisher lock, so no thread can publish
-        after it whatever it is doing.
+        The loop thread is joined, never dropped while it runs (after 1 s it is waited for
+        longer, with an error); a lockstep answer in progress finishes first (its lock);
+        the final zero closes the publishing gate under the publisher's lock, so no thread
+        can publish after it, whatever it is doing.
         """
         self.active_flag = False
         if self.loop is not None:
@@ -229,22 +211,27 @@ class ControllerNode(LifecycleNode):
             self.get_logger().info("loop summary: " + json.dumps(self._summary()))
             if not self.loop.running:
                 self.loop = None
-        with self._step_lock:  # a lockstep answer in progress finishes before the final zero
+        with self._lockstep_lock:
             if self.pub_force is not None and self.context.ok() and not self._closed:
                 # lockstep: stamped in simulated time, just after the last step answered
                 stamp = self.last_lockstep_stamp + 1 if self.mode == "lockstep" and self.last_lockstep_stamp >= 0 \
                     else time.time_ns()
                 self._publish_force(0.0, stamp, final=True)
 
-    def _summary(self) -> dict:
-        """The loop statistics and every counter (loop summary at stop, /diagnostics each second)."""
-        out = {k: round(v, 3) for k, v in self.loop.stats.summary().items()} if self.loop is not None else {}
+    def _summary(self, last: int | None = None) -> dict:
+        """Loop statistics (the newest ``last`` ticks) and every counter: loop summary and /diagnostics."""
+        out = {}
+        if self.loop is not None:
+            try:
+                out.update({k: round(v, 3) for k, v in self.loop.stats.summary(last).items()})
+            except RuntimeError:
+                pass  # a buffer changed under us; next time
         if self.core is not None:
             c = self.core.counters
             out.update(ok_ticks=c.ok, saturated=c.saturated, stale_input=c.stale, bad_input=c.bad,
                        missing_input=c.missing, stamp_skew=c.skew, future_stamp=c.future_stamp,
                        out_of_order=c.out_of_order, implausible=c.implausible, malformed=c.malformed)
-            if c.latency_count:
+            if c.latency_count:  # DDS receive time - header stamp
                 out.update(transport_latency_mean_us=round(c.latency_sum_ns / c.latency_count / 1e3, 1),
                            transport_latency_max_us=round(c.latency_max_ns / 1e3, 1))
         out.update(tuning_accepted=self.tuning["accepted"], tuning_refused=self.tuning["refused"],
@@ -257,7 +244,7 @@ class ControllerNode(LifecycleNode):
         if core is None or self._closed:
             return
         got_d, got_v = self.poll_disp.drain_with_time(), self.poll_vel.drain_with_time()
-        now = time.time_ns()  # after the takes, on the clock the plant stamps with: age = now - stamp >= 0
+        now = time.time_ns()  # after the takes, on the clock the plant stamps with: age = now - stamp
         if got_d is not None:
             core.put_disp(sample_from_cdr(got_d[0], got_d[1], "position"), now)
         if got_v is not None:
@@ -301,8 +288,8 @@ class ControllerNode(LifecycleNode):
 
     def _lockstep(self) -> None:
         """Lockstep: one force per new displacement/velocity pair with equal stamps."""
-        with self._step_lock:  # against stop_and_zero and activation answering at the same time
-            core = self.core
+        core = self.core
+        with self._lockstep_lock:  # the executor's callbacks and on_activate both answer
             if self.mode != "lockstep" or not self.active_flag or core is None or core.disp is None \
                     or core.vel is None:
                 return
@@ -311,7 +298,7 @@ class ControllerNode(LifecycleNode):
                 return
             self.last_lockstep_stamp = s
             u, _, status = core.tick(None)  # simulated time: never stale by the wall clock
-            self._publish_force(u, s)
+            self._publish_force(u, s)  # under the lock: never after stop_and_zero's final zero
         if status not in ("ok", "saturated"):
             self._warn_zero(status)
 
@@ -325,7 +312,7 @@ class ControllerNode(LifecycleNode):
         if self.core is None:
             return SetParametersResult(successful=True)  # validated at configure
         if self.worker is None:
-            return SetParametersResult(successful=False, reason="live tuning is off (tuning.allow_runtime false)")
+            return SetParametersResult(successful=False, reason="live tuning is off")
         values = rp.collect(self, SCHEMA)
         values.update({p.name: p.value for p in params if p.name in values})
         try:  # derived and validated in the worker process: this thread waits in recv, without the GIL
@@ -338,8 +325,8 @@ class ControllerNode(LifecycleNode):
             self.tuning["worker_errors"] += 1
             self.get_logger().error(f"parameter change rejected: {e}")
             return SetParametersResult(successful=False, reason=str(e))
-        active = Active(design, make_law(design.control, design.gains), design.control.force_limit, policy)
-        self.core.swap(active)  # whole, between two ticks
+        self.core.swap(Active(design, make_law(design.control, design.gains), design.control.force_limit,
+                              policy))  # whole, between two ticks
         self.tuning["accepted"] += 1
         self.get_logger().info(f"parameter change accepted: {sorted(names)}")
         if self.pub_design is not None:
@@ -356,29 +343,10 @@ class ControllerNode(LifecycleNode):
         if self.pub_diag is None or self.core is None:
             return
         c = self.core.counters
-        st = DiagnosticStatus(name=f"{NODE_NAME}: control loop", hardware_id="tmd_rig")
         values = {"state": "active" if self.active_flag else "inactive", "mode": self.mode,
-                  **{k: v for k, v in self._summary().items() if not k.startswith(("rate", "period", "compute"))},
-                  "last_problem": c.last_problem}
-        if self.loop is not None:
-            try:
-                values.update(self.loop.stats.summary(last=2000))
-            except RuntimeError:
-                pass  # a buffer changed under us; next second
-        level = DiagnosticStatus.OK
-        st.message = "running"
-        if self.fatal:
-            level, st.message = DiagnosticStatus.ERROR, self.fatal
-        elif not self.active_flag:
-            level, st.message = DiagnosticStatus.WARN, "inactive: zero force"
-        elif c.stale or c.bad or c.missing or c.skew:
-            level, st.message = DiagnosticStatus.WARN, f"zero force on bad input: {c.last_problem}"
-        st.level = level
-        st.values = [KeyValue(key=k, value=f"{v:.6g}" if isinstance(v, float) else str(v))
-                     for k, v in values.items()]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(arr)
+                  **self._summary(last=2000), "last_problem": c.last_problem}
+        level, message = controller_health(self.fatal, self.active_flag, c)
+        self.pub_diag.publish(diagnostic_array(self, f"{NODE_NAME}: control loop", level, message, values))
 
 
 class _Controller(ControllerNode):

@@ -20,7 +20,8 @@ def run_node(node_factory, argv=None) -> int:
     (a signal, ``node.fatal``, ``node.finished``, an exception), the stop runs in order in
     a ``finally``: ``node.stop()`` (our threads stopped, zero force published: the safe
     state), executor.shutdown(timeout), join the spin thread, destroy_node(),
-    rclpy.try_shutdown(). Returns the process exit status (0 after a signal).
+    rclpy.try_shutdown() (docs/architecture.md, "Process life"). Returns the process exit
+    status (0 after a signal).
     """
     stop = threading.Event()
     created = []  # the node, once built: the signal handler forwards the interrupt to it
