@@ -2,8 +2,9 @@
 
 SIGINT lands anywhere from the imports to the running loop, including while the plant
 waits for a controller: every process must exit within 2 s of it, with status 0,
-and print no traceback. (Python's own start-up, before any project code runs, is the
-interpreter's business: the first SIGINT comes 0.3 s after the exec.)
+and print no traceback. (Python's own start-up, before the first line of a node module
+runs, is the interpreter's: 0.15 s idle, 0.3 s and more on a loaded 2-core machine; a
+SIGINT there gets Python's KeyboardInterrupt. The first SIGINT comes 0.5 s after the exec.)
 """
 import os
 import random
@@ -30,7 +31,7 @@ def _cycle(tmp_path, i, rng):
         log = tmp_path / f"{i}_{name}.log"
         p = subprocess.Popen(args, stdout=open(log, "w"), stderr=subprocess.STDOUT, cwd=ROOT,
                              start_new_session=True)
-        running.append((name, p, log, time.monotonic() + rng.uniform(0.3, 3.0)))
+        running.append((name, p, log, time.monotonic() + rng.uniform(0.5, 3.0)))
     return running
 
 

@@ -100,10 +100,12 @@ class DesignWorker:
         self._start()
 
     def _stop_process(self) -> None:
+        """Close the pipe (an idle worker ends at once); one still busy or starting up is killed
+        after 0.3 s: it holds nothing worth waiting for."""
         if self._conn is not None:
             self._conn.close()
         if self._proc is not None:
-            self._proc.join(2.0)
+            self._proc.join(0.3)
             if self._proc.is_alive():
                 self._proc.kill()
                 self._proc.join(2.0)
