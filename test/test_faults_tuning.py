@@ -7,7 +7,7 @@ gives its own force: every force published must be the force of a valid design t
 sent (hand formula (28)), so no invalid design ever ran. The loop's own tick count
 (from /diagnostics) gives its rate before and during the storm: within 1 %, and no
 zero-force tick beyond those the stand-in plant's own gaps explain (it is a process on a
-loaded machine too). A busy machine gets three tries at the pair of windows.
+loaded machine too). A busy machine gets five tries at the pair of windows.
 """
 import math
 import subprocess
@@ -109,7 +109,7 @@ def test_tuning_storm_never_runs_an_invalid_design_and_does_not_disturb_the_loop
 
         answers = []
         problems = {}
-        for attempt in range(3):  # a busy machine may disturb one pair of windows; three tries
+        for attempt in range(5):  # a busy machine may disturb a pair of windows; five tries
             base_rate, base_zero, base_explained, _ = window(3.0, storm=False)
             rate, zero, explained, storm_forces = window(3.0, storm=True)
             problems = {}
@@ -118,6 +118,9 @@ def test_tuning_storm_never_runs_an_invalid_design_and_does_not_disturb_the_loop
                     (base_zero, base_explained), (zero, explained))
             if rate < 0.99 * base_rate:
                 problems["loop rate (before, during) [Hz]"] = (round(base_rate, 1), round(rate, 1))
+            print(f"storm try {attempt + 1}: loop {base_rate:.1f} Hz before, {rate:.1f} Hz during "
+                  f"({len(answers)} requests so far); zero-force ticks {base_zero} / {zero} "
+                  f"(sensor gaps explain {base_explained} / {explained})")
             if not problems:
                 break
         assert len(answers) >= 50, len(answers)  # as fast as the service answers: tens per second

@@ -92,6 +92,8 @@ class ControllerNode(LifecycleNode):
         self._lockstep_lock = threading.Lock()  # lockstep: one answer at a time, none after the final zero
         self._closed = False  # set with the final zero force: nothing is published after it
         self._last_warn = -1e9
+        self._last_tuning_log, self._tuning_unlogged = -1e9, 0
+        self._values: dict = {}
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
     # --- lifecycle -------------------------------------------------------------------------
@@ -99,8 +101,9 @@ class ControllerNode(LifecycleNode):
         if self.mode not in ("realtime", "lockstep"):
             self.get_logger().error(f"control.mode = {self.mode!r}: expected realtime or lockstep")
             return TransitionCallbackReturn.FAILURE
+        self._values = rp.collect(self, SCHEMA)  # kept up to date by live tuning
         try:
-            active = active_from_params(rp.collect(self, SCHEMA))
+            active = active_from_params(self._values)
         except ParameterError as e:
             for part in str(e).split("; "):
                 self.get_logger().error(part)
@@ -128,7 +131,11 @@ class ControllerNode(LifecycleNode):
                                          raw=True),
                 self.create_subscription(JointState, "relative_velocity", self._on_vel, SENSOR_QOS,
                                          raw=True)]
-        self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
+        # its own thread, not an executor timer: a live-tuning request blocks the executor while
+        # the worker derives (up to ~0.2 s on a loaded machine); /diagnostics must go on
+        self._diag_stop = threading.Event()
+        self.diag_timer = threading.Thread(target=self._diagnostics_thread, name="tmd_control_diag", daemon=True)
+        self.diag_timer.start()
 
     def _log_design(self, active: Active) -> None:
         d = active.design
@@ -167,8 +174,15 @@ class ControllerNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def destroy_node(self):
+        self._stop_diagnostics()
         self.close_worker()
         return super().destroy_node()
+
+    def _stop_diagnostics(self) -> None:
+        if self.diag_timer is not None:
+            self._diag_stop.set()
+            self.diag_timer.join(2.0)
+            self.diag_timer = None
 
     def close_worker(self) -> None:
         """Stop the design worker process (closing its pipe ends it)."""
@@ -183,9 +197,7 @@ class ControllerNode(LifecycleNode):
         if self.io is not None:
             self.io.destroy_node()
             self.io = None
-        if self.diag_timer is not None:
-            self.destroy_timer(self.diag_timer)
-            self.diag_timer = None
+        self._stop_diagnostics()
         for name in ("pub_force", "pub_design", "pub_diag"):
             pub = getattr(self, name)
             if pub is not None:
@@ -313,13 +325,12 @@ class ControllerNode(LifecycleNode):
             return SetParametersResult(successful=True)  # validated at configure
         if self.worker is None:
             return SetParametersResult(successful=False, reason="live tuning is off")
-        values = rp.collect(self, SCHEMA)
-        values.update({p.name: p.value for p in params if p.name in values})
+        values = {**self._values, **{p.name: p.value for p in params if p.name in self._values}}
         try:  # derived and validated in the worker process: this thread waits in recv, without the GIL
             design, policy, text = self.worker.call(values)
         except ValueError as e:
             self.tuning["refused"] += 1
-            self.get_logger().warning(f"parameter change rejected, old gains kept: {e}")
+            self._log_tuning(f"parameter change rejected, old gains kept: {e}", warn=True)
             return SetParametersResult(successful=False, reason=str(e))
         except WorkerError as e:
             self.tuning["worker_errors"] += 1
@@ -327,11 +338,26 @@ class ControllerNode(LifecycleNode):
             return SetParametersResult(successful=False, reason=str(e))
         self.core.swap(Active(design, make_law(design.control, design.gains), design.control.force_limit,
                               policy))  # whole, between two ticks
+        self._values = values
         self.tuning["accepted"] += 1
-        self.get_logger().info(f"parameter change accepted: {sorted(names)}")
+        self._log_tuning(f"parameter change accepted: {sorted(names)}")
         if self.pub_design is not None:
             self.pub_design.publish(String(data=text))
         return SetParametersResult(successful=True)
+
+    def _log_tuning(self, text: str, warn: bool = False) -> None:
+        """Log a tuning outcome, at most about twice a second (a storm of requests must not
+        cost the loop's process a log line each: rclpy's logger inspects the caller's frame)."""
+        now = time.monotonic()
+        if now - self._last_tuning_log < 0.5:
+            self._tuning_unlogged += 1
+            return
+        more = f" ({self._tuning_unlogged} more changes since the last line)" if self._tuning_unlogged else ""
+        self._last_tuning_log, self._tuning_unlogged = now, 0
+        if warn:  # two call sites: rclpy's logger refuses a severity change at one
+            self.get_logger().warning(text + more)
+        else:
+            self.get_logger().info(text + more)
 
     def _publish_design(self, active: Active | None = None) -> None:
         active = active or self.core.active
@@ -339,6 +365,15 @@ class ControllerNode(LifecycleNode):
             self.pub_design.publish(String(data=json.dumps(design_json(active.design, log_grid(points=100)))))
 
     # --- diagnostics -------------------------------------------------------------------------
+    def _diagnostics_thread(self) -> None:
+        while not self._diag_stop.wait(1.0):
+            try:
+                self._publish_diagnostics()
+            except Exception as e:  # a publisher destroyed under us at shutdown: end quietly
+                if not self._diag_stop.is_set():
+                    self.get_logger().error(f"diagnostics stopped: {type(e).__name__}: {e}")
+                return
+
     def _publish_diagnostics(self) -> None:
         if self.pub_diag is None or self.core is None:
             return
@@ -366,6 +401,7 @@ class _Controller(ControllerNode):
 
     def stop(self) -> None:
         self.stop_and_zero()
+        self._stop_diagnostics()
         self.close_worker()
 
 
