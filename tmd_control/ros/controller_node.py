@@ -73,6 +73,8 @@ class ControllerNode(LifecycleNode):
         rp.declare(self, rp.NODE)
         self.allow_runtime = bool(self.get_parameter("tuning.allow_runtime").value)
         self.allow_safety = bool(self.get_parameter("safety.allow_runtime").value)
+        self.min_interval = float(self.get_parameter("tuning.min_interval").value)
+        self._last_change = -1e9
         rp.declare(self, SCHEMA, frozen=not self.allow_runtime, safety_frozen=not self.allow_safety)
         rp.refuse_undeclared(self)
         self.worker: DesignWorker | None = None  # live tuning's derivation, in its own process
@@ -326,6 +328,10 @@ class ControllerNode(LifecycleNode):
         if self.worker is None:
             return SetParametersResult(successful=False, reason="live tuning is off")
         values = {**self._values, **{p.name: p.value for p in params if p.name in self._values}}
+        wait = self._last_change + self.min_interval - time.monotonic()
+        if wait > 0:  # rate limit: sleeping releases the GIL; the loop runs on
+            time.sleep(wait)
+        self._last_change = time.monotonic()
         try:  # derived and validated in the worker process: this thread waits in recv, without the GIL
             design, policy, text = self.worker.call(values)
         except ValueError as e:
