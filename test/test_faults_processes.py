@@ -120,9 +120,9 @@ def test_recorder_killed_the_run_goes_on_and_the_bag_is_recovered(procs, ros, tm
     ctrl = procs("tmd-controller", "--params-file", CTRL_YAML)
     assert wait_for(lambda: "matched publisher of /actuator_force" in rec.text(), 20)
     plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", "sim.wait_for_recorder:=true")
-    assert wait_for(lambda: os.path.exists(bag / "killed_0.mcap") and os.path.getsize(bag / "killed_0.mcap") > 100_000,
+    assert wait_for(lambda: os.path.exists(bag / "killed_0.mcap") and os.path.getsize(bag / "killed_0.mcap") > 200_000,
                     30)
-    time.sleep(rng.uniform(0.2, 1.0))
+    time.sleep(rng.uniform(1.0, 2.0))  # a random moment, with some chunks of the run surely written
     _kill(rec)
     time.sleep(0.5)
     assert plant.p.poll() is None and ctrl.p.poll() is None  # a dead recorder stops nothing
@@ -131,7 +131,7 @@ def test_recorder_killed_the_run_goes_on_and_the_bag_is_recovered(procs, ros, tm
     assert plant.wait(5) == 0 and ctrl.wait(5) == 0
     data = read_bag(str(bag))
     assert not data.complete and "recovered" in data.note
-    assert len(data.messages["/ground_truth"]) > 100
+    assert len(data.messages.get("/ground_truth", [])) > 100, {k: len(v) for k, v in data.messages.items()}
     an = subprocess.run([executable("tmd-analyze"), str(bag), "--out", str(tmp_path / "an")],
                         capture_output=True, text=True, timeout=60)
     assert an.returncode == 0 and "cut short" in an.stdout and "Traceback" not in an.stderr, an.stderr

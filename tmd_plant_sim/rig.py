@@ -242,8 +242,9 @@ SIM = [
     P("actuator.command_timeout", 0.05, "the drive's command watchdog [s of plant time]: no new command for "
       "this long and the command drops to zero (a fault, in /diagnostics) until commands return; "
       "0 disables it (warned)", (0.0, 1.0), read_only=True),
-    P("sim.max_lag", 0.5, "realtime: stop with an error when the plant falls this far [s] behind physical "
-      "time (it catches up in whole steps below it)", (0.01, 10.0), read_only=True),
+    P("sim.max_lag", 2.0, "realtime: stop with an error when the plant falls this far [s] behind physical "
+      "time (it catches up in whole steps below it; a loaded shared machine stalls a process for 0.5 s)",
+      (0.01, 60.0), read_only=True),
 ]
 PLANT_SIM = PLANT + SIM + REALTIME
 """Every parameter of the tmd_plant_sim node."""
