@@ -98,13 +98,22 @@ def test_plant_killed_the_force_is_zero_within_the_sensor_timeout(procs, ros, ho
     _kill(plant)
     n_kill = len(forces)
     assert wait_for(lambda: len(forces) > n_kill + 300, 30)  # the controller runs on, passive
+    seen = [-1]
+
+    def sensors_done():  # the dead plant's last messages are in: the count no longer moves
+        done = len(sensors) == seen[0]
+        seen[0] = len(sensors)
+        return done
+    assert wait_for(sensors_done, 10, step=0.3)
     last_sensor = cdr.decode_joint_state(sensors[-1]).stamp_ns
     f = [force_of(b) for b in forces]
     # forces computed from the last sample: at most 20 ms of 1 kHz ticks are nonzero
     from_last = [u for s, u in f if s == last_sensor and u != 0.0]
     assert len(from_last) <= 21, len(from_last)
-    tail = [u for _, u in f[n_kill + 100:]]
-    assert tail and all(u == 0.0 for u in tail)
+    # from the first zero the last sample gave (it went stale), every force is zero
+    first_stale = next(i for i, (s, u) in enumerate(f) if s == last_sensor and u == 0.0)
+    tail = [u for _, u in f[first_stale:]]
+    assert len(tail) > 100 and all(u == 0.0 for u in tail)
     assert ctrl.p.poll() is None and "Traceback" not in ctrl.text()
     ctrl.interrupt()
     assert ctrl.wait(5) == 0

@@ -218,34 +218,46 @@ class PlantNode(Node):
             raise LagError(f"the plant fell {behind} steps ({behind * self.rig.period:.3f} s) behind physical "
                            f"time, more than sim.max_lag = {self.max_lag:g} s: this machine cannot simulate "
                            f"the rig in real time now; stopping")
+        pending = None  # the plant step at which the newest command arrived (the drive gets it then)
         if behind > 0:
             self.late_ticks += 1
-            fresh = self._take_newest_force()  # commands that came while late: the newest is held
+            pending = self._take_newest_force()  # the newest command that came while late
             for _ in range(behind):
                 if self._finished():
                     return False
                 self._publish_truth(self._origin_ns + self.rig.k * self.period_ns)
-                self._advance(fresh)
+                use = pending is not None and self.rig.k >= pending
+                self._advance(use)  # before its arrival the drive holds the previous command
+                pending = None if use else pending
                 self.catch_up_steps += 1
         if self._finished():
             return False
         stamp = self._origin_ns + self.rig.k * self.period_ns  # the time of this step's own state
         self._publish_step(stamp)
         self.lag.append(time.time_ns() - stamp)
-        self._advance(self._take_newest_force())
+        newest = self._take_newest_force()
+        self._advance(newest is not None or pending is not None)
         return not self._finished()
 
     def _finished(self) -> bool:
         self.finished = self.steps is not None and self.rig.k >= self.steps
         return self.finished
 
-    def _take_newest_force(self) -> bool:
-        """realtime: take the newest actuator_force waiting, if any; True when one came."""
+    def _take_newest_force(self) -> int | None:
+        """realtime: take the newest actuator_force waiting; the plant step it arrived at, or None.
+
+        The arrival (its DDS receive time on the wall clock) places the command in plant time,
+        so the drive's watchdog counts from when the command came, also across a catch-up.
+        """
+        got = self.poll_force.drain_with_time()
+        if got is None:
+            return None
         before = self.commands
-        raw = self.poll_force.drain()
-        if raw is not None:
-            self._take_force(raw, realtime=True)
-        return self.commands > before
+        self._take_force(got[0], realtime=True)
+        if self.commands == before:  # refused: undecodable or non-finite
+            return None
+        received = got[1] or time.time_ns()
+        return (received - self._origin_ns) // self.period_ns
 
     def _advance(self, new_command: bool) -> None:
         """Integrate one period: the drive gets the held force as a new command, or none (watchdog)."""
