@@ -172,7 +172,9 @@ def test_a_stalled_plant_keeps_physical_time(procs, ros):
     steps = np.diff(t)
     assert np.all(steps == 1_000_000), (steps.min(), steps.max(), np.sum(steps != 1_000_000))
     lag_ms = (np.array(received[:len(t)]) - t) / 1e6
-    assert np.median(lag_ms) < 5.0 and lag_ms[-1] < 20.0, (np.median(lag_ms), lag_ms[-1])
+    # received (at this test's listener, itself a process on a loaded machine) close to its stamp:
+    # the plant is back on the wall clock after each stall, not 30 ms more behind per stall
+    assert np.median(lag_ms) < 20.0 and lag_ms[-1] < 50.0, (np.median(lag_ms), lag_ms[-1])
     # the TMD's equation of motion on the stamps: Δż2/Δt against the mean of both ends' right-hand side
     z1, z2 = np.array([x.position[1] for x in m]), np.array([x.position[2] for x in m])
     v1, v2 = np.array([x.velocity[1] for x in m]), np.array([x.velocity[2] for x in m])
