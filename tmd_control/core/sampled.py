@@ -44,6 +44,48 @@ def loop_matrix(Ad: np.ndarray, bd: np.ndarray, Kx: np.ndarray, delay_steps: int
     return Phi
 
 
+def expm_batch(X: np.ndarray, order: int = 16) -> np.ndarray:
+    """e^X for a stack (..., n, n): scaling and squaring with a Taylor series (‖X/2^s‖₁ ≤ 0.25).
+
+    One numpy pass for the whole stack (scipy's expm loops over the stack in Python).
+    """
+    X = np.asarray(X, dtype=float)
+    norm = float(np.max(np.sum(np.abs(X), axis=-2))) if X.size else 0.0
+    s = max(0, int(np.ceil(np.log2(norm / 0.25)))) if norm > 0.25 else 0
+    Y = X / 2.0 ** s
+    E = term = np.broadcast_to(np.eye(X.shape[-1]), X.shape).copy()
+    for k in range(1, order + 1):
+        term = term @ Y / k
+        E = E + term
+    for _ in range(s):
+        E = E @ E
+    return E
+
+
+def zoh_discretise_batch(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Batched :func:`zoh_discretise` for A (k, n, n), B (k, n): (Ad (k, n, n), bd (k, n))."""
+    k, n = A.shape[0], A.shape[1]
+    blk = np.zeros((k, n + 1, n + 1))
+    blk[:, :n, :n] = A * Ts
+    blk[:, :n, n] = np.asarray(B, dtype=float) * Ts
+    E = expm_batch(blk)
+    return E[:, :n, :n], E[:, :n, n]
+
+
+def loop_matrix_batch(Ad: np.ndarray, bd: np.ndarray, Kx: np.ndarray, delay_steps: int) -> np.ndarray:
+    """Batched :func:`loop_matrix`: Ad (k, n, n), bd (k, n), Kx (k, n) → (k, n+d, n+d)."""
+    k, n, d = Ad.shape[0], Ad.shape[1], delay_steps
+    if d == 0:
+        return Ad + bd[:, :, None] * Kx[:, None, :]
+    Phi = np.zeros((k, n + d, n + d))
+    Phi[:, :n, :n] = Ad
+    Phi[:, :n, n + d - 1] = bd
+    Phi[:, n, :n] = Kx
+    for i in range(1, d):
+        Phi[:, n + i, n + i - 1] = 1.0
+    return Phi
+
+
 def spectral_radius(M: np.ndarray) -> float:
     """Largest eigenvalue modulus of M."""
     return float(np.max(np.abs(np.linalg.eigvals(M))))
