@@ -13,7 +13,9 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from tmd_control.core import iss as iss_cert
 from tmd_control.core import model
+from tmd_control.core import robustness as rob
 from tmd_control.core.law import Gains
 from tmd_control.core.params import Config, ControlParams, DesignParams, ParameterError, PlantParams
 from tmd_control.core.sampled import SampledReport, sampled_stability
@@ -154,6 +156,7 @@ class Design:
     poles: tuple[complex, ...]  #: continuous closed-loop poles of the linearised loop
     sampled: SampledReport | None
     notes: tuple[str, ...] = field(default=())
+    iss: iss_cert.IssReport | None = None  #: ISS certificate of the desired system (spec Section 7)
 
     @property
     def valid(self) -> bool:
@@ -184,6 +187,8 @@ class Design:
             "closed_loop_poles": [[float(z.real), float(z.imag)] for z in self.poles],
             "sampled": self.sampled.as_dict() if self.sampled else None,
             "notes": list(self.notes),
+            "iss": (self.iss or iss_cert.certificate(self.plant, self.derived)).as_dict(
+                iss_cert.peak_to_peak_gains(self.plant, self.derived)),
         }
 
 
@@ -225,4 +230,36 @@ def make_design(config: Config, check_sampled: bool = True) -> Design:
     else:
         checks.append(Check("gains_finite", False, math.nan,
                             "gains are not finite (r2 = 0?): fix the conditions above first"))
-    return Design(plant, params, control, d, g, tuple(checks), poles, sampled, tuple(notes))
+    cert = iss_cert.certificate(plant, d)
+    checks.append(_check_iss(cert))
+    if finite and control.min_box > 0:
+        checks.append(_check_min_box(plant, control, model.law_state_gain(
+            plant, control, np.array(g.measurement_row()))[0]))
+    return Design(plant, params, control, d, g, tuple(checks), poles, sampled, tuple(notes), cert)
+
+
+def _check_iss(cert: iss_cert.IssReport) -> Check:
+    """The ISS certificate of Section 6 (corrected, spec Section 7) exists: N(ε) > 0 for some ε > 0."""
+    if cert.exists:
+        iv = ", ".join(f"({lo:.6g}, {hi:.6g})" for lo, hi in cert.eps_intervals)
+        return Check("iss_certificate", True, cert.alpha,
+                     f"N(eps) > 0 for eps in {iv} s/kg; at eps = {cert.eps:.6g} the decay rate "
+                     f"alpha = lambda_min(P^-1 N) = {cert.alpha:.6g} 1/s")
+    return Check("iss_certificate", False, math.nan,
+                 "no eps > 0 makes N(eps) > 0, so Hp (36) certifies no ISS; it needs Cd > 0 and "
+                 "k1a, r1, r2 > 0: fix the conditions above")
+
+
+def _check_min_box(plant: PlantParams, control: ControlParams, Kx: np.ndarray) -> Check:
+    """The sampled loop stays stable for ±control.min_box on m1, k1, c1, m2, k2, c2 at once."""
+    p = control.min_box
+    loop = rob.Loop(plant, control, rob.measurement_row(plant, Kx))
+    vertex, margin, interior = rob.box_worst(loop, "sampled", p)
+    worst = max(margin, interior)
+    where = ", ".join(f"{k}x{v:g}" for k, v in zip(rob.PARAMS, vertex))
+    return Check(
+        "sampled_min_box", worst < 0, 1.0 + worst,
+        f"sampled loop at {control.rate_hz:g} Hz, {control.delay_steps} sample(s) of delay, with every "
+        f"plant parameter off by up to +/-{100 * p:g} % (control.min_box): worst vertex ({where}) has "
+        f"spectral radius {1 + margin:.9f}, worst of {rob.INTERIOR_POINTS} interior points {1 + interior:.9f}; "
+        f"must be < 1; lower control.min_box, raise control.rate_hz or make the design softer (larger r2)")

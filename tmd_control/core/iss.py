@@ -224,7 +224,6 @@ class IssReport:
     s0_scale: float | None  #: √λmax(P): s(0) ≤ s0_scale |x(0)|
     c4: float | None  #: cubic case: coefficient of sup|ż0|⁴ in dHp/dt (Young), None if linear
     kappa: float | None  #: cubic case: β1a (P⁻¹)₁₁² + β2a (eδᵀP⁻¹eδ)², Hp ≤ ½s² + ¼κ s⁴
-    peak_to_peak: dict  #: exact L1 gains of the linear desired system {"x1": {"F", "z0dot"}, "delta": ...}
 
     @property
     def exists(self) -> bool:
@@ -237,22 +236,33 @@ class IssReport:
         return {k: {"F": v * self.gain_F / self.alpha, "z0dot": v * self.gain_z0dot / self.alpha,
                     "x0": v * self.s0_scale} for k, v in self.out_scale.items()}
 
-    def as_dict(self) -> dict:
-        """The ``iss`` key of ``tmd-design --json``."""
+    def as_dict(self, p2p: dict | None) -> dict:
+        """The ``iss`` key of ``tmd-design --json``, with ``p2p`` from :func:`peak_to_peak_gains`."""
         return {"eps_intervals": [[lo, hi] for lo, hi in self.eps_intervals], "eps": self.eps,
-                "alpha": self.alpha, "bounds": self.bounds(), "peak_to_peak": self.peak_to_peak,
+                "alpha": self.alpha, "bounds": self.bounds(), "peak_to_peak": p2p,
                 "z0dot4": self.c4, "kappa": self.kappa}
 
 
+def _usable(d) -> bool:
+    return d.m1a > 0 and d.m2a > 0 and all(math.isfinite(v) for v in (d.k1a, d.k2a, d.jf, d.c2a, d.c3a))
+
+
+def peak_to_peak_gains(plant, d) -> dict | None:
+    """Exact peak-to-peak gains {"x1": {"F", "z0dot"}, "delta": {...}} of the linear desired system (None if unstable)."""
+    if not _usable(d):
+        return None
+    A, b, dd = desired_matrices(plant, d)
+    if np.max(np.linalg.eigvals(A).real) >= 0:
+        return None
+    return {k: {"F": peak_to_peak(A, b, C), "z0dot": peak_to_peak(A, dd, C)} for k, C in OUTPUTS.items()}
+
+
 def certificate(plant, d) -> IssReport:
-    """The ISS certificate of the desired system for ``plant`` and Derived ``d``."""
-    A, b, dd = desired_matrices(plant, d) if d.m1a > 0 and d.m2a > 0 else (None, None, None)
-    p2p = None
-    if A is not None and np.all(np.isfinite(A)) and np.max(np.linalg.eigvals(A).real) < 0:
-        p2p = {k: {"F": peak_to_peak(A, b, C), "z0dot": peak_to_peak(A, dd, C)} for k, C in OUTPUTS.items()}
-    intervals = eps_intervals(plant, d) if A is not None and np.all(np.isfinite(A)) else []
+    """The ISS certificate of the desired system for ``plant`` and Derived ``d`` (a few ms)."""
+    intervals = eps_intervals(plant, d) if _usable(d) else []
     if not intervals:
-        return IssReport((), None, None, None, None, {}, None, None, None, p2p)
+        return IssReport((), None, None, None, None, {}, None, None, None)
+    _, b, dd = desired_matrices(plant, d)
     eps, a = best_eps(plant, d, intervals)
     P = P_matrix(plant, d, eps)
     Pinv = np.linalg.inv(P)
@@ -261,7 +271,7 @@ def certificate(plant, d) -> IssReport:
     c4 = 27.0 * d.beta1a / (256.0 * (eps * d.k1a) ** 3) if cubic else None
     kappa = d.beta1a * scale["x1"] ** 4 + d.beta2a * scale["delta"] ** 4 if cubic else None
     return IssReport(tuple(intervals), eps, a, math.sqrt(float(b @ P @ b)), math.sqrt(float(dd @ P @ dd)),
-                     scale, math.sqrt(float(np.linalg.eigvalsh(P)[-1])), c4, kappa, p2p)
+                     scale, math.sqrt(float(np.linalg.eigvalsh(P)[-1])), c4, kappa)
 
 
 def peak_bound(rep: IssReport, output: str, F_max: float, z0dot_max: float) -> float:

@@ -137,6 +137,7 @@ class ControlParams:
     kp: float = 0.0  #: relative PD stiffness [N/m] (law 'pd')
     kd: float = 0.0  #: relative PD damping [N s/m] (law 'pd')
     c_sky: float = 0.0  #: ideal skyhook damper [N s/m] (law 'skyhook', simulation only)
+    min_box: float = 0.0  #: the sampled loop must survive ±min_box on m1..c2 at once (0 = off)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "ControlParams":
@@ -161,6 +162,12 @@ class ControlParams:
         for k in ("kp", "kd", "c_sky"):
             if k in data:
                 values[k] = _nonnegative("control", k, data[k])
+        if "min_box" in data:
+            b = _number("control", "min_box", data["min_box"])
+            if not 0.0 <= b < 1.0:
+                raise ParameterError(f"control.min_box = {b:g}: must be in [0, 1) (a fraction: 0.2 means ±20 % "
+                                     f"on every plant parameter); give e.g. 0.2, or 0 to turn the check off")
+            values["min_box"] = b
         return cls(**values)
 
 

@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from tmd_control.core import frequency as fr
+from tmd_control.core import robustness as rob
 from tmd_control.core.design import Design, make_design
 from tmd_control.core.params import config_from_dict, load_yaml
 
@@ -15,10 +16,21 @@ def _finite_or_none(values) -> list:
     return [float(v) if math.isfinite(v) else None for v in values]
 
 
-def design_json(design: Design, omega: np.ndarray) -> dict:
-    """The full ``--json`` object: the design plus its frequency response."""
+def robustness_of(design: Design, span=rob.DEFAULT_SPAN, box: float = rob.DEFAULT_BOX
+                  ) -> rob.RobustnessReport | None:
+    """Parameter-mismatch margins of the design's law (None when its gains are not finite)."""
+    if not design.poles:
+        return None
+    return rob.robustness(design.plant, design.control, design.kx()[0], span, box)
+
+
+def design_json(design: Design, omega: np.ndarray, span=rob.DEFAULT_SPAN,
+                box: float = rob.DEFAULT_BOX) -> dict:
+    """The full ``--json`` object: the design, its ISS certificate and margins, its frequency response."""
     GF0, Gz0 = fr.open_loop(design.plant, omega)
     out = design.as_dict()
+    r = robustness_of(design, span, box)
+    out["robustness"] = r.as_dict() if r else None
     if design.poles:
         GF, Gz = fr.closed_loop(design, omega)
         resp = {"GF_db": _finite_or_none(fr.db(GF)), "Gz_db": _finite_or_none(fr.db(Gz))}
@@ -34,8 +46,47 @@ def design_json(design: Design, omega: np.ndarray) -> dict:
     return out
 
 
-def text_report(design: Design) -> str:
-    """A human-readable summary: derived system, gains, checks, poles, sampled loop."""
+def _iss_lines(design: Design) -> list[str]:
+    from tmd_control.core import iss
+
+    c = design.iss or iss.certificate(design.plant, design.derived)
+    lines = ["  ISS certificate (Section 6, Hp (36) corrected; spec Section 7):"]
+    if not c.exists:
+        return lines + ["    none: no eps > 0 gives N(eps) > 0"]
+    lines.append("    N(eps) > 0 for eps in " + ", ".join(f"({lo:.6g}, {hi:.6g})" for lo, hi in c.eps_intervals)
+                 + f" s/kg; chosen eps = {c.eps:.6g} s/kg, decay rate alpha = {c.alpha:.6g} 1/s")
+    p2p = iss.peak_to_peak_gains(design.plant, design.derived) or {}
+    for k, b in c.bounds().items():
+        ex = p2p.get(k, {})
+        lines.append(f"    sup|{k}| <= {b['F']:.4g} sup|F| + {b['z0dot']:.4g} sup|z0dot|"
+                     f" (+ {b['x0']:.4g} e^(-alpha t) |x(0)|); exact peak-to-peak gains "
+                     f"{ex.get('F', math.nan):.4g}, {ex.get('z0dot', math.nan):.4g}")
+    if c.c4 is not None:
+        lines.append(f"    cubic: dHp/dt gains {c.c4:.4g} sup|z0dot|^4 (Young); the bounds above are "
+                     f"the small-signal part, see docs/certificates.md (kappa = {c.kappa:.4g})")
+    return lines
+
+
+def _robustness_lines(r: rob.RobustnessReport) -> list[str]:
+    lines = [f"  parameter mismatch (law from the nominal plant; factor span {r.span[0]:g}..{r.span[1]:g}, "
+             f"box +/-{100 * r.box:g} %):"]
+    for kind in rob.KINDS:
+        k = getattr(r, kind)
+        label = "continuous (spectral abscissa)" if kind == "continuous" else "sampled (spectral radius - 1)"
+        lines.append(f"    {label}:")
+        for name, iv in k.ranges.items():
+            lines.append(f"      {name}: " + (", ".join(f"[{lo:.4f}, {hi:.4f}]" for lo, hi in iv) or "never stable"))
+        v = " ".join(f"{n}x{f:g}" for n, f in k.worst_vertex.items())
+        lines.append(f"      box: {'all 64 vertices stable' if k.box_stable else 'UNSTABLE vertex'}; worst {v}, "
+                     f"margin {k.worst_margin:.6g} (worst of {rob.INTERIOR_POINTS} interior points "
+                     f"{k.interior_worst_margin:.6g}); largest uniform box +/-{100 * k.uniform_box:.2f} %")
+    if r.note:
+        lines.append(f"    note: {r.note}")
+    return lines
+
+
+def text_report(design: Design, span=rob.DEFAULT_SPAN, box: float = rob.DEFAULT_BOX) -> str:
+    """A human-readable summary: derived system, gains, checks, poles, sampled loop, certificates."""
     d, g = design.derived, design.gains
     lines = [f"IDA-PBC design for plant {dataclasses.asdict(design.plant)}",
              f"  free: r1={d.r1:g} r2={d.r2:g} c1a={d.c1a:g} c4a={d.c4a:g} k1a={d.k1a:g} "
@@ -58,6 +109,10 @@ def text_report(design: Design) -> str:
         lines.append(f"  sampled loop: {s.rate_hz:g} Hz, delay {s.delay_steps}: spectral radius "
                      f"{s.spectral_radius:.9f} ({'stable' if s.stable else 'UNSTABLE'}), "
                      f"largest stable delay {s.max_stable_delay_steps}")
+    lines += _iss_lines(design)
+    r = robustness_of(design, span, box)
+    if r:
+        lines += _robustness_lines(r)
     for n in design.notes:
         lines.append(f"  note: {n}")
     lines.append(f"  design is {'VALID' if design.valid else 'INVALID'}")

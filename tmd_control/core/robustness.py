@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tmd_control.core import model
 from tmd_control.core.sampled import loop_matrix_batch, zoh_discretise_batch
 
 PARAMS = ("m1", "k1", "c1", "m2", "k2", "c2")  #: the six scaled parameters, in this order
@@ -55,6 +56,12 @@ def state_gain_batch(control, row: np.ndarray, Cm: np.ndarray, plant, factors: n
         Kx[:, 2] = -control.c_sky / m1
         return Kx
     return np.einsum("j,njk->nk", np.asarray(row, dtype=float), Cm)
+
+
+def measurement_row(plant, Kx: np.ndarray) -> np.ndarray:
+    """The law's gain on the measurements (x1, x2, ẋ1, ẋ2) from its nominal state gain: Kx Cm⁻¹."""
+    Cm, _ = model.measurement_matrices(plant)
+    return np.asarray(Kx, dtype=float) @ np.linalg.inv(Cm)
 
 
 class Loop:
@@ -200,10 +207,14 @@ def check_span_box(span: tuple[float, float], box: float) -> None:
         raise ValueError(f"box = {box:g}: need 0 < FRACTION < 1 (0.2 means ±20 %)")
 
 
-def robustness(plant, control, row, span=DEFAULT_SPAN, box: float = DEFAULT_BOX) -> RobustnessReport:
-    """Per-parameter ranges, the ±box result and the largest uniform box, continuous and sampled."""
+def robustness(plant, control, Kx: np.ndarray, span=DEFAULT_SPAN, box: float = DEFAULT_BOX
+               ) -> RobustnessReport:
+    """Per-parameter ranges, the ±box result and the largest uniform box, continuous and sampled.
+
+    ``Kx`` is the law's nominal state gain (:meth:`Design.kx`).
+    """
     check_span_box(span, box)
-    loop = Loop(plant, control, row)
+    loop = Loop(plant, control, measurement_row(plant, Kx))
     kinds = {}
     for kind in KINDS:
         v, m, mi = box_worst(loop, kind, box)

@@ -56,6 +56,8 @@ CONTROL = [
     P("control.law", "ida_pbc", "ida_pbc | passive | pd (relative PD baseline)"),
     P("control.kp", 0.0, "relative PD stiffness [N/m] (law pd)", (0.0, 1e12)),
     P("control.kd", 0.0, "relative PD damping [N s/m] (law pd)", (0.0, 1e12)),
+    P("control.min_box", 0.0, "sampled loop must stay stable for ±min_box on m1..c2 at once "
+      "(fraction, 0 = off)", (0.0, 0.99)),
     P("control.mode", "realtime", "realtime (own fixed-rate loop) | lockstep (one force per sensor pair)",
       read_only=True, tunable=False),
     P("control.sensor_timeout", 0.02, "a sample older than this [s] gives zero force", (0.0, 10.0)),

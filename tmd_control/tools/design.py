@@ -11,6 +11,7 @@ import sys
 
 from tmd_control.core import frequency as fr
 from tmd_control.core.params import ParameterError
+from tmd_control.core.robustness import DEFAULT_BOX, DEFAULT_SPAN, check_span_box
 from tmd_control.core.report import design_json, load_design, text_report
 
 
@@ -24,7 +25,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--omega-min", type=float, default=1e-3, help="lowest ω [rad/s] (default 1e-3)")
     ap.add_argument("--omega-max", type=float, default=1e4, help="highest ω [rad/s] (default 1e4)")
     ap.add_argument("--points", type=int, default=400, help="frequency points (default 400)")
+    ap.add_argument("--span", type=float, nargs=2, metavar=("LO", "HI"), default=list(DEFAULT_SPAN),
+                    help="factor span of the per-parameter mismatch ranges (default 0.2 5)")
+    ap.add_argument("--box", type=float, metavar="FRACTION", default=DEFAULT_BOX,
+                    help="±FRACTION on all six plant parameters at once (default 0.2 = ±20 %%)")
     args = ap.parse_args(argv)
+    try:
+        check_span_box(tuple(args.span), args.box)
+    except ValueError as e:
+        print(f"tmd-design: --span/--box: {e}", file=sys.stderr)
+        return 1
     if not (0 < args.omega_min < args.omega_max) or args.points < 2:
         print(f"tmd-design: need 0 < --omega-min ({args.omega_min}) < --omega-max ({args.omega_max}) "
               f"and --points ({args.points}) >= 2", file=sys.stderr)
@@ -36,10 +46,10 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     omega = fr.log_grid(args.omega_min, args.omega_max, args.points)
     if args.json:
-        json.dump(design_json(design, omega), sys.stdout, indent=1)
+        json.dump(design_json(design, omega, tuple(args.span), args.box), sys.stdout, indent=1)
         print()
     else:
-        print(text_report(design))
+        print(text_report(design, tuple(args.span), args.box))
     if args.plot:
         from tmd_control.tools.plots import bode_design
 
