@@ -98,6 +98,10 @@ def test_sampled_edge_checked_with_unbatched_path():
     assert sampled_rho(design, scaled(design.plant, m1=lo)) < 1.0
     assert sampled_rho(design, scaled(design.plant, m1=lo + 2e-4)) < 1.0
     assert sampled_rho(design, scaled(design.plant, m1=lo - 2e-4)) > 1.0
+    # hand estimate: the velocity feedback on m1, c = c_delta - c_x1, with one sample of delay
+    # needs c Ts / m1 < 1 (spec Section 10), i.e. factor > c Ts / m1
+    g = design.gains
+    assert lo == pytest.approx((g.c_delta - g.c_x1) / design.control.rate_hz / design.plant.m1, rel=0.02)
     for name in ("k1", "c1", "m2", "k2", "c2"):
         assert r.sampled.ranges[name] == [[0.2, 5.0]]
         for f in (0.2, 1.0, 5.0):
@@ -139,7 +143,10 @@ def test_uniform_box_is_the_first_unstable_box():
     assert worst(p + 2e-4) > 1.0
     for q in np.linspace(0.01, p, 8):
         assert worst(q) < 1.0
-    assert r.continuous.uniform_box == 0.99  # the search limit: continuous loop survives ±99 %
+    assert r.continuous.uniform_box == rob.UNIFORM_MAX  # the search limit: continuous loop survives ±99 %
+    for q in (0.5, 0.9, 0.99):
+        for v in rob.box_vertices(q):
+            assert routh_hurwitz_stable(design, scaled(design.plant, **dict(zip(rob.PARAMS, v))))
 
 
 def test_paper_case_at_1khz_is_unstable_everywhere_sampled():

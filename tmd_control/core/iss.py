@@ -189,26 +189,29 @@ def best_eps(plant, d, intervals) -> tuple[float, float]:
     return best
 
 
-def peak_to_peak(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> float:
-    """Exact peak-to-peak gain ∫0^∞ |C e^{At} B| dt of a stable SISO system (modal form, fine grid)."""
+def peak_to_peak(A: np.ndarray, pairs: dict, n: int = 20_000) -> dict:
+    """Exact peak-to-peak gains ∫0^∞ |C e^{At} B| dt of a stable system for each (B, C) in ``pairs``.
+
+    Modal form h(t) = Σ res_i e^{λ_i t} on one time grid: geometric from 1e-4/|λ|max to
+    40/|Re λ|min, plus a uniform grid over the life of each oscillatory mode; trapezoids.
+    """
     lam, V = np.linalg.eig(A)
     if np.max(lam.real) >= 0:
-        return math.inf
-    res = (C @ V) * np.linalg.solve(V, B)  # h(t) = Σ res_i e^{λ_i t}
+        return {k: math.inf for k in pairs}
     slow, fast = np.min(-lam.real), np.max(np.abs(lam))
     t_end = 40.0 / slow
-
-    def integral(n: int) -> float:
-        t = np.concatenate(([0.0], np.geomspace(1e-4 / fast, t_end, n)))
-        osc = np.abs(lam.imag)
-        for w, s in zip(osc, -lam.real):  # uniform grid over the life of each oscillatory mode
-            if w > 0:
-                t = np.concatenate((t, np.linspace(0.0, min(40.0 / s, t_end), min(int(n / 10 + 40 * w / s), 200_000))))
-        t = np.unique(t)
-        h = np.abs((np.exp(np.outer(t, lam)) @ res).real)
-        return float(np.sum(0.5 * (h[1:] + h[:-1]) * np.diff(t)))
-
-    return integral(40_000)
+    parts = [[0.0], np.geomspace(1e-4 / fast, t_end, n)]
+    for w, s in zip(np.abs(lam.imag), -lam.real):
+        if w > 0:
+            parts.append(np.linspace(0.0, min(40.0 / s, t_end), min(int(n / 10 + 40 * w / s), 200_000)))
+    t = np.unique(np.concatenate(parts))
+    E = np.exp(np.outer(t, lam))
+    Vinv = np.linalg.inv(V)
+    out = {}
+    for key, (B, C) in pairs.items():
+        h = np.abs((E @ ((C @ V) * (Vinv @ B))).real)
+        out[key] = float(np.sum(0.5 * (h[1:] + h[:-1]) * np.diff(t)))
+    return out
 
 
 @dataclass(frozen=True)
@@ -254,7 +257,8 @@ def peak_to_peak_gains(plant, d) -> dict | None:
     A, b, dd = desired_matrices(plant, d)
     if np.max(np.linalg.eigvals(A).real) >= 0:
         return None
-    return {k: {"F": peak_to_peak(A, b, C), "z0dot": peak_to_peak(A, dd, C)} for k, C in OUTPUTS.items()}
+    g = peak_to_peak(A, {(k, u): (B, C) for k, C in OUTPUTS.items() for u, B in (("F", b), ("z0dot", dd))})
+    return {k: {"F": g[(k, "F")], "z0dot": g[(k, "z0dot")]} for k in OUTPUTS}
 
 
 def certificate(plant, d) -> IssReport:

@@ -16,20 +16,23 @@ def _finite_or_none(values) -> list:
     return [float(v) if math.isfinite(v) else None for v in values]
 
 
-def robustness_of(design: Design, span=rob.DEFAULT_SPAN, box: float = rob.DEFAULT_BOX
-                  ) -> rob.RobustnessReport | None:
+def robustness_of(design: Design, span=rob.DEFAULT_SPAN, box: float = rob.DEFAULT_BOX,
+                  quick: bool = False) -> rob.RobustnessReport | None:
     """Parameter-mismatch margins of the design's law (None when its gains are not finite)."""
     if not design.poles:
         return None
-    return rob.robustness(design.plant, design.control, design.kx()[0], span, box)
+    return rob.robustness(design.plant, design.control, design.kx()[0], span, box, quick)
 
 
 def design_json(design: Design, omega: np.ndarray, span=rob.DEFAULT_SPAN,
-                box: float = rob.DEFAULT_BOX) -> dict:
-    """The full ``--json`` object: the design, its ISS certificate and margins, its frequency response."""
+                box: float = rob.DEFAULT_BOX, quick: bool = False) -> dict:
+    """The full ``--json`` object: the design, its ISS certificate and margins, its frequency response.
+
+    ``quick``: coarser robustness grids (see :func:`tmd_control.core.robustness.robustness`).
+    """
     GF0, Gz0 = fr.open_loop(design.plant, omega)
     out = design.as_dict()
-    r = robustness_of(design, span, box)
+    r = robustness_of(design, span, box, quick)
     out["robustness"] = r.as_dict() if r else None
     if design.poles:
         GF, Gz = fr.closed_loop(design, omega)
@@ -78,8 +81,9 @@ def _robustness_lines(r: rob.RobustnessReport) -> list[str]:
             lines.append(f"      {name}: " + (", ".join(f"[{lo:.4f}, {hi:.4f}]" for lo, hi in iv) or "never stable"))
         v = " ".join(f"{n}x{f:g}" for n, f in k.worst_vertex.items())
         lines.append(f"      box: {'all 64 vertices stable' if k.box_stable else 'UNSTABLE vertex'}; worst {v}, "
-                     f"margin {k.worst_margin:.6g} (worst of {rob.INTERIOR_POINTS} interior points "
-                     f"{k.interior_worst_margin:.6g}); largest uniform box +/-{100 * k.uniform_box:.2f} %")
+                     f"margin {k.worst_margin:.6g} (worst of {k.interior_points} interior points "
+                     f"{k.interior_worst_margin:.6g}); largest uniform box "
+                     f"{'at least ' if k.uniform_box >= rob.UNIFORM_MAX else ''}+/-{100 * k.uniform_box:.2f} %")
     if r.note:
         lines.append(f"    note: {r.note}")
     return lines

@@ -28,8 +28,10 @@ KINDS = ("continuous", "sampled")
 TOL = 1e-4  #: bisection tolerance on a factor (and on the uniform box fraction)
 GRID = 241  #: log-spaced factors per parameter over the span before bisection
 INTERIOR_POINTS = 2000  #: random interior points of the box checked against the worst vertex
+UNIFORM_GRID = 100  #: box fractions scanned for the first unstable box before bisection
 DEFAULT_SPAN = (0.2, 5.0)
 DEFAULT_BOX = 0.2
+UNIFORM_MAX = 0.99  #: the uniform box is searched up to ±99 % (factors must stay > 0)
 
 
 def plant_batch(plant, factors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -92,16 +94,18 @@ def _one_factor(k: int, values: np.ndarray) -> np.ndarray:
     return f
 
 
-def ranges(loop: Loop, kind: str, span: tuple[float, float]) -> dict[str, list[list[float]]]:
+def ranges(loop: Loop, kind: str, span: tuple[float, float], grid_points: int = GRID
+           ) -> dict[str, list[list[float]]]:
     """Per parameter, the stable intervals of its factor in span (others nominal), edges to TOL.
 
     A log grid finds every sign change of the margin; each edge is bisected (all edges of
     all parameters at once) and reported on its stable side.
     """
     lo, hi = span
-    grid = np.geomspace(lo, hi, GRID)
+    n = grid_points
+    grid = np.geomspace(lo, hi, n)
     ok = loop.margin(np.concatenate([_one_factor(k, grid) for k in range(len(PARAMS))]), kind) < 0
-    ok = ok.reshape(len(PARAMS), GRID)
+    ok = ok.reshape(len(PARAMS), n)
     brackets = []  # [param, grid index of the change, stable end, unstable end]
     for k in range(len(PARAMS)):
         for i in np.nonzero(ok[k, 1:] != ok[k, :-1])[0]:
@@ -119,7 +123,7 @@ def ranges(loop: Loop, kind: str, span: tuple[float, float]) -> dict[str, list[l
     out: dict[str, list[list[float]]] = {}
     for k, name in enumerate(PARAMS):
         intervals, start = [], (float(lo) if ok[k, 0] else None)
-        for i in range(GRID - 1):
+        for i in range(n - 1):
             if ok[k, i] and not ok[k, i + 1]:
                 intervals.append([start, edge[(k, i)]])
                 start = None
@@ -136,9 +140,9 @@ def box_vertices(p: float) -> np.ndarray:
     return np.array(list(itertools.product((1.0 - p, 1.0 + p), repeat=len(PARAMS))))
 
 
-def uniform_box(loop: Loop, kind: str, p_max: float = 0.99) -> float:
+def uniform_box(loop: Loop, kind: str, p_max: float = UNIFORM_MAX, grid_points: int = UNIFORM_GRID) -> float:
     """Largest p (to TOL, at most p_max) with every vertex of ±q stable for all q ≤ p (first failure)."""
-    grid = np.linspace(0.0, p_max, 100)
+    grid = np.linspace(0.0, p_max, grid_points)
     V = np.concatenate([box_vertices(p) for p in grid])
     ok = (loop.margin(V, kind) < 0).reshape(len(grid), -1).all(axis=1)
     if not ok[0]:
@@ -164,14 +168,15 @@ class KindReport:
     box_stable: bool
     worst_vertex: dict
     worst_margin: float
-    interior_worst_margin: float  #: worst margin over INTERIOR_POINTS random interior points
+    interior_worst_margin: float  #: worst margin over ``interior_points`` random interior points
     uniform_box: float
+    interior_points: int = INTERIOR_POINTS
 
     def as_dict(self) -> dict:
         return {"ranges": self.ranges, "box_stable": self.box_stable,
                 "box_worst": {"vertex": self.worst_vertex, "margin": self.worst_margin},
                 "uniform_box": self.uniform_box,
-                "interior": {"points": INTERIOR_POINTS, "worst_margin": self.interior_worst_margin}}
+                "interior": {"points": self.interior_points, "worst_margin": self.interior_worst_margin}}
 
 
 @dataclass(frozen=True)
@@ -188,13 +193,14 @@ class RobustnessReport:
                 "sampled": self.sampled.as_dict(), "note": self.note}
 
 
-def box_worst(loop: Loop, kind: str, p: float) -> tuple[np.ndarray, float, float]:
+def box_worst(loop: Loop, kind: str, p: float, interior_points: int = INTERIOR_POINTS
+              ) -> tuple[np.ndarray, float, float]:
     """(worst vertex factors, its margin, worst margin over random interior points) of the ±p box."""
     V = box_vertices(p)
     m = loop.margin(V, kind)
     i = int(np.argmax(m))
     rng = np.random.default_rng(10)
-    interior = loop.margin(rng.uniform(1.0 - p, 1.0 + p, (INTERIOR_POINTS, len(PARAMS))), kind)
+    interior = loop.margin(rng.uniform(1.0 - p, 1.0 + p, (interior_points, len(PARAMS))), kind)
     return V[i], float(m[i]), float(np.max(interior))
 
 
@@ -207,19 +213,22 @@ def check_span_box(span: tuple[float, float], box: float) -> None:
         raise ValueError(f"box = {box:g}: need 0 < FRACTION < 1 (0.2 means ±20 %)")
 
 
-def robustness(plant, control, Kx: np.ndarray, span=DEFAULT_SPAN, box: float = DEFAULT_BOX
-               ) -> RobustnessReport:
+def robustness(plant, control, Kx: np.ndarray, span=DEFAULT_SPAN, box: float = DEFAULT_BOX,
+               quick: bool = False) -> RobustnessReport:
     """Per-parameter ranges, the ±box result and the largest uniform box, continuous and sampled.
 
-    ``Kx`` is the law's nominal state gain (:meth:`Design.kx`).
+    ``Kx`` is the law's nominal state gain (:meth:`Design.kx`). ``quick`` uses coarser search
+    grids (61 factors, 200 interior points, 20 box fractions; edges still bisected to TOL),
+    about 5× faster, for the controller node's ``design`` topic.
     """
+    grid, n_in, n_uni = (61, 200, 20) if quick else (GRID, INTERIOR_POINTS, UNIFORM_GRID)
     check_span_box(span, box)
     loop = Loop(plant, control, measurement_row(plant, Kx))
     kinds = {}
     for kind in KINDS:
-        v, m, mi = box_worst(loop, kind, box)
-        kinds[kind] = KindReport(ranges(loop, kind, span), bool(m < 0), dict(zip(PARAMS, map(float, v))),
-                                 m, mi, uniform_box(loop, kind))
+        v, m, mi = box_worst(loop, kind, box, n_in)
+        kinds[kind] = KindReport(ranges(loop, kind, span, grid), bool(m < 0), dict(zip(PARAMS, map(float, v))),
+                                 m, mi, uniform_box(loop, kind, grid_points=n_uni), n_in)
     note = ("cubic springs: margins are for the linearisation at the origin (cubic terms vanish there)"
             if plant.beta1 > 0 or plant.beta2 > 0 else None)
     return RobustnessReport((float(span[0]), float(span[1])), float(box), kinds["continuous"],

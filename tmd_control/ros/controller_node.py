@@ -100,6 +100,7 @@ class ControllerNode(LifecycleNode):
         self.core = ControllerCore(active)
         self.pub_force = self.create_publisher(WrenchStamped, "actuator_force", SENSOR_QOS)
         self.pub_design = self.create_publisher(String, "design", LATCHED_QOS)
+        self._publish_design()  # before the sensor subscriptions: a lockstep plant starts when they match
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         if self.mode == "realtime":  # the loop polls the sensors itself (see tmd_control.ros.polling)
             self.io = io_node(self)
@@ -112,7 +113,6 @@ class ControllerNode(LifecycleNode):
                 self.create_subscription(JointState, "relative_velocity", self._on_vel, SENSOR_QOS,
                                          raw=True)]
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
-        self._publish_design()
         d = active.design
         self.get_logger().info(
             f"design valid: r1={d.params.r1:g} r2={d.params.r2:g} c1a={d.params.c1a:g}, "
@@ -267,7 +267,9 @@ class ControllerNode(LifecycleNode):
     def _publish_design(self, active: Active | None = None) -> None:
         active = active or self.core.active
         if self.pub_design is not None:
-            self.pub_design.publish(String(data=json.dumps(design_json(active.design, log_grid(points=100)))))
+            # quick: coarser mismatch grids keep this call near 30 ms (the full one takes ~150 ms)
+            self.pub_design.publish(String(data=json.dumps(design_json(active.design, log_grid(points=100),
+                                                                       quick=True))))
 
     # --- diagnostics -------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
