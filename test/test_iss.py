@@ -24,8 +24,11 @@ def default_design():
     return make_design(config_from_dict(load_yaml(os.path.join(ROOT, "config", "controller.yaml"))))
 
 
+# found by a random search: N(ε) > 0 on two separate intervals of ε
+TWO_INTERVALS = dict(plant=dict(k2=7.5), design=dict(r1=1.7, r2=3.5e-3, c1a=39.3, c4a=-3.43, k1a=0.25,
+                                                     use_recommended=False))
 DESIGNS = {"default": default_design, "paper_linear": lambda: make_design(cfg()),
-           "paper_cubic": lambda: make_design(cfg(**CUBIC))}
+           "paper_cubic": lambda: make_design(cfg(**CUBIC)), "two_intervals": lambda: make_design(cfg(**TWO_INTERVALS))}
 
 
 def hp_by_hand(d, plant, eps, x, printed=False):
@@ -125,6 +128,15 @@ def test_N_positive_exactly_inside_the_intervals(name):
     for lo, hi in cert.eps_intervals:  # the sign flips at each reported edge
         assert np.linalg.eigvalsh(N_by_hand(design, hi * (1 - 1e-7)))[0] > 0
         assert np.linalg.eigvalsh(N_by_hand(design, hi * (1 + 1e-7)))[0] < 0
+
+
+def test_two_intervals_are_both_reported():
+    design = DESIGNS["two_intervals"]()
+    (a, b), (c, e) = iss.certificate(design.plant, design.derived).eps_intervals
+    assert a == 0.0 < b < c < e
+    for eps in np.linspace(b, c, 200)[1:-1]:  # the gap
+        assert np.linalg.eigvalsh(N_by_hand(design, eps))[0] < 0
+    assert np.linalg.eigvalsh(N_by_hand(design, 0.5 * (c + e)))[0] > 0
 
 
 def test_no_certificate_without_Cd_positive():

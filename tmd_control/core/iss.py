@@ -128,23 +128,32 @@ def min_eig_N(plant, d, eps) -> np.ndarray:
     return np.linalg.eigvalsh(N_matrix(plant, d, eps))[..., 0]
 
 
+def N_positive(plant, d, eps: float) -> bool:
+    """N(ε) > 0, tested on the Jacobi-scaled D^-½ N D^-½ (same sign, far better conditioned)."""
+    N = N_matrix(plant, d, eps)
+    diag = np.diag(N)
+    if np.any(diag <= 0):
+        return False
+    s = 1.0 / np.sqrt(diag)
+    return bool(np.linalg.eigvalsh(N * np.outer(s, s))[0] > 0)
+
+
 def eps_intervals(plant, d) -> list[tuple[float, float]]:
-    """Every interval of ε > 0 with N(ε) > 0, edges from the roots of det S and S₁₁ (checked between)."""
+    """Every interval of ε > 0 with N(ε) > 0.
+
+    Candidate edges are the positive roots of det S(ε) and S₁₁(ε); N is tested at the middle
+    of each piece between them. Beyond the last edge S < 0 (S3 < 0 dominates), and with Cd
+    not positive definite there is no ε at all (N22 = Md⁻¹CdMd⁻¹ - εk1aMd⁻¹ must be > 0).
+    """
     if not (d.k1a > 0 and d.k2a > 0 and d.m1a > 0 and d.m2a > 0 and np.all(np.linalg.eigvalsh(d.Cd()) > 0)):
-        return []  # N22 = Md⁻¹CdMd⁻¹ - εk1aMd⁻¹ > 0 needs Cd > 0 (and Hd > 0)
+        return []
     S = schur_coefficients(plant, d)
-    s11 = S[:, 0, 0]
     det = npoly.polysub(npoly.polymul(S[:, 0, 0], S[:, 1, 1]), npoly.polymul(S[:, 0, 1], S[:, 1, 0]))
-    edges = sorted(set(_positive_real_roots(det) + _positive_real_roots(s11)))
-    points = [0.0] + edges
+    points = [0.0] + sorted(set(_positive_real_roots(det) + _positive_real_roots(S[:, 0, 0])))
     out: list[tuple[float, float]] = []
-    for i, lo in enumerate(points):
-        hi = points[i + 1] if i + 1 < len(points) else (2.0 * lo if lo > 0 else math.inf)
-        mid = 0.5 * (lo + hi) if math.isfinite(hi) else 2.0 * max(lo, 1.0)
-        if i + 1 == len(points):
-            break  # beyond the last root S < 0 (S3 < 0 dominates)
-        if min_eig_N(plant, d, mid) > 0:
-            if out and out[-1][1] == lo:  # a double root of det S: the set continues
+    for lo, hi in zip(points[:-1], points[1:]):
+        if N_positive(plant, d, 0.5 * (lo + hi)):
+            if out and out[-1][1] == lo:  # a double root of det S: the set goes on
                 out[-1] = (out[-1][0], hi)
             else:
                 out.append((lo, hi))
