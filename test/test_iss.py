@@ -149,7 +149,7 @@ def test_no_certificate_without_Cd_positive():
     check, = [c for c in design.checks if c.name == "iss_certificate"]
     assert not check.ok and "N(eps)" in check.detail
     j = design.as_dict()["iss"]
-    assert j["eps_intervals"] == [] and j["eps"] is None and j["alpha"] is None and j["bounds"] is None
+    assert j["eps_intervals"] == [] and all(v is None for k, v in j.items() if k != "eps_intervals")
 
 
 @pytest.mark.parametrize("name", list(DESIGNS))

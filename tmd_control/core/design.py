@@ -231,23 +231,25 @@ def make_design(config: Config, check_sampled: bool = True) -> Design:
         checks.append(Check("gains_finite", False, math.nan,
                             "gains are not finite (r2 = 0?): fix the conditions above first"))
     cert = iss_cert.certificate(plant, d)
-    checks.append(_check_iss(cert))
+    checks.append(_check_iss(cert, d))
     if finite and control.min_box > 0:
         checks.append(_check_min_box(plant, control, model.law_state_gain(
             plant, control, np.array(g.measurement_row()))[0]))
     return Design(plant, params, control, d, g, tuple(checks), poles, sampled, tuple(notes), cert)
 
 
-def _check_iss(cert: iss_cert.IssReport) -> Check:
+def _check_iss(cert: iss_cert.IssReport, d: Derived) -> Check:
     """The ISS certificate of Section 6 (corrected, spec Section 7) exists: N(ε) > 0 for some ε > 0."""
     if cert.exists:
         iv = ", ".join(f"({lo:.6g}, {hi:.6g})" for lo, hi in cert.eps_intervals)
         return Check("iss_certificate", True, cert.alpha,
                      f"N(eps) > 0 for eps in {iv} s/kg; at eps = {cert.eps:.6g} the decay rate "
                      f"alpha = lambda_min(P^-1 N) = {cert.alpha:.6g} 1/s")
+    det_cd = float(np.linalg.det(d.Cd())) if np.all(np.isfinite(d.Cd())) else math.nan
     return Check("iss_certificate", False, math.nan,
-                 "no eps > 0 makes N(eps) > 0, so Hp (36) certifies no ISS; it needs Cd > 0 and "
-                 "k1a, r1, r2 > 0: fix the conditions above")
+                 f"no eps > 0 makes N(eps) > 0, so Hp (36) certifies no ISS (det Cd = {det_cd:g}, "
+                 f"k1a = {d.k1a:g}, r1 = {d.r1:g}, r2 = {d.r2:g}); it needs Cd > 0 and k1a, r1, r2 > 0: "
+                 f"fix the conditions above")
 
 
 def _check_min_box(plant: PlantParams, control: ControlParams, Kx: np.ndarray) -> Check:

@@ -249,9 +249,10 @@ class IssReport:
                     "x0": v * self.s0_scale} for k, v in self.out_scale.items()}
 
     def as_dict(self, p2p: dict | None) -> dict:
-        """The ``iss`` key of ``tmd-design --json``, with ``p2p`` from :func:`peak_to_peak_gains`."""
+        """The ``iss`` key of ``tmd-design --json``, with ``p2p`` from :func:`peak_to_peak_gains`
+        (everything but the empty ``eps_intervals`` is null when no certificate exists)."""
         return {"eps_intervals": [[lo, hi] for lo, hi in self.eps_intervals], "eps": self.eps,
-                "alpha": self.alpha, "bounds": self.bounds(), "peak_to_peak": p2p,
+                "alpha": self.alpha, "bounds": self.bounds(), "peak_to_peak": p2p if self.exists else None,
                 "z0dot4": self.c4, "kappa": self.kappa}
 
 
