@@ -232,7 +232,7 @@ def make_design(config: Config, check_sampled: bool = True) -> Design:
                             "gains are not finite (r2 = 0?): fix the conditions above first"))
     cert = iss_cert.certificate(plant, d)
     checks.append(_check_iss(cert, d))
-    if finite and control.min_box > 0:
+    if finite and check_sampled and control.min_box > 0:
         checks.append(_check_min_box(plant, control, model.law_state_gain(
             plant, control, np.array(g.measurement_row()))[0]))
     return Design(plant, params, control, d, g, tuple(checks), poles, sampled, tuple(notes), cert)
