@@ -267,7 +267,7 @@ class ControllerNode(LifecycleNode):
     def _publish_design(self, active: Active | None = None) -> None:
         active = active or self.core.active
         if self.pub_design is not None:
-            # quick: coarser mismatch grids keep this call near 30 ms (the full one takes ~150 ms)
+            # quick: coarser mismatch grids (robustness ~25 ms instead of ~110 ms; whole call ~0.1 s)
             self.pub_design.publish(String(data=json.dumps(design_json(active.design, log_grid(points=100),
                                                                        quick=True))))
 
