@@ -184,6 +184,23 @@ def test_paper_force_gain_is_the_static_gain():
             assert cert.bounds()[out][k] >= p2p[out][k]  # a valid bound is never below the exact gain
 
 
+@pytest.mark.parametrize("name", ["default", "paper_linear"])
+def test_peak_to_peak_converged_and_independent_of_the_grid(name):
+    design = DESIGNS[name]()
+    A, b, dd = iss.desired_matrices(design.plant, design.derived)
+    Kx, Kv = design.kx()
+    A_cl, b_cl, d_cl = model.closed_loop_matrices(design.plant, Kx, Kv)
+    assert np.allclose(A, A_cl, rtol=1e-12, atol=1e-9)  # plant + law is the desired system (14)
+    assert np.allclose(dd, d_cl, rtol=1e-12, atol=1e-12)
+    pairs = {"x1F": (b, iss.OUTPUTS["x1"]), "dz": (dd, iss.OUTPUTS["delta"])}
+    coarse, fine = iss.peak_to_peak(A, pairs), iss.peak_to_peak(A, pairs, n=200_000)
+    for k in pairs:
+        assert coarse[k] == pytest.approx(fine[k], rel=1e-6)
+    # ∫h ≤ ∫|h|, with ∫h the DC gain -C A⁻¹ B
+    for k, (B, C) in pairs.items():
+        assert abs(C @ np.linalg.solve(A, B)) <= fine[k] * (1 + 1e-9)
+
+
 class PiecewiseRandom(Profile):
     """Random levels in [-amp, amp] held for ``hold`` s (F), or integrated (floor: rate is the level)."""
 
