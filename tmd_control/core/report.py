@@ -75,11 +75,14 @@ def _robustness_lines(r: rob.RobustnessReport) -> list[str]:
              f"box +/-{100 * r.box:g} %):"]
     for kind in rob.KINDS:
         k = getattr(r, kind)
-        label = "continuous (spectral abscissa)" if kind == "continuous" else "sampled (spectral radius - 1)"
+        label = ("continuous (spectral abscissa)" if kind == "continuous" else
+                 f"sampled at {r.rate_hz:g} Hz, delay {r.delay_steps} (spectral radius - 1)")
         lines.append(f"    {label}:")
         for name, iv in k.ranges.items():
             lines.append(f"      {name}: " + (", ".join(f"[{lo:.4f}, {hi:.4f}]" for lo, hi in iv) or "never stable"))
         v = " ".join(f"{n}x{f:g}" for n, f in k.worst_vertex.items())
+        if kind == "sampled" and k.worst_margin > -1.0:  # ρ = e^(-σ/fs): say it as a decay rate σ
+            v += f" (decay rate {-r.rate_hz * math.log1p(k.worst_margin):.4g} 1/s)"
         lines.append(f"      box: {'all 64 vertices stable' if k.box_stable else 'UNSTABLE vertex'}; worst {v}, "
                      f"margin {k.worst_margin:.6g} (worst of {k.interior_points} interior points "
                      f"{k.interior_worst_margin:.6g}); largest uniform box "

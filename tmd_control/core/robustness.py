@@ -186,6 +186,8 @@ class RobustnessReport:
     continuous: KindReport
     sampled: KindReport
     note: str | None
+    rate_hz: float = math.nan  #: control.rate_hz of the sampled analysis
+    delay_steps: int = 0  #: control.delay_steps of the sampled analysis
 
     def as_dict(self) -> dict:
         """The ``robustness`` key of ``tmd-design --json``."""
@@ -232,4 +234,4 @@ def robustness(plant, control, Kx: np.ndarray, span=DEFAULT_SPAN, box: float = D
     note = ("cubic springs: margins are for the linearisation at the origin (cubic terms vanish there)"
             if plant.beta1 > 0 or plant.beta2 > 0 else None)
     return RobustnessReport((float(span[0]), float(span[1])), float(box), kinds["continuous"],
-                            kinds["sampled"], note)
+                            kinds["sampled"], note, float(control.rate_hz), int(control.delay_steps))
