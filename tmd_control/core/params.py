@@ -168,6 +168,7 @@ class ControlParams:
     kp: float = 0.0  #: relative PD stiffness [N/m] (law 'pd')
     kd: float = 0.0  #: relative PD damping [N s/m] (law 'pd')
     c_sky: float = 0.0  #: ideal skyhook damper [N s/m] (law 'skyhook', simulation only)
+    min_box: float = 0.0  #: the sampled loop must survive ±min_box on m1..c2 at once (0 = off)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "ControlParams":
@@ -187,6 +188,12 @@ class ControlParams:
         for p in law_params():
             if p.key in data:
                 values[p.key] = number(f"control.{p.key}", data[p.key], minimum=p.minimum)
+        if "min_box" in data:
+            b = number("control.min_box", data["min_box"], minimum=0.0)
+            if not b < 1.0:
+                raise ParameterError(f"control.min_box = {b:g}: must be in [0, 1) (a fraction: 0.2 means ±20 % "
+                                     f"on every plant parameter); give e.g. 0.2, or 0 to turn the check off")
+            values["min_box"] = b
         return cls(**values)
 
 

@@ -54,6 +54,8 @@ CONTROL = [
     P("control.force_limit", 200.0, "actuator saturation |u| <= force_limit [N]", (0.0, 1e9)),
     P("control.law", "ida_pbc", "; ".join(f"{s.name}: {s.summary}" for s in LAWS.values())),
     *(P(f"control.{p.key}", p.default, p.description, (p.minimum, 1e12)) for p in law_params()),
+    P("control.min_box", 0.0, "sampled loop must stay stable for ±min_box on m1..c2 at once "
+      "(fraction, 0 = off)", (0.0, 0.99)),
     P("control.mode", "realtime", "realtime (own fixed-rate loop) | lockstep (one force per sensor pair)",
       read_only=True, tunable=False),
     P("control.sensor_timeout", 0.02, "a sample older than this [s] gives zero force", (0.0, 10.0)),

@@ -85,7 +85,6 @@ class ControllerNode(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         self.core = ControllerCore(active)
         self._create_interfaces()
-        self._publish_design()
         self._log_design(active)
         return TransitionCallbackReturn.SUCCESS
 
@@ -93,6 +92,7 @@ class ControllerNode(LifecycleNode):
         """Publishers, the sensor inputs of the mode (polled in realtime, callbacks in lockstep), diagnostics."""
         self.pub_force = self.create_publisher(WrenchStamped, "actuator_force", SENSOR_QOS)
         self.pub_design = self.create_publisher(String, "design", LATCHED_QOS)
+        self._publish_design()  # before the sensor subscriptions: a lockstep plant starts when they match
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         if self.mode == "realtime":  # the loop polls the sensors itself (see tmd_control.ros.polling)
             self.io = io_node(self)
@@ -263,7 +263,9 @@ class ControllerNode(LifecycleNode):
     def _publish_design(self, active: Active | None = None) -> None:
         active = active or self.core.active
         if self.pub_design is not None:
-            self.pub_design.publish(String(data=json.dumps(design_json(active.design, log_grid(points=100)))))
+            # quick: coarser mismatch grids (robustness ~25 ms instead of ~110 ms; whole call ~0.1 s)
+            self.pub_design.publish(String(data=json.dumps(design_json(active.design, log_grid(points=100),
+                                                                       quick=True))))
 
     # --- diagnostics -------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
