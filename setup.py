@@ -14,7 +14,7 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
     ],
-    install_requires=["setuptools", "numpy", "scipy", "pyyaml", "matplotlib"],
+    install_requires=["setuptools", "numpy", "scipy", "pyyaml", "matplotlib", "dask", "distributed"],
     extras_require={
         "test": ["pytest", "pytest-timeout", "hypothesis", "rosbags",
                  "colcon-common-extensions", "colcon-ros", "ros-jazzy-ament-package", "catkin-pkg"],
@@ -33,6 +33,7 @@ setup(
             "tmd-run = tmd_control.tools.run:main",
             "tmd-analyze = tmd_control.tools.analyze:main",
             "tmd-replay = tmd_control.tools.replay:main",
+            "tmd-tune = tmd_control.tools.tune:main",
             # ROS executables (`ros2 run tmd_control controller` after colcon build) ...
             "controller = tmd_control.ros.controller_node:main",
             "plant_sim = tmd_plant_sim.node:main",

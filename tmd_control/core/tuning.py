@@ -1,0 +1,396 @@
+"""Design search, linear stage: the free parameters (r1, r2, c1a, c4a, k1a) scored on the
+sampled-data loop, vectorised over candidates (no ROS).
+
+For the nominal plant discretised once with ZOH at Ts = 1/rate_hz (spec Section 6), a
+candidate changes only the state gain Kx of u = Kx x + Kv v0, so thousands of loop matrices
+Phi (tmd_control.core.sampled.loop_matrix, stacked) are scored at once:
+
+  * hard constraints: make_design's checks (Cd > 0, Hd > 0, continuous stability), the
+    sampled loop stable at every delay d .. d + delay_margin (ρ(Phi) < 1), and
+    :func:`box_vertex_stable`: stable at d on every vertex of the plant's uncertainty box;
+  * cost: the z1 variance the loop lets through for a flat force spectrum on
+    [force_band] and a flat floor-displacement spectrum on [floor_band], from the sampled
+    FRFs G_F, G_z at z = e^{jωTs} (tmd_control.core.frequency.sampled_responses, stacked),
+    as dB against the passive TMD (Kx = 0): ``floor_db``, ``force_db``.
+"""
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from tmd_control.core import model
+from tmd_control.core.design import Design, make_design
+from tmd_control.core.params import Config, DesignParams, ParameterError, PlantParams
+from tmd_control.core.sampled import zoh_discretise
+
+PLANT_KEYS = ("m1", "m2", "k1", "k2", "c1", "c2")  #: the six parameters of the uncertainty box
+
+#: default search bounds (lo, hi, scale); c4a is searched as a multiple of -c2 r1 (26)
+DEFAULT_BOUNDS = {
+    "r1": (0.5, 2.0, "log"),
+    "r2": (3e-4, 3e-2, "log"),
+    "c1a": (5.0, 500.0, "log"),
+    "c4a_ratio": (-0.5, 2.0, "lin"),  #: c4a = -c4a_ratio c2 r1; 1 is the paper's (26)
+    "k1a_ratio": (0.5, 10.0, "log"),  #: k1a = k1a_ratio k1 / r1; 1 is the paper's (29)
+}
+
+
+@dataclass(frozen=True)
+class Box:
+    """Uncertainty box of the plant: nominal values and [lo, hi] per parameter of PLANT_KEYS."""
+
+    nominal: PlantParams
+    lo: dict
+    hi: dict
+    source: str = "nominal only"
+
+    @classmethod
+    def percent(cls, plant: PlantParams, p: float) -> "Box":
+        """±p % on each of the six linear plant parameters."""
+        if not (math.isfinite(p) and 0 <= p < 100):
+            raise ParameterError(f"--uncertainty {p!r}: expected a percentage in [0, 100), e.g. 20")
+        f = p / 100.0
+        return cls(plant, {k: getattr(plant, k) * (1 - f) for k in PLANT_KEYS},
+                   {k: getattr(plant, k) * (1 + f) for k in PLANT_KEYS}, f"±{p:g} % on {', '.join(PLANT_KEYS)}")
+
+    def vertices(self) -> list[PlantParams]:
+        """The 2^k corners (k = parameters with lo < hi; β1, β2 at nominal)."""
+        keys = [k for k in PLANT_KEYS if self.hi[k] > self.lo[k]]
+        out = []
+        for corner in itertools.product((0, 1), repeat=len(keys)):
+            vals = {k: (self.hi[k] if c else self.lo[k]) for k, c in zip(keys, corner)}
+            out.append(replace(self.nominal, **vals))
+        return out or [self.nominal]
+
+    def draws(self, n: int, rng: np.random.Generator) -> list[PlantParams]:
+        """The nominal plant and n - 1 plants drawn uniformly from the box."""
+        out = [self.nominal]
+        for _ in range(n - 1):
+            out.append(replace(self.nominal, **{k: float(rng.uniform(self.lo[k], self.hi[k])) for k in PLANT_KEYS}))
+        return out
+
+
+def plant_from_identification(doc: dict, fallback: PlantParams) -> Box:
+    """A Box from a tmd-identify JSON: {"parameters": {"m1": {"estimate": x, "ci95": [lo, hi]}, ...}}.
+
+    Also accepted: a flat {"m1": {...}} or {"m1": x} (a number: no interval). Parameters not
+    given keep ``fallback``'s value with no uncertainty.
+    """
+    if not isinstance(doc, dict):
+        raise ParameterError(f"identification result: expected a JSON object, got {type(doc).__name__}")
+    params = doc.get("parameters", doc)
+    if not isinstance(params, dict):
+        raise ParameterError("identification result: 'parameters' must be an object of m1, m2, k1, k2, c1, c2")
+    nominal, lo, hi = {}, {}, {}
+    for k in PLANT_KEYS + ("beta1", "beta2"):
+        v = params.get(k)
+        if v is None:
+            nominal[k] = getattr(fallback, k)
+            lo[k] = hi[k] = nominal[k]
+            continue
+        if isinstance(v, dict):
+            est = v.get("estimate", v.get("value"))
+            ci = v.get("ci95", v.get("ci", [est, est]))
+        else:
+            est, ci = v, [v, v]
+        try:
+            est, a, b = float(est), float(ci[0]), float(ci[1])
+        except (TypeError, ValueError, IndexError):
+            raise ParameterError(f"identification result: {k} = {v!r}; expected a number or "
+                                 f"{{\"estimate\": x, \"ci95\": [lo, hi]}}") from None
+        if not (math.isfinite(est) and math.isfinite(a) and math.isfinite(b) and a <= est <= b):
+            raise ParameterError(f"identification result: {k} estimate {est} and ci95 [{a}, {b}] must be finite "
+                                 f"with lo <= estimate <= hi")
+        if k in PLANT_KEYS and a <= 0:
+            raise ParameterError(f"identification result: {k} ci95 lower end {a} must be > 0 (a physical value)")
+        nominal[k], lo[k], hi[k] = est, a, b
+    plant = PlantParams(**nominal)
+    return Box(plant, {k: lo[k] for k in PLANT_KEYS}, {k: hi[k] for k in PLANT_KEYS}, "95 % intervals of identification")
+
+
+@dataclass
+class Candidates:
+    """Free parameters of M candidate designs, one array each."""
+
+    r1: np.ndarray
+    r2: np.ndarray
+    c1a: np.ndarray
+    c4a: np.ndarray
+    k1a: np.ndarray
+    beta1a: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.r1)
+
+    def design(self, i: int) -> DesignParams:
+        """Candidate i as the design section of a parameter file."""
+        return DesignParams(float(self.r1[i]), float(self.r2[i]), float(self.c1a[i]), float(self.c4a[i]),
+                            float(self.k1a[i]), float(self.beta1a[i]), use_recommended=False)
+
+    @classmethod
+    def of(cls, designs: list[DesignParams], plant: PlantParams) -> "Candidates":
+        from tmd_control.core.design import resolve_design
+        c4a, k1a = zip(*(resolve_design(plant, d) for d in designs))
+        return cls(*(np.array(v, dtype=float) for v in (
+            [d.r1 for d in designs], [d.r2 for d in designs], [d.c1a for d in designs], c4a, k1a,
+            [d.beta1a for d in designs])))
+
+
+def sample_candidates(n: int, plant: PlantParams, seed: int, bounds: dict | None = None,
+                      use_recommended: bool = False, beta1a: float = 0.0) -> Candidates:
+    """n candidates from a scrambled Sobol sequence over ``bounds`` (same seed, same candidates)."""
+    from scipy.stats import qmc
+
+    b = {**DEFAULT_BOUNDS, **(bounds or {})}
+    keys = ["r1", "r2", "c1a"] + ([] if use_recommended else ["c4a_ratio", "k1a_ratio"])
+    for k in keys:
+        lo, hi, scale = b[k]
+        if not (lo < hi) or (scale == "log" and lo <= 0):
+            raise ParameterError(f"tune bounds {k} = [{lo}, {hi}] ({scale}): need lo < hi (and lo > 0 for log)")
+    u = qmc.Sobol(len(keys), scramble=True, seed=seed).random_base2(max(0, math.ceil(math.log2(max(n, 1)))))[:n]
+    vals = {}
+    for j, k in enumerate(keys):
+        lo, hi, scale = b[k]
+        vals[k] = np.exp(np.log(lo) + u[:, j] * (np.log(hi) - np.log(lo))) if scale == "log" else lo + u[:, j] * (hi - lo)
+    r1 = vals["r1"]
+    c4a = -plant.c2 * r1 * (vals["c4a_ratio"] if not use_recommended else 1.0)
+    k1a = plant.k1 / r1 * (vals["k1a_ratio"] if not use_recommended else 1.0)
+    return Candidates(r1, vals["r2"], vals["c1a"], c4a, k1a, np.full(n, float(beta1a)))
+
+
+def gain_rows(plant: PlantParams, cand: Candidates) -> tuple[np.ndarray, list[Design]]:
+    """Each candidate's gain row on (x1, x2, ẋ1, ẋ2) and its Design (make_design without the
+    sampled check, which :func:`sampled_radii` does for all candidates at once)."""
+    from tmd_control.core.params import ControlParams
+
+    rows, designs = np.full((len(cand), 4), np.nan), []
+    control = ControlParams()
+    for i in range(len(cand)):
+        d = make_design(Config(plant, cand.design(i), control), check_sampled=False)
+        designs.append(d)
+        if all(math.isfinite(v) for v in d.gains.as_dict().values()):
+            rows[i] = d.gains.measurement_row()
+    return rows, designs
+
+
+def _zoh(plant: PlantParams, rate_hz: float):
+    """ZOH discretisation of the plant augmented with z0: (Ad 5x5, Bd columns u, F, v0)."""
+    A, b, d = model.plant_matrices(plant)
+    Aa = np.zeros((5, 5))
+    Aa[:4, :4] = A
+    Ba = np.zeros((5, 3))
+    Ba[:4, 0] = b
+    Ba[:4, 1] = b
+    Ba[:4, 2] = d
+    Ba[4, 2] = 1.0
+    return zoh_discretise(Aa, Ba, 1.0 / rate_hz)
+
+
+def loop_matrices(Ad: np.ndarray, bd: np.ndarray, Kx: np.ndarray, delay_steps: int) -> np.ndarray:
+    """Stacked tmd_control.core.sampled.loop_matrix: Kx is (M, n) → (M, n + d, n + d)."""
+    M, n = Kx.shape
+    d = delay_steps
+    Phi = np.zeros((M, n + d, n + d))
+    Phi[:, :n, :n] = Ad
+    if d == 0:
+        Phi[:, :n, :n] += bd[None, :, None] * Kx[:, None, :]
+        return Phi
+    Phi[:, :n, n + d - 1] = bd
+    Phi[:, n, :n] = Kx
+    for i in range(1, d):
+        Phi[:, n + i, n + i - 1] = 1.0
+    return Phi
+
+
+def _radius(Phi: np.ndarray) -> np.ndarray:
+    out = np.full(len(Phi), np.inf)
+    ok = np.all(np.isfinite(Phi), axis=(1, 2))
+    if ok.any():
+        out[ok] = np.max(np.abs(np.linalg.eigvals(Phi[ok])), axis=1)
+    return out
+
+
+def state_gains(plant: PlantParams, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """u = Kx x + Kv v0 on ``plant``'s state for gain rows on the measurements (model.law_state_gain)."""
+    Cm, Dm = model.measurement_matrices(plant)
+    return rows @ Cm, rows @ Dm
+
+
+def sampled_radii(plant: PlantParams, rows: np.ndarray, rate_hz: float, delays) -> np.ndarray:
+    """(M, len(delays)) spectral radii of the sampled loop of ``plant`` under each gain row."""
+    Ad, Bd = _zoh(plant, rate_hz)  # the plant's part only: z0 is an integrator of v0, not of the loop
+    Kx, _ = state_gains(plant, rows)
+    return np.column_stack([_radius(loop_matrices(Ad[:4, :4], Bd[:4, 0], Kx, d)) for d in delays])
+
+
+def box_vertex_stable(box: Box, rows: np.ndarray, rate_hz: float, delay_steps: int
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Robust sampled-data stability: (all vertices stable, worst radius) per gain row.
+
+    The gains come from the nominal plant (the controller knows only it); each vertex of the
+    box is the true plant. Local to the tuner until tmd_control.core.robustness replaces it.
+    """
+    worst = np.zeros(len(rows))
+    for p in box.vertices():
+        worst = np.maximum(worst, sampled_radii(p, rows, rate_hz, [delay_steps])[:, 0])
+    return worst < 1.0, worst
+
+
+@dataclass(frozen=True)
+class Spectra:
+    """Flat disturbance spectra of the linear cost: force [N] and floor displacement [m] bands [Hz]."""
+
+    force_band: tuple[float, float] = (0.05, 20.0)
+    floor_band: tuple[float, float] = (0.2, 5.0)
+    points: int = 120
+
+
+def _band_grid(band, points):
+    f = np.geomspace(band[0], band[1], points)
+    w = 2 * np.pi * f
+    wts = np.gradient(w)  # trapezoid-like weights on a log grid
+    return w, wts
+
+
+def linear_costs(plant: PlantParams, rows: np.ndarray, rate_hz: float, delay_steps: int,
+                 spectra: Spectra = Spectra()) -> tuple[np.ndarray, np.ndarray]:
+    """(∫|G_F|² dω over force_band, ∫|G_z|² dω over floor_band) for each gain row (M,).
+
+    G_F, G_z as tmd_control.core.frequency.sampled_responses: y = x1 + z0, v0 = (z - 1)/Ts z0.
+    """
+    Ts = 1.0 / rate_hz
+    Ad, Bd = _zoh(plant, rate_hz)
+    Kx, Kv = state_gains(plant, rows)
+    M = len(rows)
+    Kxa = np.column_stack([Kx, np.zeros(M)])
+    Phi = loop_matrices(Ad, Bd[:, 0], Kxa, delay_steps)
+    n = Phi.shape[1]
+    B = np.zeros((M, n, 2))
+    B[:, :5, 0] = Bd[:, 1]
+    B[:, :5, 1] = Bd[:, 2]
+    if delay_steps == 0:
+        B[:, :5, 1] += Bd[None, :, 0] * Kv[:, None]
+    else:
+        B[:, 5, 1] += Kv
+    c = np.zeros(n)
+    c[0] = c[4] = 1.0
+    eye = np.eye(n)
+    out = []
+    for col, band in ((0, spectra.force_band), (1, spectra.floor_band)):
+        w, wts = _band_grid(band, spectra.points)
+        acc = np.zeros(M)
+        for wi, dw in zip(w, wts):
+            z = np.exp(1j * wi * Ts)
+            X = np.linalg.solve(z * eye - Phi, B[:, :, col:col + 1].astype(complex))[:, :, 0]
+            g = X @ c
+            if col == 1:
+                g = g * (z - 1.0) / Ts
+            acc += (np.abs(g) ** 2) * dw
+        out.append(acc)
+    return out[0], out[1]
+
+
+@dataclass
+class LinearStage:
+    """Outcome of the linear stage for M candidates."""
+
+    cand: Candidates
+    designs: list
+    feasible: np.ndarray  #: every hard constraint holds
+    reason: list  #: why not ('' when feasible)
+    radius: np.ndarray  #: ρ at delay d (nominal)
+    radius_margin: np.ndarray  #: worst ρ over d .. d + margin (nominal)
+    radius_box: np.ndarray  #: worst ρ at d over the box's vertices
+    force_db: np.ndarray  #: force → z1 attenuation against the passive TMD [dB]
+    floor_db: np.ndarray  #: floor → z1 attenuation against the passive TMD [dB]
+    front: np.ndarray = field(default=None)  #: indices of the Pareto front (feasible, non-dominated)
+
+
+def evaluate_linear(plant: PlantParams, cand: Candidates, rate_hz: float, delay_steps: int, delay_margin: int,
+                    box: Box, spectra: Spectra = Spectra(), chunk: int = 500, progress=None) -> LinearStage:
+    """Every candidate through the hard constraints and the linear cost, in vectorised chunks."""
+    M = len(cand)
+    rows, designs = np.full((M, 4), np.nan), []
+    rad = np.full(M, np.inf)
+    radm = np.full(M, np.inf)
+    radb = np.full(M, np.inf)
+    JF = np.full(M, np.nan)
+    Jz = np.full(M, np.nan)
+    zero = np.zeros((1, 4))
+    JF0, Jz0 = (v[0] for v in linear_costs(plant, zero, rate_hz, delay_steps, spectra))
+    for s in range(0, M, chunk):
+        sl = slice(s, min(M, s + chunk))
+        sub = Candidates(*(getattr(cand, k)[sl] for k in ("r1", "r2", "c1a", "c4a", "k1a", "beta1a")))
+        r, ds = gain_rows(plant, sub)
+        rows[sl] = r
+        designs += ds
+        ok = np.array([d.valid for d in ds]) & np.all(np.isfinite(r), axis=1)
+        idx = np.flatnonzero(ok) + s
+        if idx.size:
+            radii = sampled_radii(plant, rows[idx], rate_hz, range(delay_steps, delay_steps + delay_margin + 1))
+            rad[idx], radm[idx] = radii[:, 0], radii.max(axis=1)
+            good = idx[radm[idx] < 1.0]
+            if good.size:
+                _, radb[good] = box_vertex_stable(box, rows[good], rate_hz, delay_steps)
+                stable = good[radb[good] < 1.0]
+                if stable.size:
+                    JF[stable], Jz[stable] = linear_costs(plant, rows[stable], rate_hz, delay_steps, spectra)
+        if progress:  # done, total, best weighted linear cost so far (dB, NaN: none feasible yet)
+            c = 0.5 * (10 * np.log10(JF[:sl.stop] / JF0) + 10 * np.log10(Jz[:sl.stop] / Jz0))
+            progress(sl.stop, M, float(np.nanmin(c)) if np.isfinite(c).any() else math.nan)
+    reason = []
+    for i, d in enumerate(designs):
+        if not d.valid:
+            reason.append("design check: " + ", ".join(c.name for c in d.failures))
+        elif rad[i] >= 1.0:
+            reason.append(f"sampled loop unstable at delay {delay_steps}")
+        elif radm[i] >= 1.0:
+            reason.append(f"sampled loop unstable within {delay_margin} extra delay sample(s)")
+        elif radb[i] >= 1.0:
+            reason.append("unstable on a vertex of the uncertainty box")
+        else:
+            reason.append("")
+    feasible = np.array([r == "" for r in reason]) & np.isfinite(JF) & np.isfinite(Jz)
+    st = LinearStage(cand, designs, feasible, reason, rad, radm, radb,
+                     10 * np.log10(JF / JF0), 10 * np.log10(Jz / Jz0))
+    st.front = pareto_front(st.floor_db, st.force_db, feasible)
+    return st
+
+
+def pareto_front(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Indices (sorted by a) of the points of ``mask`` not dominated in (a, b), smaller is better."""
+    idx = np.flatnonzero(mask)
+    idx = idx[np.lexsort((b[idx], a[idx]))]
+    front, best = [], np.inf
+    for i in idx:
+        if b[i] < best:
+            front.append(i)
+            best = b[i]
+    return np.array(front, dtype=int)
+
+
+def pick_finalists(st: LinearStage, k: int, weight: float = 0.5) -> np.ndarray:
+    """k candidates for the nonlinear stage: the front thinned evenly, then the best of the
+    weighted linear cost weight·floor_db + (1 - weight)·force_db among the rest (no repeats)."""
+    front = list(st.front)
+    if len(front) > k // 2:
+        front = [front[int(round(j))] for j in np.linspace(0, len(front) - 1, max(1, k // 2))]
+    score = np.where(st.feasible, weight * st.floor_db + (1 - weight) * st.force_db, np.inf)
+    rest = [i for i in np.argsort(score, kind="stable") if st.feasible[i] and i not in front]
+    out = list(dict.fromkeys(front + rest))[:k]
+    return np.array(out, dtype=int)
+
+
+def rank_nonlinear(att_db: np.ndarray, feasible: np.ndarray, how: str = "p95") -> np.ndarray:
+    """Score per candidate from its (candidates, samples) attenuations in dB (smaller is better):
+    the worst sample or the 95th percentile; infeasible candidates score +inf."""
+    if how == "worst":
+        s = np.max(att_db, axis=1)
+    elif how == "p95":
+        s = np.percentile(att_db, 95, axis=1)
+    else:
+        raise ParameterError(f"--rank {how!r}: expected worst or p95")
+    return np.where(feasible & np.all(np.isfinite(att_db), axis=1), s, np.inf)
