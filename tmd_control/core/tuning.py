@@ -255,12 +255,10 @@ def _band_grid(band, points):
     return w, wts
 
 
-def linear_costs(plant: PlantParams, rows: np.ndarray, rate_hz: float, delay_steps: int,
-                 spectra: Spectra = Spectra()) -> tuple[np.ndarray, np.ndarray]:
-    """(∫|G_F|² dω over force_band, ∫|G_z|² dω over floor_band) for each gain row (M,).
-
-    G_F, G_z as tmd_control.core.frequency.sampled_responses: y = x1 + z0, v0 = (z - 1)/Ts z0.
-    """
+def sampled_frf(plant: PlantParams, rows: np.ndarray, rate_hz: float, delay_steps: int, omega: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """(G_F, G_z), each (M, len(omega)): tmd_control.core.frequency.sampled_responses for M gain
+    rows at once (y = x1 + z0, v0 = (z - 1)/Ts z0, z = e^{jωTs})."""
     Ts = 1.0 / rate_hz
     Ad, Bd = _zoh(plant, rate_hz)
     Kx, Kv = state_gains(plant, rows)
@@ -268,7 +266,7 @@ def linear_costs(plant: PlantParams, rows: np.ndarray, rate_hz: float, delay_ste
     Kxa = np.column_stack([Kx, np.zeros(M)])
     Phi = loop_matrices(Ad, Bd[:, 0], Kxa, delay_steps)
     n = Phi.shape[1]
-    B = np.zeros((M, n, 2))
+    B = np.zeros((M, n, 2), dtype=complex)
     B[:, :5, 0] = Bd[:, 1]
     B[:, :5, 1] = Bd[:, 2]
     if delay_steps == 0:
@@ -278,18 +276,25 @@ def linear_costs(plant: PlantParams, rows: np.ndarray, rate_hz: float, delay_ste
     c = np.zeros(n)
     c[0] = c[4] = 1.0
     eye = np.eye(n)
+    GF = np.empty((M, len(omega)), dtype=complex)
+    Gz = np.empty((M, len(omega)), dtype=complex)
+    for i, w in enumerate(omega):
+        z = np.exp(1j * w * Ts)
+        X = np.linalg.solve(z * eye - Phi, B)
+        g = np.einsum("mnk,n->mk", X, c)
+        GF[:, i] = g[:, 0]
+        Gz[:, i] = g[:, 1] * (z - 1.0) / Ts
+    return GF, Gz
+
+
+def linear_costs(plant: PlantParams, rows: np.ndarray, rate_hz: float, delay_steps: int,
+                 spectra: Spectra = Spectra()) -> tuple[np.ndarray, np.ndarray]:
+    """(∫|G_F|² dω over force_band, ∫|G_z|² dω over floor_band) for each gain row (M,)."""
     out = []
     for col, band in ((0, spectra.force_band), (1, spectra.floor_band)):
         w, wts = _band_grid(band, spectra.points)
-        acc = np.zeros(M)
-        for wi, dw in zip(w, wts):
-            z = np.exp(1j * wi * Ts)
-            X = np.linalg.solve(z * eye - Phi, B[:, :, col:col + 1].astype(complex))[:, :, 0]
-            g = X @ c
-            if col == 1:
-                g = g * (z - 1.0) / Ts
-            acc += (np.abs(g) ** 2) * dw
-        out.append(acc)
+        G = sampled_frf(plant, rows, rate_hz, delay_steps, w)[col]
+        out.append((np.abs(G) ** 2) @ wts)
     return out[0], out[1]
 
 
