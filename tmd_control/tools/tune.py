@@ -39,7 +39,7 @@ DEFAULTS = {  # tmd_tune.ros__parameters, documented in README "Tuning a design"
     "delay_margin": 2,  # extra delay samples the nominal sampled loop must tolerate
     "force_rms_max": math.inf, "force_peak_max": math.inf, "stroke_max": math.inf,
     "budget": 4000, "finalists": 16, "realisations": 3, "draws": 6, "rank": "p95",
-    "use_recommended": False, "lanes_per_unit": 64, "duration": None,
+    "use_recommended": False, "lanes_per_unit": 128, "duration": None,
     "force_band": [0.05, 20.0], "floor_band": None,  # Hz; floor_band default: the floor noise's f_min..f_max
     "bounds": {},
 }
