@@ -38,7 +38,7 @@ DEFAULTS = {  # tmd_tune.ros__parameters, documented in README "Tuning a design"
     "uncertainty": 20.0,  # ± % on m1, m2, k1, k2, c1, c2
     "delay_margin": 2,  # extra delay samples the nominal sampled loop must tolerate
     "force_rms_max": math.inf, "force_peak_max": math.inf, "stroke_max": math.inf,
-    "budget": 4000, "finalists": 16, "realisations": 3, "draws": 6, "rank": "p95",
+    "budget": 8000, "finalists": 24, "realisations": 4, "draws": 8, "rank": "p95",
     "use_recommended": False, "lanes_per_unit": 128, "duration": None,
     "force_band": [0.05, 20.0], "floor_band": None,  # Hz; floor_band default: the floor noise's f_min..f_max
     "bounds": {},
@@ -408,7 +408,7 @@ def main(argv: list[str] | None = None) -> int:
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--uncertainty", type=float, metavar="P", help="± P %% box on m1, m2, k1, k2, c1, c2 (default 20)")
     g.add_argument("--plant-from", metavar="IDENT.json", help="tmd-identify result: estimates and 95 %% intervals")
-    ap.add_argument("--budget", type=int, metavar="N", help="linear-stage candidates (default 4000)")
+    ap.add_argument("--budget", type=int, metavar="N", help="linear-stage candidates (default 8000)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the search, the draws and the realisations")
     ap.add_argument("--scheduler", metavar="ADDRESS", help="existing Dask scheduler, e.g. tcp://HOST:8786")
     ap.add_argument("--out", default="tune_out", help="output folder (default tune_out)")
