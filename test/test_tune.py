@@ -124,3 +124,15 @@ def test_remote_scheduler_equals_local_even_when_a_worker_is_killed(local_result
         for p in reversed(procs):
             _kill(p)
         log.close()
+
+
+def test_bad_inputs_give_a_clear_message_and_exit_1(tmp_path, capsys):
+    assert tune.main([str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "o")]) == 1
+    assert "unusable" in capsys.readouterr().err
+    bad = _scenario(tmp_path, strok_max=0.01)
+    assert tune.main([bad, "--out", str(tmp_path / "o")]) == 1
+    assert "unknown setting(s) ['strok_max']" in capsys.readouterr().err
+    ident = tmp_path / "ident.json"
+    ident.write_text(json.dumps({"parameters": {"m1": {"estimate": 10.0, "ci95": [-1.0, 11.0]}}}))
+    assert tune.main([_scenario(tmp_path), "--plant-from", str(ident), "--out", str(tmp_path / "o")]) == 1
+    assert "m1 ci95 lower end -1.0 must be > 0" in capsys.readouterr().err

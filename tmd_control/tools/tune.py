@@ -221,7 +221,7 @@ def tune(scenario_path: str | None, *, uncertainty=None, plant_from=None, budget
     t_nl = time.monotonic()
     prog.restart()
     try:
-        results = run_units(units, client, prog, lambda done: f"units done {len(done)}")
+        results = run_units(units, client, prog, lambda done: _best_so_far(done, designs))
         workers = len(client.scheduler_info().get("workers", {}))
     finally:
         client.close()
@@ -286,6 +286,24 @@ def tune(scenario_path: str | None, *, uncertainty=None, plant_from=None, budget
         json.dump(result, f, indent=1)
     write_report(os.path.join(out, "report.md"), result, rows, best, n_fin)
     return result
+
+
+def _best_so_far(done: dict, designs) -> str:
+    """Progress text: the design with the lowest worst-so-far z1 against passive, over the runs done."""
+    z = {}
+    for res in done.values():
+        for j, lane in enumerate(res["lanes"]):
+            z[tuple(lane)] = res["z1_rms"][j] if res["status"][j] == 0 else math.nan
+    worst = {}
+    for (r, g, q), v in z.items():
+        ref = z.get((r, 0, q))
+        if g and ref is not None:
+            worst[g] = max(worst.get(g, -math.inf), 20 * math.log10(v / ref) if v == v else math.inf)
+    if not worst:
+        return "best so far: —"
+    g = min(worst, key=worst.get)
+    kind, i, _ = designs[g - 1]
+    return f"best so far: {kind if kind != 'candidate' else f'candidate {i}'} {worst[g]:+.2f} dB"
 
 
 def _f(v) -> float | None:
