@@ -12,7 +12,8 @@ shared. Per step k (t_k = k Ts), on every lane:
      :class:`tmd_plant_sim.plant.PlantIntegrator` (cubic springs: chosen from the local Jacobian).
 
 The arithmetic is written in the scalar code's order, so a lane equals the scalar loop to
-rounding (test/test_batch.py). Disturbances are sampled once per realisation on the RK4
+rounding (test/test_batch.py). Only the Rig's default integrator, RK4, is mirrored (not 'exact').
+Disturbances are sampled once per realisation on the RK4
 stage times and shared by every lane that uses that realisation.
 """
 from __future__ import annotations

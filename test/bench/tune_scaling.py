@@ -26,7 +26,7 @@ def units(n_units, lanes, steps):
     out = []
     for u in range(n_units):
         plants = [d.plant] * lanes
-        out.append({"id": u, "key": "bench", "lanes": list(range(lanes)), "plants": plants, "gains": [d.gains] * lanes,
+        out.append({"id": u, "lanes": list(range(lanes)), "plants": plants, "gains": [d.gains] * lanes,
                     "lane_seeds": rng.integers(0, 2 ** 31, lanes).tolist(),
                     "floor": "{type: noise, rms: 0.005, f_min: 0.2, f_max: 5.0}",
                     "force": "{type: pulse, amplitude: 20.0, width: 0.1, t0: 1.0, shape: half_sine}",

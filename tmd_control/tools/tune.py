@@ -122,7 +122,7 @@ def run_units(units: list[dict], client, progress: Progress, describe) -> list[d
 
     from tmd_plant_sim.tune_work import run_unit
 
-    futures = client.map(run_unit, units, key=[f"tmd-tune-unit-{u['key']}-{u['id']}" for u in units], pure=False)
+    futures = client.map(run_unit, units, pure=False)  # unique keys: runs sharing a scheduler never mix
     out = {}
     for i, fut in enumerate(as_completed(futures), 1):
         r = fut.result()
@@ -205,7 +205,7 @@ def tune(scenario_path: str | None, *, uncertainty=None, plant_from=None, budget
         for c0 in range(0, len(lanes_all), per):
             chunk = lanes_all[c0:c0 + per]
             units.append({
-                "id": uid, "key": f"s{seed}", "lanes": [(r, g, q) for g, q in chunk],
+                "id": uid, "lanes": [(r, g, q) for g, q in chunk],
                 "plants": [draws[q] for _, q in chunk], "gains": [lane_gains[g] for g, _ in chunk],
                 "lane_seeds": [sim_seed if (r == 0 and q == 0) else
                                int(np.random.SeedSequence([seed, r, q]).generate_state(1)[0] % 2 ** 31) for _, q in chunk],
