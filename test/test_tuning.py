@@ -94,6 +94,14 @@ def test_same_seed_same_candidates_within_bounds():
     np.testing.assert_allclose(rec.k1a, PLANT.k1 / rec.r1)  # (29)
 
 
+def test_cubic_plants_search_beta1a_and_linear_plants_keep_it():
+    cubic = PlantParams(10.0, 0.2, 10.0, 3.0, 10.0, 2.0, beta1=200.0, beta2=50.0)
+    c = tuning.sample_candidates(64, cubic, 1)
+    ratio = c.beta1a / (200.0 / c.r1)  # β1a_ref = β1/r1
+    assert np.all((ratio >= 0.25) & (ratio <= 4.0)) and np.ptp(ratio) > 1.0
+    assert np.all(tuning.sample_candidates(8, PLANT, 1, beta1a=0.0).beta1a == 0.0)
+
+
 def test_identification_box_nested_flat_and_bad():
     nested = {"parameters": {"m1": {"estimate": 10.2, "ci95": [9.9, 10.5]}, "k2": {"estimate": 3.1, "ci95": [3.0, 3.3]}}}
     box = tuning.plant_from_identification(nested, PLANT)

@@ -35,6 +35,7 @@ DEFAULT_BOUNDS = {
     "c1a": (5.0, 500.0, "log"),
     "c4a_ratio": (-0.5, 2.0, "lin"),  #: c4a = -c4a_ratio c2 r1; 1 is the paper's (26)
     "k1a_ratio": (0.5, 10.0, "log"),  #: k1a = k1a_ratio k1 / r1; 1 is the paper's (29)
+    "beta1a_ratio": (0.25, 4.0, "log"),  #: cubic plants only: β1a = beta1a_ratio β1a_ref (see sample_candidates)
 }
 
 
@@ -141,11 +142,17 @@ class Candidates:
 
 def sample_candidates(n: int, plant: PlantParams, seed: int, bounds: dict | None = None,
                       use_recommended: bool = False, beta1a: float = 0.0) -> Candidates:
-    """n candidates from a scrambled Sobol sequence over ``bounds`` (same seed, same candidates)."""
+    """n candidates from a scrambled Sobol sequence over ``bounds`` (same seed, same candidates).
+
+    With cubic springs β1a is searched too, around β1a_ref = ``beta1a`` (the given design's) if
+    > 0, else β1/r1, else 1 N/m³; the linear stage cannot see it (the cubic terms vanish in the
+    linearisation), the nonlinear stage judges it. Linear plants keep ``beta1a``.
+    """
     from scipy.stats import qmc
 
     b = {**DEFAULT_BOUNDS, **(bounds or {})}
     keys = ["r1", "r2", "c1a"] + ([] if use_recommended else ["c4a_ratio", "k1a_ratio"])
+    keys += ["beta1a_ratio"] if plant.cubic else []
     for k in keys:
         lo, hi, scale = b[k]
         if not (lo < hi) or (scale == "log" and lo <= 0):
@@ -158,7 +165,12 @@ def sample_candidates(n: int, plant: PlantParams, seed: int, bounds: dict | None
     r1 = vals["r1"]
     c4a = -plant.c2 * r1 * (vals["c4a_ratio"] if not use_recommended else 1.0)
     k1a = plant.k1 / r1 * (vals["k1a_ratio"] if not use_recommended else 1.0)
-    return Candidates(r1, vals["r2"], vals["c1a"], c4a, k1a, np.full(n, float(beta1a)))
+    if plant.cubic:
+        ref = beta1a if beta1a > 0 else (plant.beta1 / r1 if plant.beta1 > 0 else np.ones(n))
+        b1a = vals["beta1a_ratio"] * ref
+    else:
+        b1a = np.full(n, float(beta1a))
+    return Candidates(r1, vals["r2"], vals["c1a"], c4a, k1a, b1a)
 
 
 def gain_rows(plant: PlantParams, cand: Candidates) -> tuple[np.ndarray, list[Design]]:
