@@ -117,6 +117,9 @@ def test_remote_scheduler_equals_local_even_when_a_worker_is_killed(local_result
         assert killed, "".join(lines)
         remote = json.loads((out / "result.json").read_text())
         assert _comparable(remote) == _comparable(local)
+        log.flush()
+        seen = [ln for ln in (tmp_path / "dask.log").read_text().splitlines() if "Remove worker" in ln]
+        assert any("name: w0" in ln for ln in seen)  # the scheduler saw w0 die before the stage ended
         units = [ln for ln in lines if "[nonlinear]" in ln]
         total = int(units[-1].split("]")[1].split("/")[1].split()[0])
         assert len(units) == total  # every unit once: none lost, none counted twice
