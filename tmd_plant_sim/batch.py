@@ -167,11 +167,12 @@ class _Noise:
         self.buf, self.pos = None, self.CHUNK
 
     def next(self) -> list[np.ndarray]:
-        """The (per_step, N) draws of this step: rng.normal(0, σ) in the scalar call order."""
+        """The (per_step, N) draws of this step, in Rig.sample's call order of rng.normal(0, σ)."""
         if self.pos == self.CHUNK:
             scales = ([self.sp] * 2 if self.sp > 0 else []) + ([self.sv] * 2 if self.sv > 0 else [])
             sc = np.tile(scales, self.CHUNK)
-            self.buf = np.stack([r.normal(0.0, sc) for r in self.rngs], axis=-1).reshape(
+            # σ·z equals rng.normal(0, σ) draw for draw (loc + scale·z), at less cost per call
+            self.buf = np.stack([r.standard_normal(sc.size) * sc for r in self.rngs], axis=-1).reshape(
                 self.CHUNK, self.per_step, len(self.rngs))
             self.pos = 0
         self.pos += 1
@@ -261,14 +262,14 @@ def _run_group(out: BatchResult, lanes, plants, gains, lam0, n_sub, period, step
                  + G["k_x1"] * s1 + G["c_delta"] * dv + G["c_x1"] * s3)
         else:  # zero cubic gains add exact zeros only
             u = G["k_delta"] * d + G["k_x1"] * s1 + G["c_delta"] * dv + G["c_x1"] * s3
-        u = np.where(u > force_limit, force_limit, np.where(u < -force_limit, -force_limit, u))
-        u = np.where(u != u, 0.0, u)
+        u = np.clip(u, -force_limit, force_limit)  # law.saturate: clamp, and a NaN becomes 0
+        u[u != u] = 0.0
         # 3. actuator (Rig.advance): delay, lag, saturation
         cmd[k % (Da + 1)] = u
         ud = cmd[(k - Da) % (Da + 1)] if k >= Da else 0.0
         u_app = u_app + alpha * (ud - u_app)
-        u_app = np.where(u_app > a_lim, a_lim, np.where(u_app < -a_lim, -a_lim, u_app))
-        u_app = np.where(u_app != u_app, 0.0, u_app)
+        u_app = np.clip(u_app, -a_lim, a_lim)
+        u_app[u_app != u_app] = 0.0
         if rec is not None:
             for arr, v in zip(rec, (z1, x1, x2, u, u_app)):
                 arr[lanes, k] = np.where(alive, v, np.nan)
