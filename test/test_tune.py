@@ -59,6 +59,10 @@ def test_local_tune_writes_a_parameter_file_the_design_tool_reads(local_result):
     assert d.sampled.max_stable_delay_steps >= 1 + 2  # the stated delay margin
     assert chosen["radius_box"] < 1.0
     assert (out / "front.png").stat().st_size > 1000
+    run = yaml.safe_load((out / "scenario.yaml").read_text())  # what tmd-run plays: the tuned design
+    assert run["tmd_controller"]["ros__parameters"]["design"] == yaml.safe_load(
+        (out / "tuned.yaml").read_text())["tmd_controller"]["ros__parameters"]["design"]
+    assert "tmd_tune" not in run and "disturbance" in run["tmd_plant_sim"]["ros__parameters"]
     text = (out / "report.md").read_text()
     assert "front.png" in text and "seed 3" in text and "default" in text and "paper" in text
     paper = next(r for r in res["designs"] if r["name"] == "paper")

@@ -12,7 +12,8 @@ every vertex of the uncertainty box, and the sampled FRF cost. Stage 2 (nonlinea
 the front's finalists, the shipped default and the paper's design on the batched rig
 simulator over disturbance realisations × plant draws, ranked by the 95th percentile (or
 worst) of the z1 RMS against the passive TMD. Writes DIR/tuned.yaml, DIR/report.md,
-DIR/front.png and DIR/result.json. Same seed, same result, local or remote.
+DIR/front.png, DIR/result.json and DIR/scenario.yaml (the scenario with the tuned design,
+for tmd-run). Same seed, same result, local or remote.
 """
 from __future__ import annotations
 
@@ -281,6 +282,7 @@ def tune(scenario_path: str | None, *, uncertainty=None, plant_from=None, budget
     }
     os.makedirs(out, exist_ok=True)
     write_tuned(os.path.join(out, "tuned.yaml"), plant, designs[best][2], checked[best], ctl, rows[best], result)
+    write_scenario(os.path.join(out, "scenario.yaml"), doc, os.path.join(out, "tuned.yaml"))
     plot_front(os.path.join(out, "front.png"), st, fin, ref_st, best, n_fin)
     with open(os.path.join(out, "result.json"), "w", encoding="utf-8") as f:
         json.dump(result, f, indent=1)
@@ -349,6 +351,21 @@ def write_tuned(path, plant, dp: DesignParams, design, ctl: ControlParams, row, 
     with open(path, "w", encoding="utf-8") as f:
         f.write(head)
         yaml.safe_dump(body, f, sort_keys=False, default_flow_style=None)
+
+
+def write_scenario(path, doc: dict, tuned_path: str) -> None:
+    """The input scenario with the controller's plant and design from tuned.yaml: `tmd-run path` runs it."""
+    with open(tuned_path, encoding="utf-8") as f:
+        tuned = yaml.safe_load(f)["tmd_controller"]["ros__parameters"]
+    out = {k: v for k, v in doc.items() if k != "tmd_tune"}
+    ctl = dict(out["tmd_controller"])
+    params = dict(ctl["ros__parameters"])
+    params["plant"], params["design"] = tuned["plant"], tuned["design"]
+    ctl["ros__parameters"] = params
+    out["tmd_controller"] = ctl
+    with open(path, "w", encoding="utf-8") as f:
+        f.write("# The tuned scenario: the input scenario with tuned.yaml's plant and design (tmd-run this file).\n")
+        yaml.safe_dump(out, f, sort_keys=False, default_flow_style=None)
 
 
 def plot_front(path, st, fin, ref_st, best, n_fin) -> None:
@@ -448,7 +465,8 @@ def main(argv: list[str] | None = None) -> int:
     de = next(r for r in res["designs"] if r["name"] == "default")
     print(f"tmd-tune: chosen {res['chosen']}: z1 {ch['z1_db_p95']:+.2f} dB (p95) vs shipped default "
           f"{de['z1_db_p95']:+.2f} dB; {time.monotonic() - t0:.0f} s")
-    print(f"tmd-tune: wrote {os.path.join(a.out, 'tuned.yaml')} and {os.path.join(a.out, 'report.md')}")
+    print(f"tmd-tune: wrote {os.path.join(a.out, 'tuned.yaml')} and {os.path.join(a.out, 'report.md')}; "
+          f"run it: tmd-run {os.path.join(a.out, 'scenario.yaml')} --compare-passive")
     return 0
 
 
