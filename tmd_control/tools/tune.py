@@ -377,8 +377,8 @@ def plot_front(path, st, fin, ref_st, best, n_fin) -> None:
     f = st.feasible
     ax.scatter(st.floor_db[f], st.force_db[f], s=6, c="0.75", label="feasible candidates (linear cost)")
     ax.plot(st.floor_db[st.front], st.force_db[st.front], "-o", ms=3, c="C0", label="Pareto front")
-    ax.scatter(st.floor_db[fin], st.force_db[fin], s=30, facecolors="none", edgecolors="C1",
-               label="finalists (nonlinear stage)")
+    ax.scatter(st.floor_db[fin], st.force_db[fin], s=60, facecolors="none", edgecolors="C1", linewidths=1.5,
+               zorder=4, label="finalists (nonlinear stage)")
     for j, (name, m) in enumerate((("shipped default", "s"), ("paper design", "^"))):
         if np.isfinite(ref_st.floor_db[j]):
             ax.scatter(ref_st.floor_db[j], ref_st.force_db[j], marker=m, s=70, c="C3" if j == 0 else "C4", label=name)
@@ -391,7 +391,7 @@ def plot_front(path, st, fin, ref_st, best, n_fin) -> None:
     ax.set_ylabel("force → z1 attenuation [dB] (vs passive TMD)")
     ax.set_title("tmd-tune: floor against force attenuation (sampled-data linear cost)")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper right")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
