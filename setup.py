@@ -14,7 +14,7 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
     ],
-    install_requires=["setuptools", "numpy", "scipy", "pyyaml", "matplotlib", "mcap==1.6.0", "zstandard"],
+    install_requires=["setuptools", "numpy", "scipy", "pyyaml", "matplotlib", "mcap==1.6.0", "zstandard", "dask", "distributed"],
     extras_require={
         "test": ["pytest", "pytest-timeout", "hypothesis", "rosbags",
                  "colcon-common-extensions", "colcon-ros", "ros-jazzy-ament-package", "catkin-pkg"],
@@ -34,6 +34,7 @@ setup(
             "tmd-analyze = tmd_control.tools.analyze:main",
             "tmd-replay = tmd_control.tools.replay:main",
             "tmd-reindex = tmd_control.tools.reindex:main",
+            "tmd-tune = tmd_control.tools.tune:main",
             # ROS executables (`ros2 run tmd_control controller` after colcon build) ...
             "controller = tmd_control.ros.controller_node:main",
             "plant_sim = tmd_plant_sim.node:main",
