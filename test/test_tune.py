@@ -19,9 +19,9 @@ SMALL = {"budget": 64, "finalists": 3, "realisations": 2, "draws": 2, "lanes_per
 
 
 def _scenario(tmp_path, **extra):
-    from tmd_control.tools.run import DEFAULT_SCENARIO
+    from tmd_control.core.scenario import default_scenario
 
-    doc = yaml.safe_load(DEFAULT_SCENARIO)
+    doc = default_scenario()
     doc["tmd_tune"] = {"ros__parameters": {**SMALL, **extra}}
     path = tmp_path / "scenario.yaml"
     path.write_text(yaml.safe_dump(doc))

@@ -28,7 +28,7 @@ def test_stacked_frf_equals_the_single_design_frf(delay):
     w = np.array([0.5, 3.0, 20.0, 300.0])
     GF, Gz = tuning.sampled_frf(PLANT, rows, 1000.0, delay, w)
     for i, d in enumerate(ds):
-        Kx, Kv = model.law_state_gain(PLANT, d.control, rows[i])
+        Kx, Kv = model.law_state_gain(PLANT, d.control, d.gains)
         gf, gz = sampled_responses(PLANT, Kx, Kv, 1000.0, delay, w)
         np.testing.assert_allclose(GF[i], gf, rtol=1e-9)
         np.testing.assert_allclose(Gz[i], gz, rtol=1e-9)

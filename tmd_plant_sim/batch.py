@@ -314,7 +314,7 @@ def _run_group(out: BatchResult, lanes, plants, gains, lam0, n_sub, period, step
                 sim = scalar_lanes[j] = PlantIntegrator(plants[j], period, floors[r], forces[r],
                                                         substeps=substeps)
             sim.state = tuple(float(v) for v in state)
-            sim.t = k * period
+            sim.k = k  # the integrator owns the clock: t = t0 + k·period
             try:
                 x1[j], x2[j], p1[j], p2[j] = sim.advance(float(u_app[j]))
             except StepSizeError:

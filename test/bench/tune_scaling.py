@@ -15,7 +15,6 @@ from dask.distributed import Client, LocalCluster, get_task_stream
 
 from tmd_control.core.design import make_design
 from tmd_control.core.params import config_from_dict, load_yaml
-from tmd_control.tools.run import DEFAULT_SCENARIO  # noqa: F401  (the scenario the units come from)
 from tmd_plant_sim.rig import ActuatorModel, SensorModel
 from tmd_plant_sim.tune_work import run_unit
 

@@ -51,10 +51,10 @@ class TuneError(RuntimeError):
 
 
 def load_scenario(path: str | None) -> tuple[str, dict]:
-    from tmd_control.tools.run import DEFAULT_SCENARIO
+    from tmd_control.core.scenario import default_scenario
 
     try:
-        text = open(path, encoding="utf-8").read() if path else DEFAULT_SCENARIO
+        text = open(path, encoding="utf-8").read() if path else yaml.safe_dump(default_scenario(), sort_keys=False)
         doc = yaml.safe_load(text)
     except (OSError, yaml.YAMLError) as e:
         raise TuneError(f"scenario {path!r} unusable: {e}") from None
