@@ -103,6 +103,10 @@ class PlantParams:
         return cls(**values)
 
 
+PAPER_PLANT = PlantParams(m1=10.0, m2=0.2, k1=10.0, k2=3.0, c1=10.0, c2=2.0)
+"""The paper's plant (Section 4.4, Figure 6; k2 = 50 for Figure 7): the schema's defaults."""
+
+
 @dataclass(frozen=True)
 class DesignParams:
     """Free parameters of the desired skyhook system (docs/ida-pbc-spec.md §2).

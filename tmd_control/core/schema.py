@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from tmd_control.core.law import LAWS, law_params
+from tmd_control.core.params import PAPER_PLANT
 
 
 @dataclass(frozen=True)
@@ -26,12 +27,12 @@ class P:
 
 
 PLANT = [
-    P("plant.m1", 10.0, "main mass m1 [kg], > 0", (0.0, 1e9)),
-    P("plant.m2", 0.2, "TMD mass m2 [kg], > 0", (0.0, 1e9)),
-    P("plant.k1", 10.0, "floor-to-main-mass spring k1 [N/m], > 0", (0.0, 1e12)),
-    P("plant.k2", 3.0, "main-mass-to-TMD spring k2 [N/m], > 0", (0.0, 1e12)),
-    P("plant.c1", 10.0, "floor-to-main-mass damper c1 [N s/m], > 0", (0.0, 1e12)),
-    P("plant.c2", 2.0, "main-mass-to-TMD damper c2 [N s/m], > 0", (0.0, 1e12)),
+    P("plant.m1", PAPER_PLANT.m1, "main mass m1 [kg], > 0", (0.0, 1e9)),
+    P("plant.m2", PAPER_PLANT.m2, "TMD mass m2 [kg], > 0", (0.0, 1e9)),
+    P("plant.k1", PAPER_PLANT.k1, "floor-to-main-mass spring k1 [N/m], > 0", (0.0, 1e12)),
+    P("plant.k2", PAPER_PLANT.k2, "main-mass-to-TMD spring k2 [N/m], > 0", (0.0, 1e12)),
+    P("plant.c1", PAPER_PLANT.c1, "floor-to-main-mass damper c1 [N s/m], > 0", (0.0, 1e12)),
+    P("plant.c2", PAPER_PLANT.c2, "main-mass-to-TMD damper c2 [N s/m], > 0", (0.0, 1e12)),
     P("plant.beta1", 0.0, "cubic term of spring 1 beta1 [N/m^3], >= 0 (Section 5)", (0.0, 1e15)),
     P("plant.beta2", 0.0, "cubic term of spring 2 beta2 [N/m^3], >= 0 (Section 5)", (0.0, 1e15)),
 ]

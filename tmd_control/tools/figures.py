@@ -7,6 +7,7 @@ printed closed-form coefficients that disagree with the state-space model.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 
@@ -14,16 +15,15 @@ import numpy as np
 
 from tmd_control.core import frequency as fr
 from tmd_control.core.design import Design, make_design
-from tmd_control.core.params import config_from_dict
+from tmd_control.core.params import PAPER_PLANT, config_from_dict
 
-PAPER_PLANT = dict(m1=10.0, m2=0.2, k1=10.0, c1=10.0, c2=2.0)  #: Section 4.4
 PAPER_DESIGN = dict(r1=1.0, r2=1e-4, c1a=500.0)  #: Section 4.4, with (26) and (29)
 
 
 def paper_design(k2: float, rate_hz: float = 10000.0, **design) -> Design:
     """The paper's case study with k2 (3: Figure 6, 50: Figure 7), design overrides allowed."""
     return make_design(config_from_dict({
-        "plant": {**PAPER_PLANT, "k2": k2},
+        "plant": {**dataclasses.asdict(PAPER_PLANT), "k2": k2},
         "design": {**PAPER_DESIGN, **design},
         "control": {"rate_hz": rate_hz, "delay_steps": 1}}))
 
