@@ -1,0 +1,406 @@
+"""Identify m1, m2, k1, k2, c1, c2 (β1, β2) from a periodic excitation record (no ROS imports).
+
+Input: the commanded force u and the measured x1, x2, ẋ1, ẋ2 at the sample times
+t_k = k T (floor still, x_i = z_i). Method (justified in docs/identification.md):
+
+1. Cut the record into whole periods of the excitation (found from u itself), drop the
+   first ones while the transient lasts, and take the DFT of each period. At the excited
+   lines ω_n the spectra are leakage-free; the period-to-period spread is the noise.
+2. Per line, fuse the displacement spectrum with the velocity spectrum divided by jω,
+   each weighted by the inverse of its measured noise variance.
+3. The equations of motion (spec Section 1, z0 = 0) hold at every line, linear in θ:
+
+       (m1 s² + c1 s + k1) X1 + β1 𝔉[x1³] - (c2 s + k2) Δ - β2 𝔉[δ³] = H(jω; τ) U     (eq. 1)
+        m2 s² X2             + (c2 s + k2) Δ + β2 𝔉[δ³]                 = 0           (eq. 2)
+
+   with s = jω, Δ = X2 - X1, and H = ZOH(ω) L(ω; τ): the zero-order hold of the sampled
+   force and the actuator's first-order lag (time constant τ, estimated). θ is solved by
+   weighted least squares (weights: each row's residual variance over the periods), τ by a
+   one-dimensional search on the weighted residual (variable projection).
+4. 95 % intervals from the periods themselves: each period's residual, mapped through the
+   Gauss-Newton normal equations, is one sample of the estimator's error; their spread
+   over P periods gives the covariance, and Student's t with P - 1 degrees of freedom the
+   interval.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tmd_control.core import model
+from tmd_control.core.params import PlantParams
+
+NAMES = ("m1", "m2", "k1", "k2", "c1", "c2")
+CUBIC_NAMES = ("beta1", "beta2")
+UNITS = {"m1": "kg", "m2": "kg", "k1": "N/m", "k2": "N/m", "c1": "N s/m", "c2": "N s/m",
+         "beta1": "N/m^3", "beta2": "N/m^3", "tau": "s"}
+MIN_PERIODS = 4  #: periods kept after the transient (the noise estimate has MIN_PERIODS - 1 dof)
+SETTLE_TIME_CONSTANTS = 14.0  #: the transient is e^-14 ≈ 1e-6 of itself after this many time constants
+LINE_THRESHOLD = 1e-3  #: a line is excited when |U_n| > this × max |U|
+SATURATION_FRACTION = 0.005  #: more samples than this at the peak |u| means a clipped force
+MIN_COHERENCE = 0.5  #: mean coherence over the band below this: the response is buried in noise
+MODE_MARGIN = (0.8, 1.25)  #: each mode must lie within [f_lo / 0.8, f_hi / 1.25] of the band
+
+
+class IdentificationError(ValueError):
+    """The record cannot identify the plant; the message says why and what to do."""
+
+
+@dataclass
+class Record:
+    """A uniformly sampled identification record (commanded force and the four sensors)."""
+
+    sample_time: float  #: T [s]
+    u: np.ndarray  #: commanded force [N]
+    x1: np.ndarray  #: main mass relative to the floor [m]
+    x2: np.ndarray  #: TMD relative to the floor [m]
+    v1: np.ndarray  #: dx1/dt [m/s]
+    v2: np.ndarray  #: dx2/dt [m/s]
+
+
+@dataclass
+class Identification:
+    """The estimate, its 95 % intervals and how well the model fits."""
+
+    names: tuple[str, ...]  #: parameter names, NAMES (+ CUBIC_NAMES)
+    value: np.ndarray  #: estimates, in the order of names
+    half_width: np.ndarray  #: 95 % interval half-widths
+    tau: float  #: actuator lag time constant [s]
+    tau_half_width: float
+    sample_time: float
+    samples_per_period: int
+    periods_used: int
+    periods_discarded: int
+    freq: np.ndarray  #: excited lines [Hz]
+    G_meas: np.ndarray  #: (2, lines) measured FRF u_cmd → x1, x2 [m/N]
+    G_model: np.ndarray  #: (2, lines) identified model's FRF (lag and hold included)
+    coherence: np.ndarray  #: (2, lines) |mean X|² / mean |X_p|² over the periods
+    residual: np.ndarray  #: (2,) normalised residual of G_model against G_meas
+    modes_hz: np.ndarray  #: undamped natural frequencies of the identified plant [Hz]
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def plant(self) -> PlantParams:
+        """The identified plant (β = 0 unless --cubic)."""
+        d = dict(zip(self.names, (float(v) for v in self.value)))
+        return PlantParams(**d)
+
+    def interval(self, name: str) -> tuple[float, float]:
+        """95 % interval of parameter ``name``."""
+        i = self.names.index(name)
+        return float(self.value[i] - self.half_width[i]), float(self.value[i] + self.half_width[i])
+
+    def as_dict(self) -> dict:
+        """Everything for --json."""
+        params = {n: {"estimate": float(v), "ci95": list(self.interval(n)), "unit": UNITS[n]}
+                  for n, v in zip(self.names, self.value)}
+        params["tau"] = {"estimate": self.tau, "ci95": [self.tau - self.tau_half_width,
+                                                        self.tau + self.tau_half_width], "unit": "s"}
+        return {"parameters": params,
+                "fit": {"normalised_residual": {"x1": float(self.residual[0]), "x2": float(self.residual[1])},
+                        "coherence_mean": {"x1": float(self.coherence[0].mean()),
+                                           "x2": float(self.coherence[1].mean())},
+                        "coherence_min": {"x1": float(self.coherence[0].min()),
+                                          "x2": float(self.coherence[1].min())}},
+                "band_hz": [float(self.freq[0]), float(self.freq[-1])], "lines": len(self.freq),
+                "modes_hz": [float(f) for f in self.modes_hz],
+                "record": {"sample_time": self.sample_time, "samples_per_period": self.samples_per_period,
+                           "period_s": self.samples_per_period * self.sample_time,
+                           "periods_used": self.periods_used, "periods_discarded": self.periods_discarded},
+                "warnings": list(self.warnings)}
+
+
+# --- the signal side --------------------------------------------------------------------------
+
+def find_period(u: np.ndarray, tol: float = 1e-6) -> int:
+    """Smallest N (samples) with u[k + N] = u[k] over the record (relative mean-square < tol); 0 if none."""
+    n = len(u)
+    power = float(np.mean(u * u))
+    if power == 0.0:
+        return 0
+    c = np.concatenate(([0.0], np.cumsum(u * u)))
+    spec = np.fft.rfft(u, 2 * n)
+    r = np.fft.irfft(spec * np.conj(spec), 2 * n)[:n]  # r[N] = Σ u[k] u[k+N]
+    for N in range(2, n // 2 + 1):
+        m = n - N
+        e = (c[n] - c[N]) + c[m] - 2.0 * r[N]  # Σ (u[k+N] - u[k])²
+        if e <= tol * power * m:
+            return N
+    return 0
+
+
+def hold_and_lag(omega: np.ndarray, T: float, tau: float) -> np.ndarray:
+    """H(jω) = ZOH · L: the held force's spectrum over the command's, with the sampled first-order lag.
+
+    ZOH = (1 - e^{-jωT})/(jωT); L = α / (1 - (1 - α) e^{-jωT}), α = 1 - e^{-T/τ} (the rig's actuator).
+    """
+    z1 = np.exp(-1j * omega * T)
+    zoh = (1.0 - z1) / (1j * omega * T)
+    alpha = 1.0 - math.exp(-T / tau) if tau > 0 else 1.0
+    return zoh * alpha / (1.0 - (1.0 - alpha) * z1)
+
+
+def plant_frf(plant: PlantParams, omega: np.ndarray) -> np.ndarray:
+    """Continuous FRFs F → (x1, x2) of the linear plant, floor still: shape (2, len(omega))."""
+    s = 1j * omega
+    a11 = plant.m1 * s * s + (plant.c1 + plant.c2) * s + plant.k1 + plant.k2
+    a12 = -(plant.c2 * s + plant.k2)
+    a22 = plant.m2 * s * s + plant.c2 * s + plant.k2
+    det = a11 * a22 - a12 * a12
+    return np.array([a22 / det, -a12 / det])
+
+
+def natural_frequencies(plant: PlantParams) -> np.ndarray:
+    """Undamped natural frequencies √eig(M⁻¹K) / 2π [Hz], ascending."""
+    K = np.array([[plant.k1 + plant.k2, -plant.k2], [-plant.k2, plant.k2]])
+    w2 = np.linalg.eigvals(np.diag([1 / plant.m1, 1 / plant.m2]) @ K).real
+    return np.sort(np.sqrt(np.abs(w2))) / (2 * math.pi)
+
+
+def slowest_decay(plant: PlantParams) -> float:
+    """Smallest decay rate -Re λ [1/s] of the plant's poles."""
+    A, _, _ = model.plant_matrices(plant)
+    return float(np.min(-np.linalg.eigvals(A).real))
+
+
+# --- the estimator ----------------------------------------------------------------------------
+
+@dataclass
+class _Periods:
+    """Per-period DFTs at the used bins."""
+
+    omega: np.ndarray  #: [rad/s]
+    excited: np.ndarray  #: bool per used bin
+    U: np.ndarray  #: (bins,)
+    X1: np.ndarray  #: (P, bins) fused displacement spectra
+    X2: np.ndarray
+    C1: np.ndarray  #: (P, bins) 𝔉[x1³]
+    CD: np.ndarray  #: (P, bins) 𝔉[δ³]
+
+
+def _fuse(X: np.ndarray, V: np.ndarray, omega: np.ndarray, T: float) -> np.ndarray:
+    """Per line, the inverse-variance-weighted mean of X and V/(jω) (variances over the periods).
+
+    A sampled velocity aliases the hold's images: V/(jω) differs from X by about (ωT)²/12
+    relative (Σ over the images), counted here as a systematic variance of V (X's alias is
+    (ωT)³-small).
+    """
+    Y = V / (1j * omega)
+    alias = (omega * T) ** 2 / 12.0 * np.abs(Y.mean(axis=0))
+    vx = np.var(X, axis=0) + (1e-9 * np.abs(X.mean(axis=0))) ** 2 + 1e-300
+    vy = np.var(Y, axis=0) + alias ** 2 + 1e-300
+    a = vy / (vx + vy)
+    return a * X + (1.0 - a) * Y
+
+
+def _spectra(rec: Record, N: int, first: int, cubic: bool) -> _Periods:
+    P = len(rec.u) // N - first
+    sl = slice(first * N, (first + P) * N)
+
+    def dft(x):
+        return np.fft.rfft(np.asarray(x[sl], dtype=float).reshape(P, N), axis=1)
+
+    U_all = np.fft.rfft(np.asarray(rec.u[first * N:(first + 1) * N], dtype=float))
+    k = np.arange(len(U_all))
+    omega_all = 2 * math.pi * k / (N * rec.sample_time)
+    excited = (np.abs(U_all) > LINE_THRESHOLD * np.max(np.abs(U_all))) & (k > 0)
+    X1 = _fuse(dft(rec.x1), dft(rec.v1), np.where(k > 0, omega_all, 1.0), rec.sample_time)
+    X2 = _fuse(dft(rec.x2), dft(rec.v2), np.where(k > 0, omega_all, 1.0), rec.sample_time)
+    x1 = np.asarray(rec.x1[sl], dtype=float)
+    d = np.asarray(rec.x2[sl], dtype=float) - x1
+    C1 = np.fft.rfft((x1 ** 3).reshape(P, N), axis=1)
+    CD = np.fft.rfft((d ** 3).reshape(P, N), axis=1)
+    use = excited.copy()
+    if cubic:  # the cubic springs put response on harmonics too: use every line with a clear signal
+        top = np.max(k[excited])
+        for X in (X1, X2):
+            snr = np.abs(X.mean(axis=0)) ** 2 / (np.var(X, axis=0) / P + 1e-300)
+            use |= (snr > 1e4) & (k > 0) & (k <= 3 * top)
+    return _Periods(omega_all[use], excited[use], U_all[use], X1[:, use], X2[:, use], C1[:, use], CD[:, use])
+
+
+def _regressors(sp: _Periods, cubic: bool) -> np.ndarray:
+    """A_p: (P, 2 lines, params) complex, the rows of eq. 1 then eq. 2 for each period."""
+    s = 1j * sp.omega
+    X1, X2 = sp.X1, sp.X2
+    D = X2 - X1
+    z = np.zeros_like(X1)
+    eq1 = [s * s * X1, z, X1, -D, s * X1, -s * D]
+    eq2 = [z, s * s * X2, z, D, z, s * D]
+    if cubic:
+        eq1 += [sp.C1, -sp.CD]
+        eq2 += [z, sp.CD]
+    return np.concatenate([np.stack(eq1, axis=-1), np.stack(eq2, axis=-1)], axis=1)
+
+
+def _rhs(sp: _Periods, T: float, tau: float) -> np.ndarray:
+    """b(τ): H U on the eq. 1 rows, 0 on the eq. 2 rows."""
+    b1 = hold_and_lag(sp.omega, T, tau) * sp.U
+    return np.concatenate([b1, np.zeros_like(b1)])
+
+
+def _wls(A: np.ndarray, b: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, float]:
+    """Weighted least squares on complex rows: θ minimising Σ w_i |A_i θ - b_i|²; returns (θ, cost)."""
+    Ar = np.concatenate([(A * w[:, None]).real, (A * w[:, None]).imag])
+    br = np.concatenate([(b * w).real, (b * w).imag])
+    scale = np.linalg.norm(Ar, axis=0)
+    scale[scale == 0] = 1.0
+    theta = np.linalg.lstsq(Ar / scale, br, rcond=None)[0] / scale
+    r = Ar @ theta - br
+    return theta, float(r @ r)
+
+
+def _row_weights(Ap: np.ndarray, b: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """1/std of each row's residual over the periods (the mean residual's weight, up to √P)."""
+    r = Ap @ theta - b
+    v = np.var(r, axis=0)
+    v = np.maximum(v, 1e-12 * np.max(v) + 1e-300)
+    return 1.0 / np.sqrt(v)
+
+
+def _fit_tau(A, b_of, w, tau_max: float) -> tuple[float, np.ndarray]:
+    """τ by a grid then a bounded scalar search of the weighted LS residual; returns (τ, θ)."""
+    from scipy.optimize import minimize_scalar
+
+    def cost(tau):
+        return _wls(A, b_of(tau), w)[1]
+
+    grid = np.concatenate(([0.0], np.geomspace(tau_max * 1e-4, tau_max, 25)))
+    costs = [cost(t) for t in grid]
+    i = int(np.argmin(costs))
+    lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+    tau = grid[i]
+    if hi > lo:
+        res = minimize_scalar(cost, bounds=(lo, hi), method="bounded",
+                              options={"xatol": max(1e-9, 1e-6 * hi)})
+        if res.fun <= costs[i]:
+            tau = float(res.x)
+    return tau, _wls(A, b_of(tau), w)[0]
+
+
+def _estimate(rec: Record, N: int, first: int, cubic: bool):
+    """One pass on the periods from ``first``: (θ, τ, half-widths, τ half-width, spectra, periods)."""
+    from scipy.stats import t as student_t
+
+    sp = _spectra(rec, N, first, cubic)
+    T = rec.sample_time
+    Ap = _regressors(sp, cubic)
+    A = Ap.mean(axis=0)
+    P = Ap.shape[0]
+    f_hi = sp.omega[sp.excited].max() / (2 * math.pi)
+    tau_max = 1.0 / (2 * math.pi * f_hi)
+
+    def b_of(tau):
+        return _rhs(sp, T, tau)
+
+    theta, _ = _wls(A, b_of(0.0), np.ones(A.shape[0]))
+    tau = 0.0
+    for _ in range(2):  # weights from the residual spread, then τ and θ with those weights
+        w = _row_weights(Ap, b_of(tau), theta)
+        tau, theta = _fit_tau(A, b_of, w, tau_max)
+    w = _row_weights(Ap, b_of(tau), theta)
+    theta = _wls(A, b_of(tau), w)[0]
+    # the estimator's error, one sample per period: ψ_p = H⁻¹ Jᵀ W r_p (Gauss-Newton, τ included)
+    cols = [A]
+    h = max(1e-7, 1e-4 * tau)
+    db = (b_of(tau + h) - b_of(max(tau - h, 0.0))) / (tau + h - max(tau - h, 0.0))
+    estimate_tau = tau > 0.05 * T and np.linalg.norm(db * w) > 1e-9 * np.linalg.norm(b_of(tau) * w) / T
+    if estimate_tau:  # else τ sits at its bound 0 (no lag): held fixed
+        cols.append(-db[:, None])
+    J = np.concatenate(cols, axis=1) * w[:, None]
+    Jr = np.concatenate([J.real, J.imag])
+    r_p = (Ap @ theta - b_of(tau)) * w
+    Rr = np.concatenate([r_p.real, r_p.imag], axis=1)  # (P, 2 rows)
+    scale = np.linalg.norm(Jr, axis=0)
+    Hs = (Jr / scale).T @ (Jr / scale)
+    psi = (np.linalg.solve(Hs, (Jr / scale).T @ Rr.T) / scale[:, None]).T  # (P, params)
+    cov = np.cov(psi, rowvar=False, ddof=1) / P
+    half = student_t.ppf(0.975, P - 1) * np.sqrt(np.diag(cov))
+    tau_half = float(half[-1]) if estimate_tau else 0.0
+    return theta, tau, half[:len(theta)], tau_half, sp, P
+
+
+def identify(rec: Record, cubic: bool = False) -> Identification:
+    """Estimate the plant from ``rec``; raises IdentificationError when the record cannot identify it."""
+    u = np.asarray(rec.u, dtype=float)
+    n = len(u)
+    for name in ("x1", "x2", "v1", "v2"):
+        if len(getattr(rec, name)) != n:
+            raise IdentificationError(f"{name} has {len(getattr(rec, name))} samples, actuator_force {n}: "
+                                      f"the record must pair every sample")
+    if not all(np.all(np.isfinite(getattr(rec, k))) for k in ("u", "x1", "x2", "v1", "v2")):
+        raise IdentificationError("the record holds NaN or infinite samples; record again")
+    peak = float(np.max(np.abs(u))) if n else 0.0
+    if peak == 0.0:
+        raise IdentificationError("actuator_force is zero throughout: the run had no excitation; run the "
+                                  "excitation law (tmd-run config/identify.yaml)")
+    at_peak = float(np.mean(np.abs(u) >= peak * (1 - 1e-9)))
+    if at_peak > SATURATION_FRACTION:
+        raise IdentificationError(
+            f"actuator_force is clipped: {100 * at_peak:.1f} % of the samples sit at the peak "
+            f"|u| = {peak:g} N (saturation); lower excitation.amplitude below control.force_limit and record again")
+    N = find_period(u)
+    if N == 0:
+        raise IdentificationError(
+            "actuator_force does not repeat over the record (no whole period found): tmd-identify needs the "
+            "periodic excitation law (control.law: excitation), recorded for several periods")
+    periods = n // N
+    if periods < 1 + MIN_PERIODS:
+        raise IdentificationError(
+            f"too short: the record holds {n * rec.sample_time:g} s = {periods} whole period(s) of "
+            f"{N * rec.sample_time:g} s; need at least {1 + MIN_PERIODS} (one for the transient, "
+            f"{MIN_PERIODS} to average): record at least {(1 + MIN_PERIODS) * N * rec.sample_time:g} s")
+    if max(np.max(np.abs(rec.x1)), np.max(np.abs(rec.x2))) == 0.0:
+        raise IdentificationError("relative_displacement is zero throughout: the plant did not move "
+                                  "under the excitation (is the force reaching the actuator?)")
+    first = 1
+    while True:
+        theta, tau, half, tau_half, sp, P = _estimate(rec, N, first, cubic)
+        names = NAMES + (CUBIC_NAMES if cubic else ())
+        if np.any(theta[:6] <= 0) or not np.all(np.isfinite(theta)):
+            bad = [f"{k} = {v:.4g}" for k, v in zip(names, theta) if not v > 0]
+            raise IdentificationError(f"the fit gives non-physical parameters ({', '.join(bad)}): the record "
+                                      f"does not determine the plant; check the band and the force")
+        plant = PlantParams(**dict(zip(names, (float(v) for v in theta))))
+        settle = SETTLE_TIME_CONSTANTS / slowest_decay(plant)
+        need = max(1, int(math.ceil(settle / (N * rec.sample_time))))
+        if need <= first:
+            break
+        if periods - need < MIN_PERIODS:
+            raise IdentificationError(
+                f"too short: the slowest mode decays with time constant {settle / SETTLE_TIME_CONSTANTS:.3g} s, "
+                f"so the first {need} period(s) are transient, leaving {periods - need} < {MIN_PERIODS}; "
+                f"record at least {(need + MIN_PERIODS) * N * rec.sample_time:g} s")
+        first = need
+    exc = sp.excited
+    omega = sp.omega[exc]
+    f = omega / (2 * math.pi)
+    f_lo, f_hi = f[0], f[-1]
+    modes = natural_frequencies(plant)
+    for fm in modes:
+        if not (f_lo / MODE_MARGIN[0] <= fm <= f_hi / MODE_MARGIN[1]):
+            raise IdentificationError(
+                f"the excited band {f_lo:.3g}-{f_hi:.3g} Hz misses a mode: the fit puts one at {fm:.3g} Hz "
+                f"(modes {', '.join(f'{m:.3g}' for m in modes)} Hz); choose excitation.f_min <= "
+                f"{min(modes) * MODE_MARGIN[0]:.3g} Hz and excitation.f_max >= {max(modes) * MODE_MARGIN[1]:.3g} Hz")
+    U = sp.U[exc]
+    X = np.stack([sp.X1[:, exc], sp.X2[:, exc]])  # (2, P, lines)
+    Xm = X.mean(axis=1)
+    coherence = np.abs(Xm) ** 2 / np.mean(np.abs(X) ** 2, axis=1)
+    G_meas = Xm / U
+    G_model = plant_frf(plant, omega) * hold_and_lag(omega, rec.sample_time, tau)
+    residual = np.sqrt(np.mean(np.abs(G_model - G_meas) ** 2 / np.abs(G_meas) ** 2, axis=1))
+    if coherence.mean() < MIN_COHERENCE:
+        raise IdentificationError(
+            f"the response is buried in noise: mean coherence over the band {coherence.mean():.2f} < "
+            f"{MIN_COHERENCE}; raise excitation.amplitude or record more periods")
+    warnings = []
+    if residual.max() > 0.05:
+        warnings.append(f"the linear model leaves a normalised residual of {residual.max():.3f} (> 0.05): "
+                        f"the rig may be nonlinear (try --cubic) or the actuator more than a lag")
+    if cubic and np.any(theta[6:] < 0):
+        warnings.append("a cubic coefficient came out negative (softening spring?); the design needs β >= 0")
+    return Identification(names, theta, half, tau, tau_half, rec.sample_time, N, P, first,
+                          f, G_meas, G_model, coherence, residual, modes, warnings)
