@@ -6,8 +6,11 @@ t_k = k T (floor still, x_i = z_i). Method (justified in docs/identification.md)
 1. Cut the record into whole periods of the excitation (found from u itself), drop the
    first ones while the transient lasts, and take the DFT of each period. At the excited
    lines ω_n the spectra are leakage-free; the period-to-period spread is the noise.
-2. Per line, fuse the displacement spectrum with the velocity spectrum divided by jω,
-   each weighted by the inverse of its measured noise variance.
+2. The displacement spectra X1, X2 carry the information. The sampled velocity is not fused
+   in: it aliases the hold's images (V/(jω) differs from X by about (ωT)²/12 relative, a
+   systematic error that does not average out and that the lag τ turns into a bias of the
+   TMD's parameters), while the displacement's alias is (ωT)³-small. The velocity serves as
+   a consistency check of the sensors (``velocity_mismatch``).
 3. The equations of motion (spec Section 1, z0 = 0) hold at every line, linear in θ:
 
        (m1 s² + c1 s + k1) X1 + β1 𝔉[x1³] - (c2 s + k2) Δ - β2 𝔉[δ³] = H(jω; τ) U     (eq. 1)
@@ -180,21 +183,6 @@ class _Periods:
     CD: np.ndarray  #: (P, bins) 𝔉[δ³]
 
 
-def _fuse(X: np.ndarray, V: np.ndarray, omega: np.ndarray, T: float) -> np.ndarray:
-    """Per line, the inverse-variance-weighted mean of X and V/(jω) (variances over the periods).
-
-    A sampled velocity aliases the hold's images: V/(jω) differs from X by about (ωT)²/12
-    relative (Σ over the images), counted here as a systematic variance of V (X's alias is
-    (ωT)³-small).
-    """
-    Y = V / (1j * omega)
-    alias = (omega * T) ** 2 / 12.0 * np.abs(Y.mean(axis=0))
-    vx = np.var(X, axis=0) + (1e-9 * np.abs(X.mean(axis=0))) ** 2 + 1e-300
-    vy = np.var(Y, axis=0) + alias ** 2 + 1e-300
-    a = vy / (vx + vy)
-    return a * X + (1.0 - a) * Y
-
-
 def _spectra(rec: Record, N: int, first: int, cubic: bool) -> _Periods:
     P = len(rec.u) // N - first
     sl = slice(first * N, (first + P) * N)
@@ -206,8 +194,7 @@ def _spectra(rec: Record, N: int, first: int, cubic: bool) -> _Periods:
     k = np.arange(len(U_all))
     omega_all = 2 * math.pi * k / (N * rec.sample_time)
     excited = (np.abs(U_all) > LINE_THRESHOLD * np.max(np.abs(U_all))) & (k > 0)
-    X1 = _fuse(dft(rec.x1), dft(rec.v1), np.where(k > 0, omega_all, 1.0), rec.sample_time)
-    X2 = _fuse(dft(rec.x2), dft(rec.v2), np.where(k > 0, omega_all, 1.0), rec.sample_time)
+    X1, X2 = dft(rec.x1), dft(rec.x2)  # displacement only: see the module docstring, step 2
     x1 = np.asarray(rec.x1[sl], dtype=float)
     d = np.asarray(rec.x2[sl], dtype=float) - x1
     C1 = np.fft.rfft((x1 ** 3).reshape(P, N), axis=1)
@@ -241,15 +228,30 @@ def _rhs(sp: _Periods, T: float, tau: float) -> np.ndarray:
     return np.concatenate([b1, np.zeros_like(b1)])
 
 
-def _wls(A: np.ndarray, b: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, float]:
-    """Weighted least squares on complex rows: θ minimising Σ w_i |A_i θ - b_i|²; returns (θ, cost)."""
-    Ar = np.concatenate([(A * w[:, None]).real, (A * w[:, None]).imag])
-    br = np.concatenate([(b * w).real, (b * w).imag])
-    scale = np.linalg.norm(Ar, axis=0)
+def _wls(A: np.ndarray, b: np.ndarray, w: np.ndarray, S: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """Weighted least squares on complex rows: θ minimising Σ w_i² |A_i θ - b_i|²; returns (θ, cost).
+
+    ``S`` (bias compensation): the expected Gram matrix of the noise in the weighted A, Re E[dAᴴ W² dA],
+    subtracted from the normal equations so that the regressors' noise does not bias θ.
+    """
+    Aw, bw = A * w[:, None], b * w
+    scale = np.linalg.norm(Aw, axis=0)
     scale[scale == 0] = 1.0
-    theta = np.linalg.lstsq(Ar / scale, br, rcond=None)[0] / scale
-    r = Ar @ theta - br
-    return theta, float(r @ r)
+    G = (Aw.conj().T @ Aw).real / np.outer(scale, scale)
+    if S is not None:
+        G = G - S / np.outer(scale, scale)
+    g = (Aw.conj().T @ bw).real / scale
+    theta = np.linalg.solve(G, g) / scale
+    r = Aw @ theta - bw
+    cost = float(np.vdot(r, r).real) - (float(theta @ S @ theta) if S is not None else 0.0)
+    return theta, cost
+
+
+def _noise_gram(Ap: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Re E[dAᴴ W² dA] of the period mean A, estimated from the periods' spread (P - 1 dof)."""
+    P = Ap.shape[0]
+    dA = (Ap - Ap.mean(axis=0)) * w[None, :, None]
+    return np.einsum("pri,prj->ij", dA.conj(), dA).real / (P * (P - 1))
 
 
 def _row_weights(Ap: np.ndarray, b: np.ndarray, theta: np.ndarray) -> np.ndarray:
@@ -260,12 +262,12 @@ def _row_weights(Ap: np.ndarray, b: np.ndarray, theta: np.ndarray) -> np.ndarray
     return 1.0 / np.sqrt(v)
 
 
-def _fit_tau(A, b_of, w, tau_max: float) -> tuple[float, np.ndarray]:
+def _fit_tau(A, b_of, w, S, tau_max: float) -> tuple[float, np.ndarray]:
     """τ by a grid then a bounded scalar search of the weighted LS residual; returns (τ, θ)."""
     from scipy.optimize import minimize_scalar
 
     def cost(tau):
-        return _wls(A, b_of(tau), w)[1]
+        return _wls(A, b_of(tau), w, S)[1]
 
     grid = np.concatenate(([0.0], np.geomspace(tau_max * 1e-4, tau_max, 25)))
     costs = [cost(t) for t in grid]
@@ -277,7 +279,7 @@ def _fit_tau(A, b_of, w, tau_max: float) -> tuple[float, np.ndarray]:
                               options={"xatol": max(1e-9, 1e-6 * hi)})
         if res.fun <= costs[i]:
             tau = float(res.x)
-    return tau, _wls(A, b_of(tau), w)[0]
+    return tau, _wls(A, b_of(tau), w, S)[0]
 
 
 def _estimate(rec: Record, N: int, first: int, cubic: bool):
@@ -299,9 +301,9 @@ def _estimate(rec: Record, N: int, first: int, cubic: bool):
     tau = 0.0
     for _ in range(2):  # weights from the residual spread, then τ and θ with those weights
         w = _row_weights(Ap, b_of(tau), theta)
-        tau, theta = _fit_tau(A, b_of, w, tau_max)
+        tau, theta = _fit_tau(A, b_of, w, _noise_gram(Ap, w), tau_max)
     w = _row_weights(Ap, b_of(tau), theta)
-    theta = _wls(A, b_of(tau), w)[0]
+    theta = _wls(A, b_of(tau), w, _noise_gram(Ap, w))[0]
     # the estimator's error, one sample per period: ψ_p = H⁻¹ Jᵀ W r_p (Gauss-Newton, τ included)
     cols = [A]
     h = max(1e-7, 1e-4 * tau)
