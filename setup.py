@@ -33,6 +33,7 @@ setup(
             "tmd-run = tmd_control.tools.run:main",
             "tmd-analyze = tmd_control.tools.analyze:main",
             "tmd-replay = tmd_control.tools.replay:main",
+            "tmd-identify = tmd_control.tools.identify:main",
             # ROS executables (`ros2 run tmd_control controller` after colcon build) ...
             "controller = tmd_control.ros.controller_node:main",
             "plant_sim = tmd_plant_sim.node:main",

@@ -17,9 +17,10 @@ t_k = k T (floor still, x_i = z_i). Method (justified in docs/identification.md)
         m2 s² X2             + (c2 s + k2) Δ + β2 𝔉[δ³]                 = 0           (eq. 2)
 
    with s = jω, Δ = X2 - X1, and H = ZOH(ω) L(ω; τ): the zero-order hold of the sampled
-   force and the actuator's first-order lag (time constant τ, estimated). θ is solved by
-   weighted least squares (weights: each row's residual variance over the periods), τ by a
-   one-dimensional search on the weighted residual (variable projection).
+   force, the actuator's delay (d whole samples) and first-order lag (time constant τ),
+   both estimated. θ is solved by weighted least squares (weights: each row's residual
+   variance over the periods), compensated for the noise in the regressors; d and τ by a
+   search on the weighted residual (variable projection).
 4. 95 % intervals from the periods themselves: each period's residual, mapped through the
    Gauss-Newton normal equations, is one sample of the estimator's error; their spread
    over P periods gives the covariance, and Student's t with P - 1 degrees of freedom the
@@ -39,6 +40,7 @@ NAMES = ("m1", "m2", "k1", "k2", "c1", "c2")
 CUBIC_NAMES = ("beta1", "beta2")
 UNITS = {"m1": "kg", "m2": "kg", "k1": "N/m", "k2": "N/m", "c1": "N s/m", "c2": "N s/m",
          "beta1": "N/m^3", "beta2": "N/m^3", "tau": "s"}
+MAX_DELAY = 5  #: whole samples of actuator delay tried
 MIN_PERIODS = 4  #: periods kept after the transient (the noise estimate has MIN_PERIODS - 1 dof)
 SETTLE_TIME_CONSTANTS = 14.0  #: the transient is e^-14 ≈ 1e-6 of itself after this many time constants
 LINE_THRESHOLD = 1e-3  #: a line is excited when |U_n| > this × max |U|
@@ -80,9 +82,11 @@ class Identification:
     G_meas: np.ndarray  #: (2, lines) measured FRF u_cmd → x1, x2 [m/N]
     G_model: np.ndarray  #: (2, lines) identified model's FRF (lag and hold included)
     coherence: np.ndarray  #: (2, lines) |mean X|² / mean |X_p|² over the periods
-    residual: np.ndarray  #: (2,) normalised residual of G_model against G_meas
+    residual: np.ndarray  #: (2,) normalised residual: of G_model against G_meas (x1, x2); with cubic, of eqs. 1, 2
     modes_hz: np.ndarray  #: undamped natural frequencies of the identified plant [Hz]
     warnings: list[str] = field(default_factory=list)
+    cubic: bool = False  #: β1, β2 estimated (residual is then the equations')
+    delay_steps: int = 0  #: whole samples of actuator delay (estimated, 0 .. MAX_DELAY)
 
     @property
     def plant(self) -> PlantParams:
@@ -99,10 +103,12 @@ class Identification:
         """Everything for --json."""
         params = {n: {"estimate": float(v), "ci95": list(self.interval(n)), "unit": UNITS[n]}
                   for n, v in zip(self.names, self.value)}
+        params["delay_steps"] = {"estimate": self.delay_steps, "unit": "samples"}
         params["tau"] = {"estimate": self.tau, "ci95": [self.tau - self.tau_half_width,
                                                         self.tau + self.tau_half_width], "unit": "s"}
         return {"parameters": params,
-                "fit": {"normalised_residual": {"x1": float(self.residual[0]), "x2": float(self.residual[1])},
+                "fit": {"normalised_residual": dict(zip(("eq1", "eq2") if self.cubic else ("x1", "x2"),
+                                                        (float(v) for v in self.residual))),
                         "coherence_mean": {"x1": float(self.coherence[0].mean()),
                                            "x2": float(self.coherence[1].mean())},
                         "coherence_min": {"x1": float(self.coherence[0].min()),
@@ -134,15 +140,16 @@ def find_period(u: np.ndarray, tol: float = 1e-6) -> int:
     return 0
 
 
-def hold_and_lag(omega: np.ndarray, T: float, tau: float) -> np.ndarray:
-    """H(jω) = ZOH · L: the held force's spectrum over the command's, with the sampled first-order lag.
+def hold_and_lag(omega: np.ndarray, T: float, tau: float, delay: int = 0) -> np.ndarray:
+    """H(jω) = ZOH · z^-d · L: the held force's spectrum over the command's (the rig's actuator).
 
-    ZOH = (1 - e^{-jωT})/(jωT); L = α / (1 - (1 - α) e^{-jωT}), α = 1 - e^{-T/τ} (the rig's actuator).
+    ZOH = (1 - e^{-jωT})/(jωT); d whole samples of delay; the sampled first-order lag
+    L = α / (1 - (1 - α) e^{-jωT}), α = 1 - e^{-T/τ}.
     """
     z1 = np.exp(-1j * omega * T)
     zoh = (1.0 - z1) / (1j * omega * T)
     alpha = 1.0 - math.exp(-T / tau) if tau > 0 else 1.0
-    return zoh * alpha / (1.0 - (1.0 - alpha) * z1)
+    return zoh * z1 ** delay * alpha / (1.0 - (1.0 - alpha) * z1)
 
 
 def plant_frf(plant: PlantParams, omega: np.ndarray) -> np.ndarray:
@@ -222,9 +229,9 @@ def _regressors(sp: _Periods, cubic: bool) -> np.ndarray:
     return np.concatenate([np.stack(eq1, axis=-1), np.stack(eq2, axis=-1)], axis=1)
 
 
-def _rhs(sp: _Periods, T: float, tau: float) -> np.ndarray:
+def _rhs(sp: _Periods, T: float, tau: float, delay: int) -> np.ndarray:
     """b(τ): H U on the eq. 1 rows, 0 on the eq. 2 rows."""
-    b1 = hold_and_lag(sp.omega, T, tau) * sp.U
+    b1 = hold_and_lag(sp.omega, T, tau, delay) * sp.U
     return np.concatenate([b1, np.zeros_like(b1)])
 
 
@@ -262,8 +269,8 @@ def _row_weights(Ap: np.ndarray, b: np.ndarray, theta: np.ndarray) -> np.ndarray
     return 1.0 / np.sqrt(v)
 
 
-def _fit_tau(A, b_of, w, S, tau_max: float) -> tuple[float, np.ndarray]:
-    """τ by a grid then a bounded scalar search of the weighted LS residual; returns (τ, θ)."""
+def _fit_tau(A, b_of, w, S, tau_max: float) -> tuple[float, np.ndarray, float]:
+    """τ by a grid then a bounded scalar search of the weighted LS residual; returns (τ, θ, cost)."""
     from scipy.optimize import minimize_scalar
 
     def cost(tau):
@@ -279,7 +286,8 @@ def _fit_tau(A, b_of, w, S, tau_max: float) -> tuple[float, np.ndarray]:
                               options={"xatol": max(1e-9, 1e-6 * hi)})
         if res.fun <= costs[i]:
             tau = float(res.x)
-    return tau, _wls(A, b_of(tau), w, S)[0]
+    theta, c = _wls(A, b_of(tau), w, S)
+    return tau, theta, c
 
 
 def _estimate(rec: Record, N: int, first: int, cubic: bool):
@@ -294,14 +302,19 @@ def _estimate(rec: Record, N: int, first: int, cubic: bool):
     f_hi = sp.omega[sp.excited].max() / (2 * math.pi)
     tau_max = 1.0 / (2 * math.pi * f_hi)
 
-    def b_of(tau):
-        return _rhs(sp, T, tau)
+    theta, _ = _wls(A, _rhs(sp, T, 0.0, 0), np.ones(A.shape[0]))
+    w = _row_weights(Ap, _rhs(sp, T, 0.0, 0), theta)
+    S = _noise_gram(Ap, w)
+    costs = [_fit_tau(A, lambda tau, d=d: _rhs(sp, T, tau, d), w, S, tau_max)[2] for d in range(MAX_DELAY + 1)]
+    delay = int(np.argmin(costs))  # whole samples of actuator delay, then the lag τ
 
-    theta, _ = _wls(A, b_of(0.0), np.ones(A.shape[0]))
+    def b_of(tau):
+        return _rhs(sp, T, tau, delay)
+
     tau = 0.0
     for _ in range(2):  # weights from the residual spread, then τ and θ with those weights
         w = _row_weights(Ap, b_of(tau), theta)
-        tau, theta = _fit_tau(A, b_of, w, _noise_gram(Ap, w), tau_max)
+        tau, theta, _ = _fit_tau(A, b_of, w, _noise_gram(Ap, w), tau_max)
     w = _row_weights(Ap, b_of(tau), theta)
     theta = _wls(A, b_of(tau), w, _noise_gram(Ap, w))[0]
     # the estimator's error, one sample per period: ψ_p = H⁻¹ Jᵀ W r_p (Gauss-Newton, τ included)
@@ -321,7 +334,7 @@ def _estimate(rec: Record, N: int, first: int, cubic: bool):
     cov = np.cov(psi, rowvar=False, ddof=1) / P
     half = student_t.ppf(0.975, P - 1) * np.sqrt(np.diag(cov))
     tau_half = float(half[-1]) if estimate_tau else 0.0
-    return theta, tau, half[:len(theta)], tau_half, sp, P
+    return theta, tau, half[:len(theta)], tau_half, delay, sp, P
 
 
 def identify(rec: Record, cubic: bool = False) -> Identification:
@@ -359,7 +372,7 @@ def identify(rec: Record, cubic: bool = False) -> Identification:
                                   "under the excitation (is the force reaching the actuator?)")
     first = 1
     while True:
-        theta, tau, half, tau_half, sp, P = _estimate(rec, N, first, cubic)
+        theta, tau, half, tau_half, delay, sp, P = _estimate(rec, N, first, cubic)
         names = NAMES + (CUBIC_NAMES if cubic else ())
         if np.any(theta[:6] <= 0) or not np.all(np.isfinite(theta)):
             bad = [f"{k} = {v:.4g}" for k, v in zip(names, theta) if not v > 0]
@@ -392,17 +405,24 @@ def identify(rec: Record, cubic: bool = False) -> Identification:
     Xm = X.mean(axis=1)
     coherence = np.abs(Xm) ** 2 / np.mean(np.abs(X) ** 2, axis=1)
     G_meas = Xm / U
-    G_model = plant_frf(plant, omega) * hold_and_lag(omega, rec.sample_time, tau)
-    residual = np.sqrt(np.mean(np.abs(G_model - G_meas) ** 2 / np.abs(G_meas) ** 2, axis=1))
+    G_model = plant_frf(plant, omega) * hold_and_lag(omega, rec.sample_time, tau, delay)
+    if cubic:  # the FRF of the linearisation misses the harmonics: judge the equations of motion instead
+        Ap = _regressors(sp, cubic)
+        r_eq = Ap.mean(axis=0) @ theta - _rhs(sp, rec.sample_time, tau, delay)
+        L = len(sp.omega)
+        residual = np.array([np.linalg.norm(r_eq[:L]) / np.linalg.norm(_rhs(sp, rec.sample_time, tau, delay)[:L]),
+                             np.linalg.norm(r_eq[L:]) / np.linalg.norm(theta[1] * sp.omega ** 2 * sp.X2.mean(axis=0))])
+    else:
+        residual = np.sqrt(np.mean(np.abs(G_model - G_meas) ** 2 / np.abs(G_meas) ** 2, axis=1))
     if coherence.mean() < MIN_COHERENCE:
         raise IdentificationError(
             f"the response is buried in noise: mean coherence over the band {coherence.mean():.2f} < "
             f"{MIN_COHERENCE}; raise excitation.amplitude or record more periods")
     warnings = []
     if residual.max() > 0.05:
-        warnings.append(f"the linear model leaves a normalised residual of {residual.max():.3f} (> 0.05): "
+        warnings.append(f"the {'cubic' if cubic else 'linear'} model leaves a normalised residual of {residual.max():.3f} (> 0.05): "
                         f"the rig may be nonlinear (try --cubic) or the actuator more than a lag")
     if cubic and np.any(theta[6:] < 0):
         warnings.append("a cubic coefficient came out negative (softening spring?); the design needs β >= 0")
     return Identification(names, theta, half, tau, tau_half, rec.sample_time, N, P, first,
-                          f, G_meas, G_model, coherence, residual, modes, warnings)
+                          f, G_meas, G_model, coherence, residual, modes, warnings, cubic, delay)

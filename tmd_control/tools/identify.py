@@ -1,0 +1,219 @@
+"""tmd-identify: the plant's m1, m2, k1, k2, c1, c2 (β1, β2) from an identification run's bag.
+
+    tmd-identify BAG [--json] [--out plant.yaml] [--cubic] [--design controller.yaml] [--plot F.png]
+
+Reads only what a real rig records: relative_displacement, relative_velocity and
+actuator_force (never ground_truth). Prints each estimate with its 95 % interval and the
+fit, writes a Bode plot of the measured FRFs with the identified model on top, and with
+--out a controller parameter file: the identified plant with the design of --design
+carried over (c4a/c2 and k1a/k1 kept), which tmd-design and the controller read directly.
+Method: docs/identification.md. Exit 0 identified, 1 unusable bag or input, 2 the bag
+cannot identify the plant (the reason is printed).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+
+import numpy as np
+
+from tmd_control.core.identify import UNITS, Identification, IdentificationError, Record, identify
+from tmd_control.core.params import ParameterError, PlantParams, load_yaml
+
+NEEDED = ("relative_displacement", "relative_velocity", "actuator_force")
+DEFAULT_DESIGN = os.path.join("config", "controller.yaml")
+
+
+def record_from_run(run) -> Record:
+    """Pair the three topics by stamp into one uniformly sampled Record (the longest gap-free stretch)."""
+    missing = [t for t in NEEDED if t not in run.series or not len(run.series[t])]
+    if missing:
+        raise IdentificationError(f"the bag has no {', '.join(missing)} (found: {sorted(run.topics)}); "
+                                  f"tmd-identify needs {', '.join(NEEDED)}")
+    d, v, f = (run.series[t] for t in NEEDED)
+    stamps = np.intersect1d(np.intersect1d(d.stamp, v.stamp), f.stamp)
+    if len(stamps) < 3:
+        raise IdentificationError(f"only {len(stamps)} samples carry the same stamp on all of {', '.join(NEEDED)}: "
+                                  f"the force must be stamped with the sensor sample it answers")
+    step = int(np.median(np.diff(stamps)))
+    gaps = np.flatnonzero(np.diff(stamps) != step)
+    edges = np.concatenate(([0], gaps + 1, [len(stamps)]))
+    i = int(np.argmax(np.diff(edges)))
+    keep = stamps[edges[i]:edges[i + 1]]
+    if len(keep) < 0.9 * len(stamps):
+        print(f"tmd-identify: warning: {len(gaps)} gap(s) in the samples; using the longest gap-free "
+              f"stretch ({len(keep)} of {len(stamps)} samples)", file=sys.stderr)
+
+    def col(series, key):
+        order = np.argsort(series.stamp, kind="stable")
+        idx = np.searchsorted(series.stamp[order], keep)
+        return np.asarray(series.values[key][order][idx], dtype=float)
+
+    return Record(step * 1e-9, col(f, "u"), col(d, "x1"), col(d, "x2"), col(v, "v1"), col(v, "v2"))
+
+
+def table(r: Identification) -> str:
+    """The estimates, intervals and fit as text."""
+    P, N, T = r.periods_used, r.samples_per_period, r.sample_time
+    lines = [f"record: {(P + r.periods_discarded) * N * T:g} s used at {1 / T:g} Hz; excitation period "
+             f"{N * T:g} s; {r.periods_discarded} period(s) dropped as transient, {P} averaged; "
+             f"{len(r.freq)} lines {r.freq[0]:.3g}-{r.freq[-1]:.3g} Hz",
+             "",
+             f"  {'param':<6s} {'estimate':>12s}   {'95 % interval':^27s} {'±':>8s}  unit",
+             f"  {'-' * 6} {'-' * 12}   {'-' * 27} {'-' * 8}  {'-' * 6}"]
+    rows = list(zip(r.names, r.value, r.half_width)) + [("tau", r.tau, r.tau_half_width)]
+    for name, v, h in rows:
+        rel = f"{100 * h / abs(v):.2f} %" if v != 0 else "-"
+        lines.append(f"  {name:<6s} {v:12.6g}   [{v - h:12.6g}, {v + h:12.6g}] {rel:>8s}  {UNITS[name]}")
+    lines += ["",
+              f"  actuator between the commanded and the applied force: {r.delay_steps} sample(s) of delay, "
+              f"then the first-order lag tau",
+              "",
+              (f"fit: normalised residual of the equations of motion (1) {r.residual[0]:.2e}, (2) {r.residual[1]:.2e}; "
+               if r.cubic else f"fit: normalised residual of the FRFs x1 {r.residual[0]:.2e}, x2 {r.residual[1]:.2e}; ")
+              +
+              f"coherence over the band x1 mean {r.coherence[0].mean():.4f} (min {r.coherence[0].min():.4f}), "
+              f"x2 mean {r.coherence[1].mean():.4f} (min {r.coherence[1].min():.4f})",
+              f"modes of the identified plant: {', '.join(f'{m:.4g} Hz' for m in r.modes_hz)}"]
+    lines += [f"warning: {w}" for w in r.warnings]
+    return "\n".join(lines)
+
+
+def carried_design(template: dict, plant: PlantParams) -> dict:
+    """The template's ros__parameters with the identified plant and its design rule carried over.
+
+    The template's c4a and k1a are kept as ratios to its own plant (c4a/c2, k1a/k1), so that a
+    design chosen as, e.g., c4a = -c2 r1 (26) and k1a = 4 k1/r1 stays that rule on the new plant.
+    """
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in template.items()}
+    old = template.get("plant", {})
+    design = dict(template.get("design", {}))
+    if not design.get("use_recommended", True):
+        if "c4a" in design and old.get("c2"):
+            design["c4a"] = float(design["c4a"]) * plant.c2 / float(old["c2"])
+        if "k1a" in design and old.get("k1"):
+            design["k1a"] = float(design["k1a"]) * plant.k1 / float(old["k1"])
+    out["design"] = design
+    out["plant"] = {k: float(getattr(plant, k)) for k in ("m1", "m2", "k1", "k2", "c1", "c2", "beta1", "beta2")}
+    return out
+
+
+def write_params(path: str, r: Identification, bag: str, template: dict | None, template_path: str | None) -> None:
+    """Write the controller parameter file (tmd_controller: ros__parameters: plant: ...)."""
+    import yaml
+
+    plant = r.plant
+    params = carried_design(template, plant) if template else {
+        "plant": {k: float(getattr(plant, k)) for k in ("m1", "m2", "k1", "k2", "c1", "c2", "beta1", "beta2")}}
+    head = [f"# Identified by tmd-identify from {bag} (95 % intervals below; method: docs/identification.md)."]
+    for name, v, h in zip(r.names, r.value, r.half_width):
+        head.append(f"#   {name:<6s} = {v:.6g} ± {h:.3g} {UNITS[name]}")
+    head.append(f"#   actuator: {r.delay_steps} sample(s) of delay, lag tau = {r.tau:.4g} ± {r.tau_half_width:.2g} s "
+                f"(not controller parameters)")
+    if template:
+        head.append(f"# design and control from {template_path}, c4a/c2 and k1a/k1 kept; check it with tmd-design.")
+    text = "\n".join(head) + "\n" + yaml.safe_dump({"tmd_controller": {"ros__parameters": params}},
+                                                    default_flow_style=None, sort_keys=False)
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(text)
+
+
+def bode(r: Identification, path: str, title: str) -> None:
+    """Measured FRFs (points) and the identified model (lines), magnitude and phase."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tmd_control.core.identify import hold_and_lag, plant_frf
+
+    f = np.geomspace(r.freq[0] / 2, r.freq[-1] * 2, 400)
+    G = plant_frf(r.plant, 2 * math.pi * f) * hold_and_lag(2 * math.pi * f, r.sample_time, r.tau, r.delay_steps)
+    fig, (am, ap) = plt.subplots(2, 1, figsize=(8, 7), dpi=120, sharex=True)
+    for i, (name, color) in enumerate((("x1 (main mass)", "C0"), ("x2 (TMD)", "C1"))):
+        am.semilogx(r.freq, 20 * np.log10(np.abs(r.G_meas[i])), "o", ms=3, color=color, label=f"measured u → {name}")
+        am.semilogx(f, 20 * np.log10(np.abs(G[i])), "-", color=color, lw=1, label=f"identified model, {name}")
+        ap.semilogx(r.freq, np.degrees(np.unwrap(np.angle(r.G_meas[i]))), "o", ms=3, color=color)
+        ap.semilogx(f, np.degrees(np.unwrap(np.angle(G[i]))), "-", color=color, lw=1)
+    for m in r.modes_hz:
+        for ax in (am, ap):
+            ax.axvline(m, color="0.6", ls=":", lw=1)
+    am.set_ylabel("Gain [dB re 1 m/N]")
+    ap.set_ylabel("Phase [deg]")
+    ap.set_xlabel("Frequency [Hz]")
+    am.set_title(title)
+    am.legend(fontsize=8)
+    for ax in (am, ap):
+        ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="tmd-identify", description=__doc__.splitlines()[0])
+    ap.add_argument("bag", help="bag of an identification run (directory or .mcap)")
+    ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    ap.add_argument("--out", metavar="PLANT.yaml", help="write a controller parameter file with the identified plant")
+    ap.add_argument("--cubic", action="store_true", help="also estimate the cubic spring terms beta1, beta2")
+    ap.add_argument("--design", metavar="CONTROLLER.yaml",
+                    help=f"design and control sections for --out (default {DEFAULT_DESIGN} if present)")
+    ap.add_argument("--plot", metavar="BODE.png", help="Bode plot path (default: BAG_identify.png beside the bag)")
+    ap.add_argument("--no-plot", action="store_true", help="do not write the Bode plot")
+    args = ap.parse_args(argv)
+    from tmd_control.recording.bag import BagError
+    from tmd_control.recording.rundata import load
+
+    template, template_path = None, args.design or (DEFAULT_DESIGN if os.path.exists(DEFAULT_DESIGN) else None)
+    try:
+        if args.out and template_path:
+            template = load_yaml(template_path)
+    except ParameterError as e:
+        print(f"tmd-identify: --design: {e}", file=sys.stderr)
+        return 1
+    print(f"tmd-identify: reading {args.bag} ...", file=sys.stderr)
+    try:
+        run = load(args.bag)
+    except (BagError, OSError) as e:
+        print(f"tmd-identify: cannot read bag {args.bag!r}: {e}", file=sys.stderr)
+        return 1
+    try:
+        rec = record_from_run(run)
+        print(f"tmd-identify: {len(rec.u)} samples at {1 / rec.sample_time:g} Hz; identifying ...", file=sys.stderr)
+        r = identify(rec, cubic=args.cubic)
+    except IdentificationError as e:
+        print(f"tmd-identify: cannot identify the plant from {args.bag}: {e}", file=sys.stderr)
+        return 2
+    plot = None
+    if not args.no_plot:
+        plot = args.plot or os.path.normpath(args.bag).rstrip(os.sep) + "_identify.png"
+        try:
+            bode(r, plot, f"tmd-identify: {os.path.basename(os.path.normpath(args.bag))}")
+        except OSError as e:
+            print(f"tmd-identify: cannot write plot {plot!r}: {e.strerror}", file=sys.stderr)
+            return 1
+    if args.out:
+        try:
+            write_params(args.out, r, args.bag, template, template_path)
+        except OSError as e:
+            print(f"tmd-identify: cannot write {args.out!r}: {e.strerror}", file=sys.stderr)
+            return 1
+    if args.json:
+        d = r.as_dict()
+        d.update({"bag": args.bag, "plot": plot, "out": args.out})
+        json.dump(d, sys.stdout, indent=1)
+        print()
+    else:
+        print(table(r))
+        if plot:
+            print(f"plot: {plot}")
+        if args.out:
+            print(f"parameters: {args.out}" + (f" (design from {template_path})" if template else " (plant only)"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
