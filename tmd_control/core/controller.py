@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 from tmd_control.core.design import Design
+from tmd_control.core.excitation import Excitation
 from tmd_control.core.law import Law, make_law, saturate
 
 JOINTS = ("main_mass", "tmd")  #: joint names of relative_displacement / relative_velocity
@@ -53,11 +54,13 @@ class Active:
     force_limit: float
     sensor_timeout: float  #: [s] a sample older than this is stale
     max_stamp_skew: float  #: [s] displacement and velocity stamps must agree this closely
+    excitation: Excitation | None = None  #: law 'excitation': u = excitation(sample time), open loop
 
     @classmethod
-    def build(cls, design: Design, sensor_timeout: float, max_stamp_skew: float) -> "Active":
+    def build(cls, design: Design, sensor_timeout: float, max_stamp_skew: float,
+              excitation: Excitation | None = None) -> "Active":
         return cls(design, make_law(design.control, design.gains), design.control.force_limit,
-                   sensor_timeout, max_stamp_skew)
+                   sensor_timeout, max_stamp_skew, excitation)
 
 
 @dataclass
@@ -147,7 +150,10 @@ class ControllerCore:
             c.last_problem = (f"displacement and velocity stamps differ by "
                               f"{abs(d.stamp_ns - v.stamp_ns) / 1e6:.3f} ms")
             return 0.0, d.stamp_ns, "skew"
-        u, sat = saturate(act.law(d.a, d.b, v.a, v.b, math.nan), act.force_limit)
+        if act.excitation is not None:  # open loop: the known signal at the sample's time (lockstep: simulated)
+            u, sat = saturate(act.excitation(d.stamp_ns * 1e-9), act.force_limit)
+        else:
+            u, sat = saturate(act.law(d.a, d.b, v.a, v.b, math.nan), act.force_limit)
         if sat:
             c.saturated += 1
             return u, d.stamp_ns, "saturated"

@@ -123,8 +123,12 @@ class Identification:
 
 # --- the signal side --------------------------------------------------------------------------
 
-def find_period(u: np.ndarray, tol: float = 1e-6) -> int:
-    """Smallest N (samples) with u[k + N] = u[k] over the record (relative mean-square < tol); 0 if none."""
+def find_period(u: np.ndarray, glitches: float = 0.005) -> int:
+    """Smallest N (samples) with u[k + N] = u[k] but for at most a fraction ``glitches`` of k; 0 if none.
+
+    Candidates are the N with Σ (u[k+N] - u[k])² small (found for all N at once by FFT); the
+    first candidate whose mismatching samples are few enough is the period.
+    """
     n = len(u)
     power = float(np.mean(u * u))
     if power == 0.0:
@@ -132,11 +136,13 @@ def find_period(u: np.ndarray, tol: float = 1e-6) -> int:
     c = np.concatenate(([0.0], np.cumsum(u * u)))
     spec = np.fft.rfft(u, 2 * n)
     r = np.fft.irfft(spec * np.conj(spec), 2 * n)[:n]  # r[N] = Σ u[k] u[k+N]
-    for N in range(2, n // 2 + 1):
-        m = n - N
-        e = (c[n] - c[N]) + c[m] - 2.0 * r[N]  # Σ (u[k+N] - u[k])²
-        if e <= tol * power * m:
-            return N
+    N = np.arange(2, n // 2 + 1)
+    m = n - N
+    e = (c[n] - c[N]) + c[m] - 2.0 * r[N]  # Σ (u[k+N] - u[k])² for every N
+    tol = 1e-9 * np.sqrt(power)
+    for Nc in N[e <= 8 * glitches * power * m]:
+        if np.mean(np.abs(u[Nc:] - u[:-Nc]) > tol) <= 2 * glitches:
+            return int(Nc)
     return 0
 
 
@@ -183,7 +189,7 @@ class _Periods:
 
     omega: np.ndarray  #: [rad/s]
     excited: np.ndarray  #: bool per used bin
-    U: np.ndarray  #: (bins,)
+    U: np.ndarray  #: (P, bins) commanded force
     X1: np.ndarray  #: (P, bins) fused displacement spectra
     X2: np.ndarray
     C1: np.ndarray  #: (P, bins) 𝔉[x1³]
@@ -197,10 +203,12 @@ def _spectra(rec: Record, N: int, first: int, cubic: bool) -> _Periods:
     def dft(x):
         return np.fft.rfft(np.asarray(x[sl], dtype=float).reshape(P, N), axis=1)
 
-    U_all = np.fft.rfft(np.asarray(rec.u[first * N:(first + 1) * N], dtype=float))
+    U_p = dft(rec.u)  # per period: a few recorded glitches (zero-force ticks) are input too
+    U_all = U_p.mean(axis=0)
     k = np.arange(len(U_all))
     omega_all = 2 * math.pi * k / (N * rec.sample_time)
-    excited = (np.abs(U_all) > LINE_THRESHOLD * np.max(np.abs(U_all))) & (k > 0)
+    U_med = np.abs(np.fft.rfft(np.median(np.asarray(rec.u[sl], dtype=float).reshape(P, N), axis=0)))
+    excited = (U_med > LINE_THRESHOLD * np.max(U_med)) & (k > 0)  # the median period: glitches excite no line
     X1, X2 = dft(rec.x1), dft(rec.x2)  # displacement only: see the module docstring, step 2
     x1 = np.asarray(rec.x1[sl], dtype=float)
     d = np.asarray(rec.x2[sl], dtype=float) - x1
@@ -212,7 +220,7 @@ def _spectra(rec: Record, N: int, first: int, cubic: bool) -> _Periods:
         for X in (X1, X2):
             snr = np.abs(X.mean(axis=0)) ** 2 / (np.var(X, axis=0) / P + 1e-300)
             use |= (snr > 1e4) & (k > 0) & (k <= 3 * top)
-    return _Periods(omega_all[use], excited[use], U_all[use], X1[:, use], X2[:, use], C1[:, use], CD[:, use])
+    return _Periods(omega_all[use], excited[use], U_p[:, use], X1[:, use], X2[:, use], C1[:, use], CD[:, use])
 
 
 def _regressors(sp: _Periods, cubic: bool) -> np.ndarray:
@@ -230,9 +238,9 @@ def _regressors(sp: _Periods, cubic: bool) -> np.ndarray:
 
 
 def _rhs(sp: _Periods, T: float, tau: float, delay: int) -> np.ndarray:
-    """b(τ): H U on the eq. 1 rows, 0 on the eq. 2 rows."""
+    """b_p(τ), (P, rows): H U_p on the eq. 1 rows, 0 on the eq. 2 rows."""
     b1 = hold_and_lag(sp.omega, T, tau, delay) * sp.U
-    return np.concatenate([b1, np.zeros_like(b1)])
+    return np.concatenate([b1, np.zeros_like(b1)], axis=-1)
 
 
 def _wls(A: np.ndarray, b: np.ndarray, w: np.ndarray, S: np.ndarray | None = None) -> tuple[np.ndarray, float]:
@@ -302,20 +310,23 @@ def _estimate(rec: Record, N: int, first: int, cubic: bool):
     f_hi = sp.omega[sp.excited].max() / (2 * math.pi)
     tau_max = 1.0 / (2 * math.pi * f_hi)
 
-    theta, _ = _wls(A, _rhs(sp, T, 0.0, 0), np.ones(A.shape[0]))
+    theta, _ = _wls(A, _rhs(sp, T, 0.0, 0).mean(axis=0), np.ones(A.shape[0]))
     w = _row_weights(Ap, _rhs(sp, T, 0.0, 0), theta)
     S = _noise_gram(Ap, w)
-    costs = [_fit_tau(A, lambda tau, d=d: _rhs(sp, T, tau, d), w, S, tau_max)[2] for d in range(MAX_DELAY + 1)]
+    costs = [_fit_tau(A, lambda tau, d=d: _rhs(sp, T, tau, d).mean(axis=0), w, S, tau_max)[2] for d in range(MAX_DELAY + 1)]
     delay = int(np.argmin(costs))  # whole samples of actuator delay, then the lag τ
 
-    def b_of(tau):
+    def bp_of(tau):
         return _rhs(sp, T, tau, delay)
+
+    def b_of(tau):
+        return bp_of(tau).mean(axis=0)
 
     tau = 0.0
     for _ in range(2):  # weights from the residual spread, then τ and θ with those weights
-        w = _row_weights(Ap, b_of(tau), theta)
+        w = _row_weights(Ap, bp_of(tau), theta)
         tau, theta, _ = _fit_tau(A, b_of, w, _noise_gram(Ap, w), tau_max)
-    w = _row_weights(Ap, b_of(tau), theta)
+    w = _row_weights(Ap, bp_of(tau), theta)
     theta = _wls(A, b_of(tau), w, _noise_gram(Ap, w))[0]
     # the estimator's error, one sample per period: ψ_p = H⁻¹ Jᵀ W r_p (Gauss-Newton, τ included)
     cols = [A]
@@ -326,7 +337,7 @@ def _estimate(rec: Record, N: int, first: int, cubic: bool):
         cols.append(-db[:, None])
     J = np.concatenate(cols, axis=1) * w[:, None]
     Jr = np.concatenate([J.real, J.imag])
-    r_p = (Ap @ theta - b_of(tau)) * w
+    r_p = (Ap @ theta - bp_of(tau)) * w
     Rr = np.concatenate([r_p.real, r_p.imag], axis=1)  # (P, 2 rows)
     scale = np.linalg.norm(Jr, axis=0)
     Hs = (Jr / scale).T @ (Jr / scale)
@@ -400,7 +411,7 @@ def identify(rec: Record, cubic: bool = False) -> Identification:
                 f"the excited band {f_lo:.3g}-{f_hi:.3g} Hz misses a mode: the fit puts one at {fm:.3g} Hz "
                 f"(modes {', '.join(f'{m:.3g}' for m in modes)} Hz); choose excitation.f_min <= "
                 f"{min(modes) * MODE_MARGIN[0]:.3g} Hz and excitation.f_max >= {max(modes) * MODE_MARGIN[1]:.3g} Hz")
-    U = sp.U[exc]
+    U = sp.U.mean(axis=0)[exc]
     X = np.stack([sp.X1[:, exc], sp.X2[:, exc]])  # (2, P, lines)
     Xm = X.mean(axis=1)
     coherence = np.abs(Xm) ** 2 / np.mean(np.abs(X) ** 2, axis=1)
@@ -408,9 +419,9 @@ def identify(rec: Record, cubic: bool = False) -> Identification:
     G_model = plant_frf(plant, omega) * hold_and_lag(omega, rec.sample_time, tau, delay)
     if cubic:  # the FRF of the linearisation misses the harmonics: judge the equations of motion instead
         Ap = _regressors(sp, cubic)
-        r_eq = Ap.mean(axis=0) @ theta - _rhs(sp, rec.sample_time, tau, delay)
+        r_eq = Ap.mean(axis=0) @ theta - _rhs(sp, rec.sample_time, tau, delay).mean(axis=0)
         L = len(sp.omega)
-        residual = np.array([np.linalg.norm(r_eq[:L]) / np.linalg.norm(_rhs(sp, rec.sample_time, tau, delay)[:L]),
+        residual = np.array([np.linalg.norm(r_eq[:L]) / np.linalg.norm(_rhs(sp, rec.sample_time, tau, delay).mean(axis=0)[:L]),
                              np.linalg.norm(r_eq[L:]) / np.linalg.norm(theta[1] * sp.omega ** 2 * sp.X2.mean(axis=0))])
     else:
         residual = np.sqrt(np.mean(np.abs(G_model - G_meas) ** 2 / np.abs(G_meas) ** 2, axis=1))
@@ -419,6 +430,11 @@ def identify(rec: Record, cubic: bool = False) -> Identification:
             f"the response is buried in noise: mean coherence over the band {coherence.mean():.2f} < "
             f"{MIN_COHERENCE}; raise excitation.amplitude or record more periods")
     warnings = []
+    tail = u[first * N:(first + P) * N].reshape(P, N)
+    odd = int(np.sum(np.abs(tail - np.median(tail, axis=0)) > 1e-9 * peak))
+    if odd:
+        warnings.append(f"{odd} force sample(s) differ from the periodic excitation (zero-force ticks of the "
+                        f"controller? see its log); they are used as recorded")
     if residual.max() > 0.05:
         warnings.append(f"the {'cubic' if cubic else 'linear'} model leaves a normalised residual of {residual.max():.3f} (> 0.05): "
                         f"the rig may be nonlinear (try --cubic) or the actuator more than a lag")

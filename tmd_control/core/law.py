@@ -84,4 +84,6 @@ def make_law(control: ControlParams, g: Gains) -> Law:
     if control.law == "skyhook":
         c = control.c_sky
         return lambda x1, x2, v1, v2, z1dot: skyhook_force(z1dot, c)
+    if control.law == "excitation":  # open loop: no feedback; the force is the excitation signal of t
+        return lambda x1, x2, v1, v2, z1dot: 0.0
     raise ValueError(f"control.law = {control.law!r} unknown")

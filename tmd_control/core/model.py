@@ -44,7 +44,7 @@ def law_state_gain(plant: PlantParams, control: ControlParams, gains_row: np.nda
     (:meth:`tmd_control.law.Gains.measurement_row`); the baselines need none.
     """
     Cm, Dm = measurement_matrices(plant)
-    if control.law == "passive":
+    if control.law in ("passive", "excitation"):  # no feedback (the excitation is an input, not a gain)
         return np.zeros(4), 0.0
     if control.law == "pd":  # u = -kp x1 - kd dx1/dt
         row = np.array([-control.kp, 0.0, -control.kd, 0.0])

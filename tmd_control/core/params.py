@@ -123,7 +123,7 @@ class DesignParams:
         return cls(**values)
 
 
-LAWS = ("ida_pbc", "passive", "pd", "skyhook")
+LAWS = ("ida_pbc", "passive", "pd", "skyhook", "excitation")  #: excitation: open loop, see core/excitation.py
 
 
 @dataclass(frozen=True)

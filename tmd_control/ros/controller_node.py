@@ -25,6 +25,7 @@ from tmd_control.ros import params as rp
 from tmd_control.recording import cdr
 from tmd_control.core.controller import Active, ControllerCore, Sample, parse_joints
 from tmd_control.core.design import make_design
+from tmd_control.core.excitation import Excitation, ExcitationParams
 from tmd_control.core.report import design_json
 from tmd_control.core.frequency import log_grid
 from tmd_control.core.params import ParameterError, config_from_dict
@@ -32,7 +33,7 @@ from tmd_control.runtime.rate_loop import FixedRateLoop
 from tmd_control.ros.polling import LATCHED_QOS, SENSOR_QOS, PolledSubscription, io_node
 from tmd_control.ros.process import run_node
 
-SCHEMA = rp.PLANT + rp.DESIGN + rp.CONTROL + rp.REALTIME
+SCHEMA = rp.PLANT + rp.DESIGN + rp.CONTROL + rp.EXCITATION + rp.REALTIME
 NODE_NAME = "tmd_controller"
 
 
@@ -57,7 +58,10 @@ def build_active(values: dict) -> Active:
     design = make_design(cfg)
     if not design.valid:
         raise ParameterError("design refused: " + "; ".join(f"{c.name}: {c.detail}" for c in design.failures))
-    return Active.build(design, float(control["sensor_timeout"]), float(control["max_stamp_skew"]))
+    excitation = None
+    if control.get("law") == "excitation":  # open loop; refused unless excitation.* is set
+        excitation = Excitation(ExcitationParams.from_dict(nested.get("excitation", {})), design.control.rate_hz)
+    return Active.build(design, float(control["sensor_timeout"]), float(control["max_stamp_skew"]), excitation)
 
 
 class ControllerNode(LifecycleNode):
@@ -286,6 +290,12 @@ class ControllerNode(LifecycleNode):
                 pass  # a deque changed under us; next second
         level = DiagnosticStatus.OK
         st.message = "running"
+        exc = self.core.active.excitation
+        if exc is not None:
+            p = exc.params
+            values["open_loop"] = "true"
+            st.message = (f"running OPEN LOOP: excitation {p.type} {p.amplitude:g} N peak, "
+                          f"{p.f_min:g}-{p.f_max:g} Hz, no feedback")
         if self.fatal:
             level, st.message = DiagnosticStatus.ERROR, self.fatal
         elif not self.active_flag:

@@ -53,7 +53,8 @@ CONTROL = [
     P("control.delay_steps", 1, "samples of delay assumed by the sampled-data check", (0, 50),
       read_only=True, tunable=False),
     P("control.force_limit", 200.0, "actuator saturation |u| <= force_limit [N]", (0.0, 1e9)),
-    P("control.law", "ida_pbc", "ida_pbc | passive | pd (relative PD baseline)"),
+    P("control.law", "ida_pbc", "ida_pbc | passive | pd (relative PD baseline) | excitation (open loop, "
+      "needs excitation.*)"),
     P("control.kp", 0.0, "relative PD stiffness [N/m] (law pd)", (0.0, 1e12)),
     P("control.kd", 0.0, "relative PD damping [N s/m] (law pd)", (0.0, 1e12)),
     P("control.mode", "realtime", "realtime (own fixed-rate loop) | lockstep (one force per sensor pair)",
@@ -61,6 +62,14 @@ CONTROL = [
     P("control.sensor_timeout", 0.02, "a sample older than this [s] gives zero force", (0.0, 10.0)),
     P("control.max_stamp_skew", 0.0015, "displacement/velocity stamps must agree within this [s]",
       (0.0, 10.0)),
+]
+
+EXCITATION = [  # law 'excitation' (identification run, tmd_control/core/excitation.py)
+    P("excitation.type", "multisine", "multisine (random phases) | chirp (log sweep), period 1/f_min"),
+    P("excitation.amplitude", 0.0, "peak force [N]; 0 = unset: law excitation is refused", (0.0, 1e9)),
+    P("excitation.f_min", 0.05, "lowest line and line spacing [Hz]; the period is 1/f_min", (0.0, 1e6)),
+    P("excitation.f_max", 2.0, "highest line [Hz]", (0.0, 1e6)),
+    P("excitation.seed", 1, "seed of the multisine's random phases", (0, 2 ** 31 - 1)),
 ]
 
 REALTIME = [

@@ -198,7 +198,7 @@ def metrics(run: RunData, compares: list[RunData]) -> dict:
     m["attenuation"] = {}
     for other in compares:
         go = other.series.get("ground_truth")
-        if g is not None and go is not None:
+        if g is not None and go is not None and _stats(go.values["z1"])["rms"]:
             a, b = _stats(g.values["z1"])["rms"], _stats(go.values["z1"])["rms"]
             law = (other.design or {}).get("control", {}).get("law", "?")
             m["attenuation"][f"vs {os.path.basename(os.path.normpath(other.path))} ({law})"] = {
@@ -206,7 +206,7 @@ def metrics(run: RunData, compares: list[RunData]) -> dict:
                 "z1_peak_ratio": _stats(g.values["z1"])["peak"] / _stats(go.values["z1"])["peak"]}
     if design is not None and g is not None:
         ol = offline_open_loop(run, design)
-        if ol is not None:
+        if ol is not None and _stats(ol)["rms"]:  # 0 when nothing disturbs the plant (identification run)
             a, b = _stats(g.values["z1"])["rms"], _stats(ol)["rms"]
             m["attenuation"]["vs offline open-loop simulation of the recorded disturbance"] = {
                 "z1_rms_ratio": a / b, "z1_rms_db": 20 * math.log10(a / b), "open_loop_z1_rms": b}
