@@ -71,3 +71,70 @@ def test_non_periodic_reference_bag_is_refused(capsys):
 def test_unreadable_bag(tmp_path, capsys):
     assert tool.main([str(tmp_path / "nothing"), "--no-plot"]) == 1
     assert "cannot read bag" in capsys.readouterr().err
+
+
+def test_identified_design_beats_the_shipped_one_on_a_plant_30_percent_off():
+    """identify → design (carried over) → run, offline: on a rig whose every parameter is 30 % above
+    the shipped plant, the design on the identified plant attenuates z1 more than the shipped design."""
+    import dataclasses
+    import math
+
+    from tmd_control.core.identify import identify
+    from tmd_control.core.law import make_law
+    from tmd_plant_sim.disturbances import make_floor, make_profile
+    from tmd_plant_sim.rig import Rig, run_lockstep
+
+    shipped = load_yaml(os.path.join(ROOT, "config", "controller.yaml"))
+    true = dataclasses.replace(PAPER, **{k: 1.3 * getattr(PAPER, k) for k in TRUTH})
+    r = identify(with_noise(excitation_run(true, 200.0, rate_hz=100.0), seed=3))
+    identified = tool.carried_design(shipped, r.plant)
+
+    def z1_rms(params, law):
+        d = make_design(config_from_dict({**params, "control": {**params["control"], "law": law}}))
+        assert d.valid
+        rig = Rig(true, 1000.0, floor=make_floor({"type": "noise", "rms": 0.005, "f_min": 0.2, "f_max": 5.0,
+                                                   "duration": 12.0, "fade_out": 1.0, "seed": 7}),
+                  force=make_profile({"type": "pulse", "amplitude": 20.0, "width": 0.1, "t0": 2.0, "period": 4.0,
+                                      "count": 3, "shape": "half_sine"}))
+        z1 = run_lockstep(rig, make_law(d.control, d.gains), 20000, d.control.force_limit).z1
+        return float(np.sqrt(np.mean(z1 ** 2)))
+
+    passive = z1_rms(shipped, "passive")
+    db_shipped = 20 * math.log10(z1_rms(shipped, "ida_pbc") / passive)
+    db_identified = 20 * math.log10(z1_rms(identified, "ida_pbc") / passive)
+    assert db_identified < db_shipped - 0.5, (db_identified, db_shipped)  # measured -13.4 against -12.2 dB
+
+
+@pytest.mark.timeout(300)
+def test_through_ros_lockstep(tmp_path, capsys):
+    """tmd-run (three ROS processes, lockstep) with the excitation law, then tmd-identify on its bag.
+
+    A stiff, light plant (modes 0.89 and 1.81 Hz) so that 20 s at 100 Hz is enough: period 2 s,
+    5 periods of transient, 5 averaged. The controller's diagnostics must say it runs open loop.
+    """
+    import subprocess
+    import sys
+
+    import yaml
+
+    doc = yaml.safe_load(open(os.path.join(ROOT, "config", "identify.yaml")))
+    plant = {"m1": 1.0, "m2": 0.2, "k1": 40.0, "k2": 20.0, "c1": 4.0, "c2": 2.0, "beta1": 0.0, "beta2": 0.0}
+    c, p = doc["tmd_controller"]["ros__parameters"], doc["tmd_plant_sim"]["ros__parameters"]
+    c["plant"], p["plant"] = dict(plant), dict(plant)  # two dicts: ROS parameter files refuse YAML aliases
+    c["design"].update(c4a=-2.0, k1a=160.0)
+    c["control"]["rate_hz"] = p["sim"]["rate_hz"] = 100.0
+    c["excitation"] = {"type": "multisine", "amplitude": 2.0, "f_min": 0.5, "f_max": 5.0, "seed": 1}
+    p["sim"]["duration"] = 20.0
+    scenario = tmp_path / "id.yaml"
+    scenario.write_text(yaml.safe_dump(doc))
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "tmd_control.tools.run", str(scenario), "--out", str(out)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=240)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert tool.main([str(out / "run"), "--json", "--no-plot"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    for name in ("m1", "m2", "k1", "k2", "c1", "c2"):
+        est = d["parameters"][name]["estimate"]
+        assert abs(est / plant[name] - 1) < 0.03, (name, est)
+    log = (out / "logs" / "run_controller.log").read_text()
+    assert "law excitation" in log
