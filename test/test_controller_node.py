@@ -203,3 +203,37 @@ def test_design_topic_is_latched(ros):
     assert wait_for(lambda: got, 5.0)
     d = json.loads(got[0])
     assert d["valid"] and d["gains"]["k_delta"] == pytest.approx(2997.0)  # k2 (r1/r2 - 1)
+
+
+EXCITATION = {"control.law": "excitation", "excitation.amplitude": 3.0, "excitation.f_min": 0.5,
+              "excitation.f_max": 5.0, "excitation.seed": 2}
+
+
+def test_excitation_law_is_refused_without_excitation_parameters(ros):
+    node = make_controller(ros, **{"control.law": "excitation"})  # excitation.amplitude left at 0
+    assert node.trigger_configure() != TransitionCallbackReturn.SUCCESS
+
+
+def test_excitation_law_is_open_loop_in_sample_time_and_says_so(ros):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.node import Node
+
+    from tmd_control.core.excitation import ExcitationParams, one_period
+
+    node = make_controller(ros, **{"control.mode": "lockstep", **EXCITATION})
+    rig = Rig(ros)
+    diags = []
+    ros.add(Node("diag_listener", context=ros.context)).create_subscription(
+        DiagnosticArray, "/diagnostics", lambda m: diags.extend(s.message for s in m.status), 10)
+    activate(node)
+    assert wait_for(rig.connected)
+    time.sleep(0.2)
+    table = one_period(ExcitationParams("multisine", 3.0, 0.5, 5.0, 2), 1000.0)
+    steps = (0, 1, 2, 1999, 2000, 2001, 4003)  # sample k at t = k ms; the period is 2 s = 2000 samples
+    for i, k in enumerate(steps):
+        rig.send(k * 1_000_000, (0.1 * i, -0.2), (0.3, 0.01 * i))  # the state must not matter
+        assert wait_for(lambda: len(rig.forces) >= i + 1, 2.0)
+    for (stamp, u, _), k in zip(rig.forces, steps):
+        assert stamp == k * 1_000_000
+        assert u == pytest.approx(table[k % 2000], abs=1e-12)
+    assert wait_for(lambda: any("OPEN LOOP" in m for m in diags), 5.0), diags

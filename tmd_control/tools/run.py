@@ -1,7 +1,7 @@
 """tmd-run: the one-command rig run: plant, controller and recorder, then the analysis.
 
     tmd-run [SCENARIO.yaml] [--out bags/NAME] [--duration S] [--mode realtime|lockstep]
-            [--compare-passive]
+            [--compare-passive] [--controller PARAMS.yaml]
 
 SCENARIO.yaml is one ROS parameter file with a section per node (tmd_controller,
 tmd_plant_sim, tmd_recorder); each process gets the same file. Without a scenario the
@@ -143,12 +143,28 @@ def run_once(scenario: str, out: str, label: str, duration: float, extra: dict[s
     return bag
 
 
+def with_controller(doc: dict, given: dict) -> dict:
+    """Scenario ``doc`` with the controller's plant and design replaced and control updated from
+    ``given`` (a tmd_controller ros__parameters mapping); control.mode stays the scenario's."""
+    import copy
+
+    ctrl = doc["tmd_controller"].setdefault("ros__parameters", {})
+    for section in ("plant", "design"):
+        if section in given:
+            ctrl[section] = copy.deepcopy(given[section])
+    ctrl.setdefault("control", {}).update({k: v for k, v in (given.get("control") or {}).items() if k != "mode"})
+    return doc
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="tmd-run", description=__doc__.splitlines()[0])
     ap.add_argument("scenario", nargs="?", help="ROS parameter file with the three nodes' sections")
     ap.add_argument("--out", help="output folder (default bags/run_YYYYmmdd_HHMMSS)")
     ap.add_argument("--duration", type=float, help="simulated seconds per run (default: the scenario's)")
     ap.add_argument("--mode", choices=("realtime", "lockstep"), help="override the scenario's mode")
+    ap.add_argument("--controller", metavar="PARAMS.yaml",
+                    help="take the controller's plant, design and control from this parameter file "
+                         "(e.g. tmd-identify's --out); the simulated rig keeps the scenario's plant")
     ap.add_argument("--compare-passive", action="store_true",
                     help="also run the scenario with control.law passive and compare (always on without SCENARIO)")
     args = ap.parse_args(argv)
@@ -164,6 +180,15 @@ def main(argv: list[str] | None = None) -> int:
         missing = [n for n in ("tmd_controller", "tmd_plant_sim") if n not in (doc or {})]
         if missing:
             raise ValueError(f"no section(s) {missing}")
+        if args.controller:  # the controller's model and design from another file, the rig unchanged
+            from tmd_control.core.params import ParameterError, load_yaml
+            try:
+                given = load_yaml(args.controller)
+            except ParameterError as e:
+                raise ValueError(f"--controller: {e}") from None
+            with_controller(doc, given)
+            text = f"# {args.scenario or 'default scenario'}, controller from {args.controller}\n" + \
+                yaml.safe_dump(doc, sort_keys=False)
     except (OSError, ValueError, yaml.YAMLError) as e:
         print(f"tmd-run: scenario {args.scenario!r} unusable: {e}", file=sys.stderr)
         return 1
