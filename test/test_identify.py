@@ -106,6 +106,12 @@ def test_intervals_cover_the_truth_in_at_least_90_percent_of_20_seeds():
     assert np.all(covered >= 18), dict(zip(NAMES, covered))
 
 
+def test_chirp_excitation():
+    rec = excitation_run(PAPER, DURATION, excitation=ExcitationParams("chirp", 5.0, 0.05, 2.0))
+    assert np.all(np.abs(identify(rec).value / truth(PAPER) - 1) < 0.01)
+    assert np.all(np.abs(identify(with_noise(rec, 5)).value / truth(PAPER) - 1) < 0.03)
+
+
 def test_cubic_springs():
     rec = excitation_run(CUBIC, DURATION)
     names = NAMES + ("beta1", "beta2")
