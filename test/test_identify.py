@@ -88,6 +88,15 @@ def test_rig_sensor_noise_quantisation_and_actuator_lag_and_delay():
     assert r.delay_steps == 1 and r.tau == pytest.approx(0.01, rel=0.05)
 
 
+def test_velocity_sensor_is_checked_against_the_displacement(runs):
+    rec = runs("paper")
+    assert identify(rec).velocity_mismatch < 0.01
+    r = identify(dataclasses.replace(rec, v1=0.5 * rec.v1))  # a velocity sensor with half its gain
+    assert r.velocity_mismatch == pytest.approx(0.5, abs=0.01)
+    assert np.all(np.abs(r.value / truth(PAPER) - 1) < 0.01)  # the estimate does not use it
+    assert any("velocity sensor" in w for w in r.warnings)
+
+
 def test_unmodelled_lag_is_what_tau_is_for():
     """The actuator lag is estimated: 20 ms of lag, noise-free, still within 1 %."""
     rec = excitation_run(PAPER, DURATION, actuator=ActuatorModel(time_constant=0.02))

@@ -87,6 +87,7 @@ class Identification:
     warnings: list[str] = field(default_factory=list)
     cubic: bool = False  #: β1, β2 estimated (residual is then the equations')
     delay_steps: int = 0  #: whole samples of actuator delay (estimated, 0 .. MAX_DELAY)
+    velocity_mismatch: float = 0.0  #: median over the lines of |V/(jω X) - 1|, both sensors (a check)
 
     @property
     def plant(self) -> PlantParams:
@@ -115,6 +116,7 @@ class Identification:
                                           "x2": float(self.coherence[1].min())}},
                 "band_hz": [float(self.freq[0]), float(self.freq[-1])], "lines": len(self.freq),
                 "modes_hz": [float(f) for f in self.modes_hz],
+                "velocity_mismatch": self.velocity_mismatch,
                 "record": {"sample_time": self.sample_time, "samples_per_period": self.samples_per_period,
                            "period_s": self.samples_per_period * self.sample_time,
                            "periods_used": self.periods_used, "periods_discarded": self.periods_discarded},
@@ -430,6 +432,15 @@ def identify(rec: Record, cubic: bool = False) -> Identification:
             f"the response is buried in noise: mean coherence over the band {coherence.mean():.2f} < "
             f"{MIN_COHERENCE}; raise excitation.amplitude or record more periods")
     warnings = []
+    kl = np.round(omega * N * rec.sample_time / (2 * math.pi)).astype(int)
+    mismatch = 0.0
+    for xs, vs in ((rec.x1, rec.v1), (rec.x2, rec.v2)):
+        Xm = np.fft.rfft(np.asarray(xs[first * N:(first + P) * N]).reshape(P, N).mean(axis=0))[kl]
+        Vm = np.fft.rfft(np.asarray(vs[first * N:(first + P) * N]).reshape(P, N).mean(axis=0))[kl]
+        mismatch = max(mismatch, float(np.median(np.abs(Vm / (1j * omega * Xm) - 1))))
+    if mismatch > 0.05:
+        warnings.append(f"the velocity sensor disagrees with the displacement's derivative by {100 * mismatch:.0f} % "
+                        f"(median over the band): check the sensors' scales and signs")
     tail = u[first * N:(first + P) * N].reshape(P, N)
     odd = int(np.sum(np.abs(tail - np.median(tail, axis=0)) > 1e-9 * peak))
     if odd:
@@ -441,4 +452,4 @@ def identify(rec: Record, cubic: bool = False) -> Identification:
     if cubic and np.any(theta[6:] < 0):
         warnings.append("a cubic coefficient came out negative (softening spring?); the design needs β >= 0")
     return Identification(names, theta, half, tau, tau_half, rec.sample_time, N, P, first,
-                          f, G_meas, G_model, coherence, residual, modes, warnings, cubic, delay)
+                          f, G_meas, G_model, coherence, residual, modes, warnings, cubic, delay, mismatch)

@@ -77,7 +77,8 @@ def table(r: Identification) -> str:
               +
               f"coherence over the band x1 mean {r.coherence[0].mean():.4f} (min {r.coherence[0].min():.4f}), "
               f"x2 mean {r.coherence[1].mean():.4f} (min {r.coherence[1].min():.4f})",
-              f"modes of the identified plant: {', '.join(f'{m:.4g} Hz' for m in r.modes_hz)}"]
+              f"modes of the identified plant: {', '.join(f'{m:.4g} Hz' for m in r.modes_hz)}",
+              f"velocity sensor against d/dt of the displacement: {100 * r.velocity_mismatch:.2f} % (median)"]
     lines += [f"warning: {w}" for w in r.warnings]
     return "\n".join(lines)
 
