@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from identify_helpers import EXCITATION, NOISE, PAPER, excitation_run, with_noise
+from identify_helpers import NOISE, PAPER, excitation_run, with_noise
 from tmd_control.core import model
 from tmd_control.core.excitation import ExcitationParams
 from tmd_control.core.identify import (IdentificationError, find_period, hold_and_lag, identify,

@@ -192,7 +192,7 @@ class _Periods:
     omega: np.ndarray  #: [rad/s]
     excited: np.ndarray  #: bool per used bin
     U: np.ndarray  #: (P, bins) commanded force
-    X1: np.ndarray  #: (P, bins) fused displacement spectra
+    X1: np.ndarray  #: (P, bins) displacement spectra
     X2: np.ndarray
     C1: np.ndarray  #: (P, bins) 𝔉[x1³]
     CD: np.ndarray  #: (P, bins) 𝔉[δ³]
