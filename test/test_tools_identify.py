@@ -54,6 +54,24 @@ def test_table(bag, capsys):
         assert word in text
 
 
+def test_cubic_from_a_bag(tmp_path, capsys):
+    import dataclasses
+
+    plant = dataclasses.replace(PAPER, beta1=1000.0, beta2=1000.0)
+    path = str(tmp_path / "cubic")
+    write_bag(path, with_noise(excitation_run(plant, 200.0, rate_hz=100.0), seed=8))
+    out = str(tmp_path / "plant.yaml")
+    assert tool.main([path, "--cubic", "--json", "--no-plot", "--out", out]) == 0
+    d = json.loads(capsys.readouterr().out)
+    for name, true in {**TRUTH, "beta1": 1000.0, "beta2": 1000.0}.items():
+        assert abs(d["parameters"][name]["estimate"] / true - 1) < 0.03, name
+    assert set(d["fit"]["normalised_residual"]) == {"eq1", "eq2"}
+    params = load_yaml(out)
+    assert abs(params["plant"]["beta2"] / 1000.0 - 1) < 0.03
+    assert params["design"]["beta1a"] == pytest.approx(4.0 * params["plant"]["beta1"])  # k1a/k1 = 4 shipped
+    assert make_design(config_from_dict(params)).valid  # (34) satisfied: tmd-design accepts it
+
+
 def test_missing_topic_is_refused(tmp_path, capsys):
     path = str(tmp_path / "novel")
     rec = excitation_run(PAPER, 2.0, rate_hz=50.0)

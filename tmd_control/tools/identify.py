@@ -88,6 +88,7 @@ def carried_design(template: dict, plant: PlantParams) -> dict:
 
     The template's c4a and k1a are kept as ratios to its own plant (c4a/c2, k1a/k1), so that a
     design chosen as, e.g., c4a = -c2 r1 (26) and k1a = 4 k1/r1 stays that rule on the new plant.
+    With cubic springs and no beta1a in the template, beta1a = (k1a/k1) beta1, as (34) needs one > 0.
     """
     out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in template.items()}
     old = template.get("plant", {})
@@ -97,6 +98,10 @@ def carried_design(template: dict, plant: PlantParams) -> dict:
             design["c4a"] = float(design["c4a"]) * plant.c2 / float(old["c2"])
         if "k1a" in design and old.get("k1"):
             design["k1a"] = float(design["k1a"]) * plant.k1 / float(old["k1"])
+    k1a_ratio = (float(design["k1a"]) / plant.k1 if "k1a" in design and not design.get("use_recommended", True)
+                 else 1.0 / float(design.get("r1", 1.0)))  # k1a/k1; (29) gives 1/r1
+    if plant.cubic and float(design.get("beta1a", 0.0)) <= 0.0 and plant.beta1 > 0.0:
+        design["beta1a"] = k1a_ratio * plant.beta1  # (34) needs beta1a > 0: the rule of k1a, on the cubic term
     out["design"] = design
     out["plant"] = {k: float(getattr(plant, k)) for k in ("m1", "m2", "k1", "k2", "c1", "c2", "beta1", "beta2")}
     return out
