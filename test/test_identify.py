@@ -132,6 +132,18 @@ def test_cubic_springs():
     assert any("nonlinear" in w for w in lin.warnings)
 
 
+def test_a_hole_in_the_recording_costs_only_the_period_it_hits(runs):
+    rec = runs("paper")  # 200 s at 200 Hz, period 20 s = 4000 samples
+    keep = np.ones(len(rec.u), bool)
+    keep[13100:13130] = False  # 150 ms lost by the recorder at 65.5 s, inside period 3
+    holed = dataclasses.replace(rec, **{c: getattr(rec, c)[keep] for c in ("u", "x1", "x2", "v1", "v2")},
+                                index=np.flatnonzero(keep))
+    r = identify(holed)
+    assert r.periods_discarded + r.periods_used == 9  # 10 periods, one lost
+    assert any("hole" in w for w in r.warnings)
+    assert np.all(np.abs(r.value / truth(PAPER) - 1) < 0.01)
+
+
 # --- refusals ------------------------------------------------------------------------------
 
 def test_no_excitation_is_refused(runs):

@@ -63,6 +63,7 @@ class Record:
     x2: np.ndarray  #: TMD relative to the floor [m]
     v1: np.ndarray  #: dx1/dt [m/s]
     v2: np.ndarray  #: dx2/dt [m/s]
+    index: np.ndarray | None = None  #: sample numbers k (t_k = k T) when samples are missing; None: 0, 1, ...
 
 
 @dataclass
@@ -369,21 +370,33 @@ def identify(rec: Record, cubic: bool = False) -> Identification:
         raise IdentificationError(
             f"actuator_force is clipped: {100 * at_peak:.1f} % of the samples sit at the peak "
             f"|u| = {peak:g} N (saturation); lower excitation.amplitude below control.force_limit and record again")
-    N = find_period(u)
+    idx = np.arange(n) if rec.index is None else np.asarray(rec.index, dtype=np.int64) - int(rec.index[0])
+    if np.any(np.diff(idx) <= 0):
+        raise IdentificationError("the sample numbers must increase; pair the topics by stamp")
+    cuts = np.concatenate(([0], np.flatnonzero(np.diff(idx) != 1) + 1, [n]))
+    longest = int(np.argmax(np.diff(cuts)))
+    N = find_period(u[cuts[longest]:cuts[longest + 1]])  # on the longest gap-free stretch
     if N == 0:
         raise IdentificationError(
             "actuator_force does not repeat over the record (no whole period found): tmd-identify needs the "
             "periodic excitation law (control.law: excitation), recorded for several periods")
-    periods = n // N
+    # whole periods, aligned on k = 0, N, 2N, ...: a hole in the recording costs the periods it touches
+    j = idx // N
+    complete = np.flatnonzero(np.bincount(j) == N)
+    keep = np.isin(j, complete)
+    rec = Record(rec.sample_time, *(np.asarray(getattr(rec, c), dtype=float)[keep] for c in ("u", "x1", "x2", "v1", "v2")))
+    u, n = rec.u, len(rec.u)
+    starts = complete * N * rec.sample_time  #: start time of each whole period [s]
+    periods = len(complete)
     if periods < 1 + MIN_PERIODS:
         raise IdentificationError(
-            f"too short: the record holds {n * rec.sample_time:g} s = {periods} whole period(s) of "
+            f"too short: the record holds {periods} whole gap-free period(s) of "
             f"{N * rec.sample_time:g} s; need at least {1 + MIN_PERIODS} (one for the transient, "
             f"{MIN_PERIODS} to average): record at least {(1 + MIN_PERIODS) * N * rec.sample_time:g} s")
     if max(np.max(np.abs(rec.x1)), np.max(np.abs(rec.x2))) == 0.0:
         raise IdentificationError("relative_displacement is zero throughout: the plant did not move "
                                   "under the excitation (is the force reaching the actuator?)")
-    first = 1
+    first = int(np.sum(starts < N * rec.sample_time))  # the first period holds the start-up transient
     while True:
         theta, tau, half, tau_half, delay, sp, P = _estimate(rec, N, first, cubic)
         names = NAMES + (CUBIC_NAMES if cubic else ())
@@ -393,7 +406,7 @@ def identify(rec: Record, cubic: bool = False) -> Identification:
                                       f"does not determine the plant; check the band and the force")
         plant = PlantParams(**dict(zip(names, (float(v) for v in theta))))
         settle = SETTLE_TIME_CONSTANTS / slowest_decay(plant)
-        need = max(1, int(math.ceil(settle / (N * rec.sample_time))))
+        need = int(np.sum(starts < max(settle, N * rec.sample_time)))  # periods that start in the transient
         if need <= first:
             break
         if periods - need < MIN_PERIODS:
@@ -432,6 +445,10 @@ def identify(rec: Record, cubic: bool = False) -> Identification:
             f"the response is buried in noise: mean coherence over the band {coherence.mean():.2f} < "
             f"{MIN_COHERENCE}; raise excitation.amplitude or record more periods")
     warnings = []
+    holes = int(np.sum(np.diff(idx) != 1))
+    if holes:
+        warnings.append(f"{holes} hole(s) in the recording ({int(idx[-1]) + 1 - len(idx)} samples missing) cost "
+                        f"{int(idx[-1]) // N + 1 - periods} of {int(idx[-1]) // N + 1} periods")
     kl = np.round(omega * N * rec.sample_time / (2 * math.pi)).astype(int)
     mismatch = 0.0
     for xs, vs in ((rec.x1, rec.v1), (rec.x2, rec.v2)):

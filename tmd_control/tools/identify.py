@@ -28,7 +28,7 @@ DEFAULT_DESIGN = os.path.join("config", "controller.yaml")
 
 
 def record_from_run(run) -> Record:
-    """Pair the three topics by stamp into one uniformly sampled Record (the longest gap-free stretch)."""
+    """Pair the three topics by stamp into one Record on the sample grid (holes are kept as holes)."""
     missing = [t for t in NEEDED if t not in run.series or not len(run.series[t])]
     if missing:
         raise IdentificationError(f"the bag has no {', '.join(missing)} (found: {sorted(run.topics)}); "
@@ -39,20 +39,17 @@ def record_from_run(run) -> Record:
         raise IdentificationError(f"only {len(stamps)} samples carry the same stamp on all of {', '.join(NEEDED)}: "
                                   f"the force must be stamped with the sensor sample it answers")
     step = int(np.median(np.diff(stamps)))
-    gaps = np.flatnonzero(np.diff(stamps) != step)
-    edges = np.concatenate(([0], gaps + 1, [len(stamps)]))
-    i = int(np.argmax(np.diff(edges)))
-    keep = stamps[edges[i]:edges[i + 1]]
-    if len(keep) < 0.9 * len(stamps):
-        print(f"tmd-identify: warning: {len(gaps)} gap(s) in the samples; using the longest gap-free "
-              f"stretch ({len(keep)} of {len(stamps)} samples)", file=sys.stderr)
+    index = np.round((stamps - stamps[0]) / step).astype(np.int64)  # sample numbers: holes stay holes
+    if len(np.unique(index)) != len(index):
+        raise IdentificationError(f"the stamps are not on a regular grid of {step * 1e-9:g} s; "
+                                  f"tmd-identify needs one sample per control period")
 
     def col(series, key):
         order = np.argsort(series.stamp, kind="stable")
-        idx = np.searchsorted(series.stamp[order], keep)
+        idx = np.searchsorted(series.stamp[order], stamps)
         return np.asarray(series.values[key][order][idx], dtype=float)
 
-    return Record(step * 1e-9, col(f, "u"), col(d, "x1"), col(d, "x2"), col(v, "v1"), col(v, "v2"))
+    return Record(step * 1e-9, col(f, "u"), col(d, "x1"), col(d, "x2"), col(v, "v1"), col(v, "v2"), index)
 
 
 def table(r: Identification) -> str:
