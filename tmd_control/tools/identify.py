@@ -39,10 +39,8 @@ def record_from_run(run) -> Record:
         raise IdentificationError(f"only {len(stamps)} samples carry the same stamp on all of {', '.join(NEEDED)}: "
                                   f"the force must be stamped with the sensor sample it answers")
     step = int(np.median(np.diff(stamps)))
-    index = np.round((stamps - stamps[0]) / step).astype(np.int64)  # sample numbers: holes stay holes
-    if len(np.unique(index)) != len(index):
-        raise IdentificationError(f"the stamps are not on a regular grid of {step * 1e-9:g} s; "
-                                  f"tmd-identify needs one sample per control period")
+    # sample numbers: consecutive samples count 1 (a realtime rig's stamps jitter), holes count what they lost
+    index = np.concatenate(([0], np.cumsum(np.maximum(1, np.round(np.diff(stamps) / step))))).astype(np.int64)
 
     def col(series, key):
         order = np.argsort(series.stamp, kind="stable")
