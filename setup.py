@@ -35,6 +35,7 @@ setup(
             "tmd-replay = tmd_control.tools.replay:main",
             "tmd-reindex = tmd_control.tools.reindex:main",
             "tmd-tune = tmd_control.tools.tune:main",
+            "tmd-identify = tmd_control.tools.identify:main",
             # ROS executables (`ros2 run tmd_control controller` after colcon build) ...
             "controller = tmd_control.ros.controller_node:main",
             "plant_sim = tmd_plant_sim.node:main",

@@ -71,7 +71,8 @@ def active_from_params(values: Mapping[str, Any]) -> Active:
     """
     n = nest({**defaults(CONTROLLER), **values})
     control = n["control"]
-    cfg = config_from_dict({"plant": n["plant"], "design": n["design"], "control": control})
+    cfg = config_from_dict({"plant": n["plant"], "design": n["design"], "control": control,
+                            "excitation": n.get("excitation", {})})
     design = make_design(cfg)
     if not design.valid:
         raise ParameterError("design refused: " + "; ".join(f"{c.name}: {c.detail}" for c in design.failures))

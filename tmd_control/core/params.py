@@ -7,7 +7,7 @@ the paper (Cd > 0, ...) are checked later, in :mod:`tmd_control.design`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any, Mapping
 
 
@@ -173,12 +173,13 @@ class ControlParams:
     kd: float = 0.0  #: relative PD damping [N s/m] (law 'pd')
     c_sky: float = 0.0  #: ideal skyhook damper [N s/m] (law 'skyhook', simulation only)
     min_box: float = 0.0  #: the sampled loop must survive ±min_box on m1..c2 at once (0 = off)
+    excitation: Any = None  #: ExcitationParams of law 'excitation' (section excitation.*), else None
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "ControlParams":
         from tmd_control.core.law import law_params, law_spec  # law imports this module
 
-        names = {f.name for f in fields(cls)}
+        names = {f.name for f in fields(cls)} - {"excitation"}
         check_keys("control", data, names | set(LOOP_KEYS))
         values: dict[str, Any] = {}
         if "rate_hz" in data:
@@ -221,10 +222,13 @@ def config_from_dict(params: Mapping[str, Any]) -> Config:
         if section not in params:
             raise ParameterError(f"missing section '{section}' in ros__parameters; "
                                  f"see config/controller.yaml for the layout")
-    check_keys("ros__parameters", params, ("plant", "design", "control") + NODE_SECTIONS)
-    return Config(PlantParams.from_dict(params["plant"]),
-                  DesignParams.from_dict(params["design"]),
-                  ControlParams.from_dict(params.get("control", {}) or {}))
+    check_keys("ros__parameters", params, ("plant", "design", "control", "excitation") + NODE_SECTIONS)
+    control = ControlParams.from_dict(params.get("control", {}) or {})
+    if control.law == "excitation":  # open loop: refused unless excitation.* is set (amplitude > 0)
+        from tmd_control.core.excitation import ExcitationParams  # excitation imports this module
+
+        control = replace(control, excitation=ExcitationParams.from_dict(params.get("excitation") or {}))
+    return Config(PlantParams.from_dict(params["plant"]), DesignParams.from_dict(params["design"]), control)
 
 
 def load_yaml(path: str, node_name: str = "tmd_controller") -> dict:

@@ -73,12 +73,21 @@ REALTIME = [
 ]
 
 
+EXCITATION = [  # law 'excitation' (identification run, tmd_control/core/excitation.py)
+    P("excitation.type", "multisine", "multisine (random phases) | chirp (log sweep), period 1/f_min"),
+    P("excitation.amplitude", 0.0, "peak force [N]; 0 = unset: law excitation is refused", (0.0, 1e9)),
+    P("excitation.f_min", 0.05, "lowest line and line spacing [Hz]; the period is 1/f_min", (0.0, 1e6)),
+    P("excitation.f_max", 2.0, "highest line [Hz]", (0.0, 1e6)),
+    P("excitation.seed", 1, "seed of the multisine's random phases", (0, 2 ** 31 - 1)),
+]
+
+
 NODE = [
     P("autostart", True, "configure and activate at start", read_only=True),
     P("tuning.allow_runtime", True, "false freezes design and limit parameters at run time", read_only=True),
 ]
 
-CONTROLLER = PLANT + DESIGN + CONTROL + REALTIME
+CONTROLLER = PLANT + DESIGN + CONTROL + EXCITATION + REALTIME
 """Every parameter of tmd_controller except :data:`NODE` (declared first, see the node)."""
 
 

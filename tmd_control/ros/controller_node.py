@@ -279,6 +279,11 @@ class ControllerNode(LifecycleNode):
         if self.loop is not None:
             values.update(self.loop.stats.summary(last=2000))
         level, message = controller_health(self.fatal, self.active_flag, c)
+        exc = self.core.active.design.control.excitation
+        if exc is not None and not self.fatal:  # law 'excitation': say it runs without feedback
+            values["open_loop"] = "true"
+            message = (f"running OPEN LOOP: excitation {exc.type} {exc.amplitude:g} N peak, "
+                       f"{exc.f_min:g}-{exc.f_max:g} Hz, no feedback" + ("" if self.active_flag else " (inactive)"))
         self.pub_diag.publish(diagnostic_array(self, f"{NODE_NAME}: control loop", level, message, values))
 
 
