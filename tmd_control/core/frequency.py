@@ -56,12 +56,10 @@ def closed_loop(design: Design, omega: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return continuous_responses(design.plant, Kx, Kv, omega)
 
 
-def sampled_responses(plant: PlantParams, Kx: np.ndarray, Kv: float, rate_hz: float,
-                      delay_steps: int, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(G_F, G_z) of the sampled-data loop at z = e^{jωTs}; NaN above Nyquist."""
-    Ts = 1.0 / rate_hz
+def augmented_zoh(plant: PlantParams, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """ZOH discretisation of the plant augmented with z0 (state (x, z0), held inputs (u, F, v0)):
+    (Ad 5×5, Bd 5×3); z0 integrates v0."""
     A, b, d = model.plant_matrices(plant)
-    # augmented continuous state (x, z0) with held inputs (u, F, v0)
     Aa = np.zeros((5, 5))
     Aa[:4, :4] = A
     Ba = np.zeros((5, 3))
@@ -69,7 +67,14 @@ def sampled_responses(plant: PlantParams, Kx: np.ndarray, Kv: float, rate_hz: fl
     Ba[:4, 1] = b
     Ba[:4, 2] = d
     Ba[4, 2] = 1.0
-    Ad, Bd = zoh_discretise(Aa, Ba, Ts)
+    return zoh_discretise(Aa, Ba, 1.0 / rate_hz)
+
+
+def sampled_responses(plant: PlantParams, Kx: np.ndarray, Kv: float, rate_hz: float,
+                      delay_steps: int, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(G_F, G_z) of the sampled-data loop at z = e^{jωTs}; NaN above Nyquist."""
+    Ts = 1.0 / rate_hz
+    Ad, Bd = augmented_zoh(plant, rate_hz)
     Kxa = np.append(Kx, 0.0)
     Phi = loop_matrix(Ad, Bd[:, 0], Kxa, delay_steps)
     n = Phi.shape[0]

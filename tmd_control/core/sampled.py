@@ -73,8 +73,12 @@ def zoh_discretise_batch(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.nd
 
 
 def loop_matrix_batch(Ad: np.ndarray, bd: np.ndarray, Kx: np.ndarray, delay_steps: int) -> np.ndarray:
-    """Batched :func:`loop_matrix`: Ad (k, n, n), bd (k, n), Kx (k, n) → (k, n+d, n+d)."""
-    k, n, d = Ad.shape[0], Ad.shape[1], delay_steps
+    """Batched :func:`loop_matrix`: Ad (k, n, n), bd (k, n), Kx (k, n) → (k, n+d, n+d).
+
+    Ad and bd may also be one plant's (n, n) and (n,), shared by k gain rows Kx (k, n).
+    """
+    k, n, d = Kx.shape[0], Kx.shape[1], delay_steps
+    Ad, bd = np.broadcast_to(Ad, (k, n, n)), np.broadcast_to(bd, (k, n))
     if d == 0:
         return Ad + bd[:, :, None] * Kx[:, None, :]
     Phi = np.zeros((k, n + d, n + d))

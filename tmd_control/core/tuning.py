@@ -24,7 +24,8 @@ import numpy as np
 from tmd_control.core import model
 from tmd_control.core.design import Design, make_design
 from tmd_control.core.params import Config, DesignParams, ParameterError, PlantParams
-from tmd_control.core.sampled import zoh_discretise
+from tmd_control.core.frequency import augmented_zoh
+from tmd_control.core.sampled import loop_matrix_batch
 
 PLANT_KEYS = ("m1", "m2", "k1", "k2", "c1", "c2")  #: the six parameters of the uncertainty box
 
@@ -188,35 +189,6 @@ def gain_rows(plant: PlantParams, cand: Candidates) -> tuple[np.ndarray, list[De
     return rows, designs
 
 
-def _zoh(plant: PlantParams, rate_hz: float):
-    """ZOH discretisation of the plant augmented with z0: (Ad 5x5, Bd columns u, F, v0)."""
-    A, b, d = model.plant_matrices(plant)
-    Aa = np.zeros((5, 5))
-    Aa[:4, :4] = A
-    Ba = np.zeros((5, 3))
-    Ba[:4, 0] = b
-    Ba[:4, 1] = b
-    Ba[:4, 2] = d
-    Ba[4, 2] = 1.0
-    return zoh_discretise(Aa, Ba, 1.0 / rate_hz)
-
-
-def loop_matrices(Ad: np.ndarray, bd: np.ndarray, Kx: np.ndarray, delay_steps: int) -> np.ndarray:
-    """Stacked tmd_control.core.sampled.loop_matrix: Kx is (M, n) → (M, n + d, n + d)."""
-    M, n = Kx.shape
-    d = delay_steps
-    Phi = np.zeros((M, n + d, n + d))
-    Phi[:, :n, :n] = Ad
-    if d == 0:
-        Phi[:, :n, :n] += bd[None, :, None] * Kx[:, None, :]
-        return Phi
-    Phi[:, :n, n + d - 1] = bd
-    Phi[:, n, :n] = Kx
-    for i in range(1, d):
-        Phi[:, n + i, n + i - 1] = 1.0
-    return Phi
-
-
 def _radius(Phi: np.ndarray) -> np.ndarray:
     out = np.full(len(Phi), np.inf)
     ok = np.all(np.isfinite(Phi), axis=(1, 2))
@@ -233,9 +205,9 @@ def state_gains(plant: PlantParams, rows: np.ndarray) -> tuple[np.ndarray, np.nd
 
 def sampled_radii(plant: PlantParams, rows: np.ndarray, rate_hz: float, delays) -> np.ndarray:
     """(M, len(delays)) spectral radii of the sampled loop of ``plant`` under each gain row."""
-    Ad, Bd = _zoh(plant, rate_hz)  # the plant's part only: z0 is an integrator of v0, not of the loop
+    Ad, Bd = augmented_zoh(plant, rate_hz)  # the plant's part only: z0 is an integrator of v0, not of the loop
     Kx, _ = state_gains(plant, rows)
-    return np.column_stack([_radius(loop_matrices(Ad[:4, :4], Bd[:4, 0], Kx, d)) for d in delays])
+    return np.column_stack([_radius(loop_matrix_batch(Ad[:4, :4], Bd[:4, 0], Kx, d)) for d in delays])
 
 
 def box_vertex_stable(box: Box, rows: np.ndarray, rate_hz: float, delay_steps: int
@@ -272,11 +244,11 @@ def sampled_frf(plant: PlantParams, rows: np.ndarray, rate_hz: float, delay_step
     """(G_F, G_z), each (M, len(omega)): tmd_control.core.frequency.sampled_responses for M gain
     rows at once (y = x1 + z0, v0 = (z - 1)/Ts z0, z = e^{jωTs})."""
     Ts = 1.0 / rate_hz
-    Ad, Bd = _zoh(plant, rate_hz)
+    Ad, Bd = augmented_zoh(plant, rate_hz)
     Kx, Kv = state_gains(plant, rows)
     M = len(rows)
     Kxa = np.column_stack([Kx, np.zeros(M)])
-    Phi = loop_matrices(Ad, Bd[:, 0], Kxa, delay_steps)
+    Phi = loop_matrix_batch(Ad, Bd[:, 0], Kxa, delay_steps)
     n = Phi.shape[1]
     B = np.zeros((M, n, 2), dtype=complex)
     B[:, :5, 0] = Bd[:, 1]
