@@ -215,7 +215,9 @@ def box_vertex_stable(box: Box, rows: np.ndarray, rate_hz: float, delay_steps: i
     """Robust sampled-data stability: (all vertices stable, worst radius) per gain row.
 
     The gains come from the nominal plant (the controller knows only it); each vertex of the
-    box is the true plant. Local to the tuner until tmd_control.core.robustness replaces it.
+    box is the true plant. tmd_control.core.robustness answers the same question for one design
+    over many plants (and symmetric boxes); this batches many designs over one box's vertices,
+    which may be asymmetric (a tmd-identify interval), as the tuner's linear stage needs.
     """
     worst = np.zeros(len(rows))
     for p in box.vertices():
