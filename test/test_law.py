@@ -114,7 +114,35 @@ def test_registry_row_is_the_linear_part_of_the_force(name):
     row, c_abs = state_feedback_row(c.control, g)
     m, z1dot = (0.013, -0.021, 0.4, -0.7), 0.35
     assert law(1.5, *m, z1dot) == pytest.approx(sum(r * x for r, x in zip(row, m)) + c_abs * z1dot, rel=1e-12)
-    assert set(LAWS) == {"ida_pbc", "passive", "pd", "skyhook"}
+    assert set(LAWS) == {"ida_pbc", "passive", "pd", "skyhook", "excitation"}
+
+
+def test_excitation_law_is_the_signal_of_the_sample_time_and_has_no_feedback():
+    """Law 'excitation' (identification): u(t) is the periodic multisine, whatever the state."""
+    import math
+
+    from tmd_control.core.law import state_feedback_row
+    from tmd_control.core.params import ParameterError, config_from_dict
+
+    base = {"plant": dict(m1=10.0, m2=0.2, k1=10.0, k2=3.0, c1=10.0, c2=2.0), "design": dict(r1=1.0, r2=1e-3, c1a=100.0),
+            "control": dict(law="excitation", rate_hz=100.0)}
+    with pytest.raises(ParameterError, match="excitation.amplitude"):
+        config_from_dict(base)  # refused unless excitation.* is set
+    c = config_from_dict({**base, "excitation": dict(amplitude=2.0, f_min=0.5, f_max=2.0, seed=3)})
+    g = make_design(c, check_sampled=False).gains
+    law = make_law(c.control, g)
+    assert state_feedback_row(c.control, g) == ((0.0, 0.0, 0.0, 0.0), 0.0)
+    # lines 0.5, 1.0, 1.5, 2.0 Hz, period 2 s = 200 samples: u(t + 2 s) = u(t), any state
+    for k in (0, 7, 133):
+        t = k / 100.0
+        assert law(t, 0.1, -0.2, 0.3, 0.4, math.nan) == law(t + 2.0, -5.0, 1.0, 0.0, 9.0, math.nan)
+    u = np.array([law(k / 100.0, 0.0, 0.0, 0.0, 0.0, math.nan) for k in range(200)])
+    assert np.max(np.abs(u)) == pytest.approx(2.0, rel=1e-12)  # the amplitude is the peak
+    spectrum = np.abs(np.fft.rfft(u)) / 100.0  # one-sided line amplitudes
+    lines = np.argsort(spectrum)[-4:]
+    assert sorted(lines) == [1, 2, 3, 4]  # harmonics 1..4 of 0.5 Hz, and nothing else
+    assert np.allclose(spectrum[[1, 2, 3, 4]], spectrum[1], rtol=1e-9)  # equal amplitudes
+    assert np.max(np.delete(spectrum, [1, 2, 3, 4])) < 1e-9 * spectrum[1]
 
 
 def test_skyhook_refused_by_design_and_by_the_node_rules_with_one_message():

@@ -82,16 +82,18 @@ def test_ctrl_c_stops_every_node(tmp_path):
 def test_controller_file_replaces_the_controllers_model_but_not_the_rig():
     import yaml
 
-    from tmd_control.tools.run import DEFAULT_SCENARIO, with_controller
+    from tmd_control.core.scenario import default_scenario
+    from tmd_control.tools.run import with_controller
 
-    doc = yaml.safe_load(DEFAULT_SCENARIO)
+    doc = default_scenario()
     given = {"plant": {"m1": 12.0, "m2": 0.25, "k1": 11.0, "k2": 3.5, "c1": 9.0, "c2": 2.2},
              "design": {"r1": 1.0, "r2": 0.001, "c1a": 90.0, "c4a": -2.2, "k1a": 44.0, "use_recommended": False},
              "control": {"rate_hz": 1000.0, "law": "ida_pbc", "mode": "lockstep"}}
     out = with_controller(doc, given)
     ctrl = out["tmd_controller"]["ros__parameters"]
     assert ctrl["plant"] == given["plant"] and ctrl["design"] == given["design"]
-    assert ctrl["control"]["mode"] == "realtime" and ctrl["control"]["force_limit"] == 200.0  # kept
+    assert "mode" not in ctrl["control"]  # the scenario's: tmd-run sets control.mode, the file's "lockstep" is dropped
+    assert ctrl["control"]["force_limit"] == 200.0  # kept from config/controller.yaml
     assert out["tmd_plant_sim"]["ros__parameters"]["plant"]["m1"] == 10.0  # the rig is the rig
     assert "&" not in yaml.safe_dump(out)  # no YAML aliases (ROS refuses them)
 

@@ -185,16 +185,20 @@ class Design:
             raise ParameterError(f"recorded design: expected an object with 'plant', 'design' and "
                                  f"'control', got {type(d).__name__} {sorted(d) if isinstance(d, Mapping) else ''}")
         return make_design(config_from_dict({"plant": d["plant"], "design": d["design"],
-                                             "control": d.get("control") or {}}))
+                                             "control": d.get("control") or {},
+                                             "excitation": d.get("excitation") or {}}))
 
     def as_dict(self) -> dict:
         """The ``tmd-design --json`` object without the frequency response."""
         p = asdict(self.params)
         p["c4a"], p["k1a"] = self.derived.c4a, self.derived.k1a
+        control = asdict(self.control)
+        excitation = control.pop("excitation")  # its own section, as in the parameter file
         return {
             "plant": asdict(self.plant),
             "design": p,
-            "control": asdict(self.control),
+            "control": control,
+            **({"excitation": excitation} if excitation is not None else {}),
             "derived": asdict(self.derived),
             "gains": self.gains.as_dict(),
             "checks": [c.as_dict() for c in self.checks],
