@@ -119,6 +119,17 @@ def _skyhook(control: "ControlParams", g: Gains) -> Law:
     return lambda t, x1, x2, v1, v2, z1dot: skyhook_force(z1dot, c)
 
 
+def _excitation(control: "ControlParams", g: Gains) -> Law:
+    from tmd_control.core.excitation import Excitation  # excitation imports params, which imports this
+
+    if control.excitation is None:
+        from tmd_control.core.params import ParameterError
+        raise ParameterError("control.law = 'excitation' needs the excitation.* parameters "
+                             "(at least excitation.amplitude > 0 [N]); see config/identify.yaml")
+    u = Excitation(control.excitation, control.rate_hz)
+    return lambda t, x1, x2, v1, v2, z1dot: u(t)
+
+
 LAWS: dict[str, LawSpec] = {spec.name: spec for spec in (
     LawSpec("ida_pbc", "IDA-PBC (28)/(33) with the design's gains",
             _ida_pbc, lambda c, g: (g.measurement_row(), 0.0)),
@@ -134,6 +145,8 @@ LAWS: dict[str, LawSpec] = {spec.name: spec for spec in (
             (LawParam("c_sky", "ideal skyhook damper [N s/m] (law skyhook, simulation only)"),),
             rig_refusal=("control.law = 'skyhook' needs the absolute velocity ż1, which the rig does not "
                          "measure: it is for simulation only, so run ida_pbc on the rig")),
+    LawSpec("excitation", "open loop: u = the excitation signal of the sample time (identification, "
+            "needs excitation.*)", _excitation, lambda c, g: ((0.0, 0.0, 0.0, 0.0), 0.0)),
 )}
 """Every law by name: the one place a law is defined."""
 

@@ -7,7 +7,7 @@ the paper (Cd > 0, ...) are checked later, in :mod:`tmd_control.design`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any, Mapping
 
 
@@ -103,6 +103,10 @@ class PlantParams:
         return cls(**values)
 
 
+PAPER_PLANT = PlantParams(m1=10.0, m2=0.2, k1=10.0, k2=3.0, c1=10.0, c2=2.0)
+"""The paper's plant (Section 4.4, Figure 6; k2 = 50 for Figure 7): the schema's defaults."""
+
+
 @dataclass(frozen=True)
 class DesignParams:
     """Free parameters of the desired skyhook system (docs/ida-pbc-spec.md §2).
@@ -168,12 +172,14 @@ class ControlParams:
     kp: float = 0.0  #: relative PD stiffness [N/m] (law 'pd')
     kd: float = 0.0  #: relative PD damping [N s/m] (law 'pd')
     c_sky: float = 0.0  #: ideal skyhook damper [N s/m] (law 'skyhook', simulation only)
+    min_box: float = 0.0  #: the sampled loop must survive ±min_box on m1..c2 at once (0 = off)
+    excitation: Any = None  #: ExcitationParams of law 'excitation' (section excitation.*), else None
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "ControlParams":
         from tmd_control.core.law import law_params, law_spec  # law imports this module
 
-        names = {f.name for f in fields(cls)}
+        names = {f.name for f in fields(cls)} - {"excitation"}
         check_keys("control", data, names | set(LOOP_KEYS))
         values: dict[str, Any] = {}
         if "rate_hz" in data:
@@ -187,6 +193,12 @@ class ControlParams:
         for p in law_params():
             if p.key in data:
                 values[p.key] = number(f"control.{p.key}", data[p.key], minimum=p.minimum)
+        if "min_box" in data:
+            b = number("control.min_box", data["min_box"], minimum=0.0)
+            if not b < 1.0:
+                raise ParameterError(f"control.min_box = {b:g}: must be in [0, 1) (a fraction: 0.2 means ±20 % "
+                                     f"on every plant parameter); give e.g. 0.2, or 0 to turn the check off")
+            values["min_box"] = b
         return cls(**values)
 
 
@@ -210,10 +222,13 @@ def config_from_dict(params: Mapping[str, Any]) -> Config:
         if section not in params:
             raise ParameterError(f"missing section '{section}' in ros__parameters; "
                                  f"see config/controller.yaml for the layout")
-    check_keys("ros__parameters", params, ("plant", "design", "control") + NODE_SECTIONS)
-    return Config(PlantParams.from_dict(params["plant"]),
-                  DesignParams.from_dict(params["design"]),
-                  ControlParams.from_dict(params.get("control", {}) or {}))
+    check_keys("ros__parameters", params, ("plant", "design", "control", "excitation") + NODE_SECTIONS)
+    control = ControlParams.from_dict(params.get("control", {}) or {})
+    if control.law == "excitation":  # open loop: refused unless excitation.* is set (amplitude > 0)
+        from tmd_control.core.excitation import ExcitationParams  # excitation imports this module
+
+        control = replace(control, excitation=ExcitationParams.from_dict(params.get("excitation") or {}))
+    return Config(PlantParams.from_dict(params["plant"]), DesignParams.from_dict(params["design"]), control)
 
 
 def load_yaml(path: str, node_name: str = "tmd_controller") -> dict:

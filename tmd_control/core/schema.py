@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from tmd_control.core.law import LAWS, law_params
+from tmd_control.core.params import PAPER_PLANT
 
 
 @dataclass(frozen=True)
@@ -27,12 +28,12 @@ class P:
 
 
 PLANT = [
-    P("plant.m1", 10.0, "main mass m1 [kg], > 0", (0.0, 1e9)),
-    P("plant.m2", 0.2, "TMD mass m2 [kg], > 0", (0.0, 1e9)),
-    P("plant.k1", 10.0, "floor-to-main-mass spring k1 [N/m], > 0", (0.0, 1e12)),
-    P("plant.k2", 3.0, "main-mass-to-TMD spring k2 [N/m], > 0", (0.0, 1e12)),
-    P("plant.c1", 10.0, "floor-to-main-mass damper c1 [N s/m], > 0", (0.0, 1e12)),
-    P("plant.c2", 2.0, "main-mass-to-TMD damper c2 [N s/m], > 0", (0.0, 1e12)),
+    P("plant.m1", PAPER_PLANT.m1, "main mass m1 [kg], > 0", (0.0, 1e9)),
+    P("plant.m2", PAPER_PLANT.m2, "TMD mass m2 [kg], > 0", (0.0, 1e9)),
+    P("plant.k1", PAPER_PLANT.k1, "floor-to-main-mass spring k1 [N/m], > 0", (0.0, 1e12)),
+    P("plant.k2", PAPER_PLANT.k2, "main-mass-to-TMD spring k2 [N/m], > 0", (0.0, 1e12)),
+    P("plant.c1", PAPER_PLANT.c1, "floor-to-main-mass damper c1 [N s/m], > 0", (0.0, 1e12)),
+    P("plant.c2", PAPER_PLANT.c2, "main-mass-to-TMD damper c2 [N s/m], > 0", (0.0, 1e12)),
     P("plant.beta1", 0.0, "cubic term of spring 1 beta1 [N/m^3], >= 0 (Section 5)", (0.0, 1e15)),
     P("plant.beta2", 0.0, "cubic term of spring 2 beta2 [N/m^3], >= 0 (Section 5)", (0.0, 1e15)),
 ]
@@ -56,6 +57,8 @@ CONTROL = [
       "unless safety.allow_runtime)", (0.0, 1000.0), safety=True),
     P("control.law", "ida_pbc", "; ".join(f"{s.name}: {s.summary}" for s in LAWS.values())),
     *(P(f"control.{p.key}", p.default, p.description, (p.minimum, 1e12)) for p in law_params()),
+    P("control.min_box", 0.0, "sampled loop must stay stable for ±min_box on m1..c2 at once "
+      "(fraction, 0 = off)", (0.0, 0.99)),
     P("control.mode", "realtime", "realtime (own fixed-rate loop) | lockstep (one force per sensor pair)",
       read_only=True, tunable=False),
     P("control.sensor_timeout", 0.02, "realtime: a sample older than this [s] (now - stamp) gives zero force "
@@ -79,6 +82,15 @@ REALTIME = [
 ]
 
 
+EXCITATION = [  # law 'excitation' (identification run, tmd_control/core/excitation.py)
+    P("excitation.type", "multisine", "multisine (random phases) | chirp (log sweep), period 1/f_min"),
+    P("excitation.amplitude", 0.0, "peak force [N]; 0 = unset: law excitation is refused", (0.0, 1e9)),
+    P("excitation.f_min", 0.05, "lowest line and line spacing [Hz]; the period is 1/f_min", (0.0, 1e6)),
+    P("excitation.f_max", 2.0, "highest line [Hz]", (0.0, 1e6)),
+    P("excitation.seed", 1, "seed of the multisine's random phases", (0, 2 ** 31 - 1)),
+]
+
+
 NODE = [
     P("autostart", True, "configure and activate at start", read_only=True),
     P("tuning.allow_runtime", True, "false freezes design and limit parameters at run time", read_only=True),
@@ -89,7 +101,7 @@ NODE = [
       "range checks) change at run time, within their bounds", read_only=True),
 ]
 
-CONTROLLER = PLANT + DESIGN + CONTROL + REALTIME
+CONTROLLER = PLANT + DESIGN + CONTROL + EXCITATION + REALTIME
 """Every parameter of tmd_controller except :data:`NODE` (declared first, see the node)."""
 
 

@@ -114,7 +114,6 @@ class ControllerNode(LifecycleNode):
         if self.allow_runtime and self.worker is None:
             self.worker = DesignWorker(derive_for_tuning)
         self._create_interfaces()
-        self._publish_design()
         self._log_design(active)
         return TransitionCallbackReturn.SUCCESS
 
@@ -122,6 +121,7 @@ class ControllerNode(LifecycleNode):
         """Publishers, the sensor inputs of the mode (polled in realtime, callbacks in lockstep), diagnostics."""
         self.pub_force = self.create_publisher(WrenchStamped, "actuator_force", SENSOR_QOS)
         self.pub_design = self.create_publisher(String, "design", LATCHED_QOS)
+        self._publish_design()  # before the sensor subscriptions: a lockstep plant starts when they match
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         if self.mode == "realtime":  # the loop polls the sensors itself (see tmd_control.ros.polling)
             self.io = io_node(self)
@@ -368,7 +368,9 @@ class ControllerNode(LifecycleNode):
     def _publish_design(self, active: Active | None = None) -> None:
         active = active or self.core.active
         if self.pub_design is not None:
-            self.pub_design.publish(String(data=json.dumps(design_json(active.design, log_grid(points=100)))))
+            # quick: coarser mismatch grids (robustness ~25 ms instead of ~110 ms; whole call ~0.1 s)
+            self.pub_design.publish(String(data=json.dumps(design_json(active.design, log_grid(points=100),
+                                                                       quick=True))))
 
     # --- diagnostics -------------------------------------------------------------------------
     def _diagnostics_thread(self) -> None:
@@ -387,6 +389,11 @@ class ControllerNode(LifecycleNode):
         values = {"state": "active" if self.active_flag else "inactive", "mode": self.mode,
                   **self._summary(last=2000), "last_problem": c.last_problem}
         level, message = controller_health(self.fatal, self.active_flag, c)
+        exc = self.core.active.design.control.excitation
+        if exc is not None and not self.fatal:  # law 'excitation': say it runs without feedback
+            values["open_loop"] = "true"
+            message = (f"running OPEN LOOP: excitation {exc.type} {exc.amplitude:g} N peak, "
+                       f"{exc.f_min:g}-{exc.f_max:g} Hz, no feedback" + ("" if self.active_flag else " (inactive)"))
         self.pub_diag.publish(diagnostic_array(self, f"{NODE_NAME}: control loop", level, message, values))
 
 
