@@ -99,7 +99,7 @@ def test_sigint_publishes_zero_force_and_exits_quickly(procs, ros):
     assert "terminate called" not in p.text() and "Traceback" not in p.text()
 
 
-def test_lockstep_run_equals_offline_simulation(procs, ros):
+def test_lockstep_run_equals_offline_simulation(procs, ros, hogs):
     from rclpy.node import Node
 
     from tmd_control.core.controller import active_from_params

@@ -1,12 +1,20 @@
 """The simulated-plant node ``tmd_plant_sim``: the core's Rig behind the fixed topics.
 
-realtime: a fixed-rate loop publishes the sensors, holds the newest force, integrates
-one period. lockstep: publishes /clock and the sensors for step k, waits for the force
+realtime: a fixed-rate loop keeps physical time: step k is at t_start + k Ts on the wall
+clock. Each tick integrates every period it is late by (whole steps, with the force that
+was held, each step's ground truth stamped with its own time), publishes the sensors of
+the newest step, takes the newest force and integrates one period; more than
+``sim.max_lag`` behind, it stops with an error. The simulated drive has a command
+watchdog (``actuator.command_timeout``). lockstep: publishes /clock and the sensors for step k, waits for the force
 stamped for step k (or ``sim.command_timeout``, then counts a miss and holds the last
 force), integrates one period. ``sim.duration`` ends the run by itself; divergence
 stops it with an error instead of publishing garbage. No physics lives here.
 """
 from __future__ import annotations
+
+from tmd_control.ros.quiet_start import quiet_until_running
+
+quiet_until_running(__name__)  # first: a Ctrl-C during the heavy imports below exits quietly
 
 import json
 import math
@@ -37,6 +45,10 @@ NODE_NAME = "tmd_plant_sim"
 SCHEMA = PLANT_SIM
 STATE_NAMES = ("main_mass", "tmd")
 TRUTH_NAMES = ("floor", "main_mass", "tmd")
+
+
+class LagError(RuntimeError):
+    """The realtime plant fell further behind physical time than sim.max_lag."""
 
 
 def _stamp(ns: int) -> Time:
@@ -72,6 +84,12 @@ class PlantNode(Node):
         self.timeout = float(values["sim.command_timeout"])
         self.wait_connect = float(values["sim.wait_for_controller"])
         self.wait_recorder = bool(values["sim.wait_for_recorder"])
+        self.max_lag = float(values["sim.max_lag"])
+        self._k0 = None  # the loop's tick index of step 0 (realtime)
+        self._origin_ns = 0  # wall-clock time of step 0 [ns] (realtime)
+        self.lag = Ring(120_000)  # how late each step's sensors went out [ns] (realtime)
+        self.catch_up_steps = 0  # periods integrated late, with the held force
+        self.late_ticks = 0  # ticks that had to catch up
         self.fatal: str | None = None
         self.finished = False
         self.missed = 0
@@ -98,10 +116,19 @@ class PlantNode(Node):
             self.poll_force = PolledSubscription(self.io, WrenchStamped, "actuator_force", SENSOR_QOS)
 
     # --- process life (run_node) ------------------------------------------------------------
+    def interrupt(self) -> None:
+        """SIGINT/SIGTERM (from run_node's handler): stop waiting and stepping."""
+        self._stop.set()
+
     def start(self) -> int:
         self.get_logger().info(f"plant sim {self.mode} at {self.rate:g} Hz"
                                + (f" for {self.duration:g} s" if self.steps else ""))
+        if self.rig.actuator.command_timeout <= 0:
+            self.get_logger().warning("actuator.command_timeout = 0: the drive's command watchdog is off; "
+                                      "a dead controller's last force is held for ever")
         self._wait_for_controller()
+        if self._stop.is_set():
+            return 0
         if self.mode == "realtime":
             self.loop = FixedRateLoop(
                 self.rate, self._realtime_tick, name="tmd_plant_loop", on_error=self._failed,
@@ -120,11 +147,17 @@ class PlantNode(Node):
         with self._cv:
             self._cv.notify_all()
         if self.loop is not None:
-            self.loop.stop(1.0)
-            st = {**self.loop.stats.summary(), **self._latency_summary()}
+            if not self.loop.stop(1.0):
+                self.get_logger().error("plant loop thread did not stop within 1 s; waiting for it")
+                self.loop.stop(5.0)
+            st = {**self.loop.stats.summary(), **self._latency_summary(), **self._lag_summary(),
+                  "watchdog_faults": self.rig.watchdog_faults}
             self.get_logger().info("loop summary: " + json.dumps({k: round(v, 3) for k, v in st.items()}))
         if self.thread is not None:
             self.thread.join(1.5)
+            if self.thread.is_alive():
+                self.get_logger().error("lockstep thread did not stop within 1.5 s; waiting for it")
+                self.thread.join(5.0)
         if self.io is not None:
             self.io.destroy_node()
             self.io = None
@@ -139,8 +172,16 @@ class PlantNode(Node):
         return {"command_latency_p50_us": float(np.percentile(lat, 50)),
                 "command_latency_p99_us": float(np.percentile(lat, 99))}
 
+    def _lag_summary(self, last: int | None = None) -> dict[str, float]:
+        """How late the realtime plant ran: lag p99/max [µs] of the newest steps, catch-up counts."""
+        if not len(self.lag):
+            return {}
+        lag = self.lag.last(last) / 1e3
+        return {"lag_p99_us": float(np.percentile(lag, 99)), "lag_max_us": float(lag.max()),
+                "catch_up_steps": float(self.catch_up_steps), "late_ticks": float(self.late_ticks)}
+
     def _failed(self, e: BaseException) -> None:
-        self.fatal = f"{type(e).__name__}: {e}" if not isinstance(e, DivergenceError) else str(e)
+        self.fatal = str(e) if isinstance(e, (DivergenceError, LagError)) else f"{type(e).__name__}: {e}"
         self.get_logger().error(f"plant simulation stopped: {self.fatal}")
 
     # --- stepping ---------------------------------------------------------------------------
@@ -148,26 +189,87 @@ class PlantNode(Node):
         """Publish /clock (lockstep), the sensors, ground truth and F for the current step."""
         rig = self.rig
         x1, x2, v1, v2, _ = rig.sample()
-        g = rig.truth()
         if self.pub_clock is not None:
             self.pub_clock.publish(Clock(clock=_stamp(stamp_ns)))
         # pre-encoded CDR (tmd_control.cdr): a few µs each instead of rclpy's conversion
         self.pub_disp.publish(cdr.encode_joint_state(stamp_ns, STATE_NAMES, (x1, x2)))
         self.pub_vel.publish(cdr.encode_joint_state(stamp_ns, STATE_NAMES, (), (v1, v2)))
+        self._publish_truth(stamp_ns)
+
+    def _publish_truth(self, stamp_ns: int) -> None:
+        """Ground truth and F of the current step (also for the steps a late realtime tick catches up)."""
+        rig = self.rig
+        g = rig.truth()
         self.pub_truth.publish(cdr.encode_joint_state(
             stamp_ns, TRUTH_NAMES, (g["z0"], g["z1"], g["z2"]), (g["v0"], g["v1"], g["v2"]),
             (0.0, rig.u_applied, 0.0)))
         self.pub_dist.publish(cdr.encode_wrench_stamped(stamp_ns, (g["F"], 0.0, 0.0), frame_id="main_mass"))
 
     def _realtime_tick(self, k: int, deadline: float) -> bool:
-        """One step; returns False after the last one (run_node then sees ``finished``)."""
-        self._publish_step(time.time_ns())
-        raw = self.poll_force.drain()
-        if raw is not None:
-            self._take_force(raw, realtime=True)
-        self.rig.advance(self._force)
+        """Physical time: catch up the periods missed, publish the newest step, integrate one period.
+
+        Returns False after the last step (run_node then sees ``finished``).
+        """
+        if self._k0 is None:  # this tick is step 0: its deadline is the wall-clock origin
+            self._k0 = k
+            self._origin_ns = time.time_ns() - round((time.perf_counter() - deadline) * 1e9)
+        behind = (k - self._k0) - self.rig.k  # periods this tick is late by
+        if behind * self.rig.period > self.max_lag:
+            raise LagError(f"the plant fell {behind} steps ({behind * self.rig.period:.3f} s) behind physical "
+                           f"time, more than sim.max_lag = {self.max_lag:g} s: this machine cannot simulate "
+                           f"the rig in real time now; stopping")
+        pending = None  # the plant step at which the newest command arrived (the drive gets it then)
+        if behind > 0:
+            self.late_ticks += 1
+            pending = self._take_newest_force()  # the newest command that came while late
+            for _ in range(behind):
+                if self._finished():
+                    return False
+                self._publish_truth(self._origin_ns + self.rig.k * self.period_ns)
+                use = pending is not None and self.rig.k >= pending
+                self._advance(use)  # before its arrival the drive holds the previous command
+                pending = None if use else pending
+                self.catch_up_steps += 1
+        if self._finished():
+            return False
+        stamp = self._origin_ns + self.rig.k * self.period_ns  # the time of this step's own state
+        self._publish_step(stamp)
+        self.lag.append(time.time_ns() - stamp)
+        newest = self._take_newest_force()
+        self._advance(newest is not None or pending is not None)
+        return not self._finished()
+
+    def _finished(self) -> bool:
         self.finished = self.steps is not None and self.rig.k >= self.steps
-        return not self.finished
+        return self.finished
+
+    def _take_newest_force(self) -> int | None:
+        """realtime: take the newest actuator_force waiting; the plant step it arrived at, or None.
+
+        The arrival (its DDS receive time on the wall clock) places the command in plant time,
+        so the drive's watchdog counts from when the command came, also across a catch-up.
+        """
+        got = self.poll_force.drain_with_time()
+        if got is None:
+            return None
+        before = self.commands
+        self._take_force(got[0], realtime=True)
+        if self.commands == before:  # refused: undecodable or non-finite
+            return None
+        received = got[1] or time.time_ns()
+        return (received - self._origin_ns) // self.period_ns
+
+    def _advance(self, new_command: bool) -> None:
+        """Integrate one period: the drive gets the held force as a new command, or none (watchdog)."""
+        rig = self.rig
+        tripped = rig.watchdog_tripped
+        rig.advance(self._force if new_command else None)
+        if rig.watchdog_tripped and not tripped:
+            self.get_logger().warning(
+                f"command watchdog: no actuator command for {rig.actuator.command_timeout * 1e3:g} ms of plant "
+                f"time: the drive's command is zero (fault {rig.watchdog_faults})")
+        elif tripped and not rig.watchdog_tripped:
+            self.get_logger().info("actuator commands again: command watchdog cleared")
 
     def _connected(self) -> bool:
         if self.poll_force is not None:  # realtime: our own polled subscription must be matched
@@ -180,11 +282,13 @@ class PlantNode(Node):
                 and force_pub and recorder)
 
     def _wait_for_controller(self) -> None:
+        """Wait for the peers before step 0; SIGINT (``interrupt``) ends the wait at once."""
         if self.wait_connect <= 0:
             return
         t_end = time.monotonic() + self.wait_connect
         while not self._connected() and time.monotonic() < t_end:
-            time.sleep(0.01)
+            if self._stop.wait(0.01):
+                return
         if self._connected():
             time.sleep(0.1)  # let the other direction and other listeners match too
         else:
@@ -200,26 +304,27 @@ class PlantNode(Node):
                     return
                 stamp = k * self.period_ns
                 self._publish_step(stamp)
-                u = self._wait_for_force(k, stamp)
+                got = self._wait_for_force(k, stamp)
                 if self._stop.is_set():
                     return
-                self.rig.advance(u)
+                self._advance(got)
         except Exception as e:  # divergence or any other failure: reported, never a silent death
             self._failed(e)
 
-    def _wait_for_force(self, k: int, stamp: int) -> float:
-        """The force stamped for step k, or after ``sim.command_timeout`` the last one (a miss)."""
+    def _wait_for_force(self, k: int, stamp: int) -> bool:
+        """Wait for the force stamped for step k (it becomes ``_force``): True when it came, False
+        after ``sim.command_timeout`` (a miss: the drive holds the last one until its watchdog)."""
         deadline = time.monotonic() + self.timeout
         with self._cv:
             while self._force_stamp != stamp and not self._stop.is_set():
                 left = deadline - time.monotonic()
                 if left <= 0:
                     self.missed += 1
-                    self.get_logger().warning(f"no force for step {k} within {self.timeout:g} s: holding "
-                                              f"{self._force:g} N ({self.missed} missed)")
-                    break
+                    self.get_logger().warning(f"no force for step {k} within {self.timeout:g} s: the drive "
+                                              f"holds {self._force:g} N until its watchdog ({self.missed} missed)")
+                    return False
                 self._cv.wait(left)
-            return self._force
+            return True
 
     def _take_force(self, raw: bytes, realtime: bool) -> None:
         try:
@@ -244,13 +349,17 @@ class PlantNode(Node):
         self._take_force(raw, realtime=False)
 
     def _publish_diagnostics(self) -> None:
-        values = {"mode": self.mode, "sim_time_s": self.rig.t, "steps": self.rig.k,
-                  "commands": self.commands, "missed_commands": self.missed}
+        rig = self.rig
+        values = {"mode": self.mode, "sim_time_s": rig.t, "steps": rig.k,
+                  "commands": self.commands, "missed_commands": self.missed,
+                  "watchdog_faults": rig.watchdog_faults, "watchdog_active": rig.watchdog_tripped}
         if self.loop is not None:
             values.update(self.loop.stats.summary(last=2000))
         values.update(self._latency_summary(last=2000))
-        level = "error" if self.fatal else ("warn" if self.missed else "ok")
-        message = self.fatal or ("finished" if self.finished else "running")
+        values.update(self._lag_summary(last=2000))
+        level = "error" if self.fatal else ("warn" if self.missed or rig.watchdog_tripped else "ok")
+        message = self.fatal or ("command watchdog: no commands, zero force" if rig.watchdog_tripped
+                                 else "finished" if self.finished else "running")
         self.pub_diag.publish(diagnostic_array(self, f"{NODE_NAME}: simulation", level, message, values))
 
 

@@ -149,11 +149,11 @@ class DesignParams:
         return cls(**values)
 
 
-LOOP_KEYS = ("mode", "sensor_timeout", "max_stamp_skew")
+LOOP_KEYS = ("mode", "sensor_timeout", "max_stamp_skew", "max_future_stamp", "max_position", "max_velocity")
 """control.* keys the controller's loop reads (:func:`tmd_control.core.controller.active_from_params`),
 not the design: accepted in a parameter file, not part of ControlParams."""
 
-NODE_SECTIONS = ("realtime", "tuning", "autostart")
+NODE_SECTIONS = ("realtime", "tuning", "safety", "autostart")
 """Other entries of the controller's parameter file: node settings, not the design."""
 
 

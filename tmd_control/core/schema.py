@@ -24,6 +24,7 @@ class P:
     range: tuple[float, float] | None = None
     read_only: bool = False
     tunable: bool = True  #: a design/limit parameter (frozen when tuning.allow_runtime is false)
+    safety: bool = False  #: a safety limit: read-only at run time unless safety.allow_runtime is true
 
 
 PLANT = [
@@ -52,16 +53,24 @@ CONTROL = [
       read_only=True, tunable=False),
     P("control.delay_steps", 1, "samples of delay assumed by the sampled-data check", (0, 50),
       read_only=True, tunable=False),
-    P("control.force_limit", 200.0, "actuator saturation |u| <= force_limit [N]", (0.0, 1e9)),
+    P("control.force_limit", 200.0, "actuator saturation |u| <= force_limit [N] (safety limit: read-only "
+      "unless safety.allow_runtime)", (0.0, 1000.0), safety=True),
     P("control.law", "ida_pbc", "; ".join(f"{s.name}: {s.summary}" for s in LAWS.values())),
     *(P(f"control.{p.key}", p.default, p.description, (p.minimum, 1e12)) for p in law_params()),
     P("control.min_box", 0.0, "sampled loop must stay stable for ±min_box on m1..c2 at once "
       "(fraction, 0 = off)", (0.0, 0.99)),
     P("control.mode", "realtime", "realtime (own fixed-rate loop) | lockstep (one force per sensor pair)",
       read_only=True, tunable=False),
-    P("control.sensor_timeout", 0.02, "a sample older than this [s] gives zero force", (0.0, 10.0)),
-    P("control.max_stamp_skew", 0.0015, "displacement/velocity stamps must agree within this [s]",
-      (0.0, 10.0)),
+    P("control.sensor_timeout", 0.02, "realtime: a sample older than this [s] (now - stamp) gives zero force "
+      "(safety limit: read-only unless safety.allow_runtime)", (0.001, 0.1), safety=True),
+    P("control.max_stamp_skew", 0.0015, "displacement/velocity stamps must agree within this [s] (safety limit)",
+      (0.0, 0.01), safety=True),
+    P("control.max_future_stamp", 0.005, "realtime: a sample stamped further ahead of now [s] is bad input "
+      "(safety limit)", (0.0, 0.05), safety=True),
+    P("control.max_position", 1.0, "|x1|, |x2| beyond this [m] is an implausible reading (bad input); "
+      "the rig's travel is well inside it (safety limit)", (0.001, 10.0), safety=True),
+    P("control.max_velocity", 10.0, "|ẋ1|, |ẋ2| beyond this [m/s] is an implausible reading (bad input) "
+      "(safety limit)", (0.001, 100.0), safety=True),
 ]
 
 REALTIME = [
@@ -85,6 +94,11 @@ EXCITATION = [  # law 'excitation' (identification run, tmd_control/core/excitat
 NODE = [
     P("autostart", True, "configure and activate at start", read_only=True),
     P("tuning.allow_runtime", True, "false freezes design and limit parameters at run time", read_only=True),
+    P("tuning.min_interval", 0.05, "live tuning answers at most one change per this many seconds (a storm "
+      "of requests then costs the loop's process a bounded share of the GIL); 0 = no limit",
+      (0.0, 10.0), read_only=True),
+    P("safety.allow_runtime", False, "true lets the safety limits (force limit, sensor timeout, stamp and "
+      "range checks) change at run time, within their bounds", read_only=True),
 ]
 
 CONTROLLER = PLANT + DESIGN + CONTROL + EXCITATION + REALTIME

@@ -3,10 +3,18 @@
 configure: read parameters, derive and validate the design (refused if any condition
 fails, each one logged). activate: start the fixed-rate loop (realtime) or answer each
 sensor pair (lockstep). Every tick publishes ``actuator_force`` stamped with the sensor
-stamp; bad, stale or missing input gives zero force. Live parameter changes are applied
-only when the whole new design validates. No control math lives here.
+stamp; bad, stale or missing input gives zero force (the time base and the input checks
+are the core's: tmd_control.core.controller). Live parameter changes are derived and
+validated in a worker process (the loop never waits on them) and applied only when the
+whole new design validates; safety limits are read-only unless ``safety.allow_runtime``.
+The final zero force when stopping is the last command this node publishes. No control
+math lives here.
 """
 from __future__ import annotations
+
+from tmd_control.ros.quiet_start import quiet_until_running
+
+quiet_until_running(__name__)  # first: a Ctrl-C during the heavy imports below exits quietly
 
 import json
 import math
@@ -23,11 +31,14 @@ from std_msgs.msg import String
 
 from tmd_control.ros import params as rp
 from tmd_control.recording import cdr
-from tmd_control.core.controller import Active, ControllerCore, Sample, active_from_params, parse_joints
+from tmd_control.core.controller import (MAX_MESSAGE_BYTES, Active, ControllerCore, Sample, active_from_params,
+                                         derive_for_tuning, parse_joints)
 from tmd_control.core.report import design_json
 from tmd_control.core.schema import CONTROLLER
 from tmd_control.core.frequency import log_grid
+from tmd_control.core.law import make_law
 from tmd_control.core.params import ParameterError
+from tmd_control.runtime.design_worker import DesignWorker, WorkerError
 from tmd_control.runtime.rate_loop import FixedRateLoop
 from tmd_control.ros.diagnostics import controller_health, diagnostic_array
 from tmd_control.ros.polling import LATCHED_QOS, SENSOR_QOS, PolledSubscription, io_node
@@ -37,14 +48,21 @@ SCHEMA = CONTROLLER
 NODE_NAME = "tmd_controller"
 
 
-def sample_from_cdr(raw: bytes, received: float, field: str) -> Sample:
-    """A JointState's bytes → Sample of its ``field`` ('position' or 'velocity')."""
+def sample_from_cdr(raw: bytes, received_ns: int, field: str) -> Sample:
+    """A JointState's bytes → Sample of its ``field`` ('position' or 'velocity').
+
+    A message longer than a two-joint JointState can be is refused unread, so a huge one
+    costs the loop a length check, not a decode.
+    """
     topic = "relative_displacement" if field == "position" else "relative_velocity"
+    if len(raw) > MAX_MESSAGE_BYTES:
+        return Sample(0, received_ns, error=f"{topic}: {len(raw)}-byte message refused unread "
+                                            f"(a 2-joint JointState is under {MAX_MESSAGE_BYTES} bytes)")
     try:
         m = cdr.decode_joint_state(raw)
     except cdr.CdrError as e:
-        return Sample(0, received, error=f"{topic}: undecodable message ({e})")
-    return parse_joints(m.stamp_ns, received, m.name, getattr(m, field), f"{topic}.{field}")
+        return Sample(0, received_ns, error=f"{topic}: undecodable message ({e})")
+    return parse_joints(m.stamp_ns, received_ns, m.name, getattr(m, field), f"{topic}.{field}")
 
 
 class ControllerNode(LifecycleNode):
@@ -54,8 +72,13 @@ class ControllerNode(LifecycleNode):
         super().__init__(NODE_NAME, **kwargs)
         rp.declare(self, rp.NODE)
         self.allow_runtime = bool(self.get_parameter("tuning.allow_runtime").value)
-        rp.declare(self, SCHEMA, frozen=not self.allow_runtime)
+        self.allow_safety = bool(self.get_parameter("safety.allow_runtime").value)
+        self.min_interval = float(self.get_parameter("tuning.min_interval").value)
+        self._last_change = -1e9
+        rp.declare(self, SCHEMA, frozen=not self.allow_runtime, safety_frozen=not self.allow_safety)
         rp.refuse_undeclared(self)
+        self.worker: DesignWorker | None = None  # live tuning's derivation, in its own process
+        self.tuning = {"accepted": 0, "refused": 0, "worker_errors": 0}
         self.mode = self.get_parameter("control.mode").value
         self.core: ControllerCore | None = None
         self.loop: FixedRateLoop | None = None
@@ -68,8 +91,11 @@ class ControllerNode(LifecycleNode):
         self.diag_timer = None
         self.t_activated = 0.0
         self._pub_lock = threading.Lock()
-        self._lockstep_lock = threading.Lock()
+        self._lockstep_lock = threading.Lock()  # lockstep: one answer at a time, none after the final zero
+        self._closed = False  # set with the final zero force: nothing is published after it
         self._last_warn = -1e9
+        self._last_tuning_log, self._tuning_unlogged = -1e9, 0
+        self._values: dict = {}
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
     # --- lifecycle -------------------------------------------------------------------------
@@ -77,13 +103,16 @@ class ControllerNode(LifecycleNode):
         if self.mode not in ("realtime", "lockstep"):
             self.get_logger().error(f"control.mode = {self.mode!r}: expected realtime or lockstep")
             return TransitionCallbackReturn.FAILURE
+        self._values = rp.collect(self, SCHEMA)  # kept up to date by live tuning
         try:
-            active = active_from_params(rp.collect(self, SCHEMA))
+            active = active_from_params(self._values)
         except ParameterError as e:
             for part in str(e).split("; "):
                 self.get_logger().error(part)
             return TransitionCallbackReturn.FAILURE
         self.core = ControllerCore(active)
+        if self.allow_runtime and self.worker is None:
+            self.worker = DesignWorker(derive_for_tuning)
         self._create_interfaces()
         self._log_design(active)
         return TransitionCallbackReturn.SUCCESS
@@ -104,7 +133,11 @@ class ControllerNode(LifecycleNode):
                                          raw=True),
                 self.create_subscription(JointState, "relative_velocity", self._on_vel, SENSOR_QOS,
                                          raw=True)]
-        self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
+        # its own thread, not an executor timer: a live-tuning request blocks the executor while
+        # the worker derives (up to ~0.2 s on a loaded machine); /diagnostics must go on
+        self._diag_stop = threading.Event()
+        self.diag_timer = threading.Thread(target=self._diagnostics_thread, name="tmd_control_diag", daemon=True)
+        self.diag_timer.start()
 
     def _log_design(self, active: Active) -> None:
         d = active.design
@@ -124,6 +157,7 @@ class ControllerNode(LifecycleNode):
                 name="tmd_control_loop", on_error=self._loop_failed)
             for w in self.loop.start():
                 self.get_logger().warning(w)
+        self._closed = False
         self.active_flag = True
         if self.mode == "lockstep":
             self._lockstep()  # a pair that arrived between configure and activate is answered now
@@ -141,6 +175,23 @@ class ControllerNode(LifecycleNode):
         self.stop_and_zero()
         return TransitionCallbackReturn.SUCCESS
 
+    def destroy_node(self):
+        self._stop_diagnostics()
+        self.close_worker()
+        return super().destroy_node()
+
+    def _stop_diagnostics(self) -> None:
+        if self.diag_timer is not None:
+            self._diag_stop.set()
+            self.diag_timer.join(2.0)
+            self.diag_timer = None
+
+    def close_worker(self) -> None:
+        """Stop the design worker process (closing its pipe ends it)."""
+        if self.worker is not None:
+            self.worker.close()
+            self.worker = None
+
     def _destroy_interfaces(self) -> None:
         for s in self.subs:
             self.destroy_subscription(s)
@@ -148,9 +199,7 @@ class ControllerNode(LifecycleNode):
         if self.io is not None:
             self.io.destroy_node()
             self.io = None
-        if self.diag_timer is not None:
-            self.destroy_timer(self.diag_timer)
-            self.diag_timer = None
+        self._stop_diagnostics()
         for name in ("pub_force", "pub_design", "pub_diag"):
             pub = getattr(self, name)
             if pub is not None:
@@ -159,36 +208,61 @@ class ControllerNode(LifecycleNode):
         self.core = None
 
     def stop_and_zero(self) -> None:
-        """Stop the loop, then publish zero force once (the passive TMD)."""
+        """Stop the loop, then publish zero force once: the last command this node ever publishes.
+
+        The loop thread is joined, never dropped while it runs (after 1 s it is waited for
+        longer, with an error); a lockstep answer in progress finishes first (its lock);
+        the final zero closes the publishing gate under the publisher's lock, so no thread
+        can publish after it, whatever it is doing.
+        """
         self.active_flag = False
         if self.loop is not None:
             if not self.loop.stop(1.0):
-                self.get_logger().error("control loop thread did not stop within 1 s")
-            summary = {k: round(v, 3) for k, v in self.loop.stats.summary().items()}
-            if self.core is not None:
-                c = self.core.counters
-                summary.update(stale_input=c.stale, bad_input=c.bad, missing_input=c.missing,
-                               saturated=c.saturated)
-            self.get_logger().info("loop summary: " + json.dumps(summary))
-            self.loop = None
-        if self.pub_force is not None and self.context.ok():
-            # lockstep: stamped in simulated time, just after the last step answered
-            stamp = self.last_lockstep_stamp + 1 if self.mode == "lockstep" and self.last_lockstep_stamp >= 0 \
-                else time.time_ns()
-            self._publish_force(0.0, stamp)
+                self.get_logger().error("control loop thread did not stop within 1 s; waiting for it")
+                if not self.loop.stop(5.0):
+                    self.get_logger().error("control loop thread still running after 6 s; the publishing "
+                                            "gate closes anyway")
+            self.get_logger().info("loop summary: " + json.dumps(self._summary()))
+            if not self.loop.running:
+                self.loop = None
+        with self._lockstep_lock:
+            if self.pub_force is not None and self.context.ok() and not self._closed:
+                # lockstep: stamped in simulated time, just after the last step answered
+                stamp = self.last_lockstep_stamp + 1 if self.mode == "lockstep" and self.last_lockstep_stamp >= 0 \
+                    else time.time_ns()
+                self._publish_force(0.0, stamp, final=True)
+
+    def _summary(self, last: int | None = None) -> dict:
+        """Loop statistics (the newest ``last`` ticks) and every counter: loop summary and /diagnostics."""
+        out = {}
+        if self.loop is not None:
+            try:
+                out.update({k: round(v, 3) for k, v in self.loop.stats.summary(last).items()})
+            except RuntimeError:
+                pass  # a buffer changed under us; next time
+        if self.core is not None:
+            c = self.core.counters
+            out.update(ok_ticks=c.ok, saturated=c.saturated, stale_input=c.stale, bad_input=c.bad,
+                       missing_input=c.missing, stamp_skew=c.skew, future_stamp=c.future_stamp,
+                       out_of_order=c.out_of_order, implausible=c.implausible, malformed=c.malformed)
+            if c.latency_count:  # DDS receive time - header stamp
+                out.update(transport_latency_mean_us=round(c.latency_sum_ns / c.latency_count / 1e3, 1),
+                           transport_latency_max_us=round(c.latency_max_ns / 1e3, 1))
+        out.update(tuning_accepted=self.tuning["accepted"], tuning_refused=self.tuning["refused"],
+                   design_worker_errors=self.tuning["worker_errors"])
+        return out
 
     # --- the loop ----------------------------------------------------------------------------
     def _tick(self, k: int, deadline: float) -> None:
         core = self.core
-        if core is None:
+        if core is None or self._closed:
             return
-        now = time.monotonic()
-        raw = self.poll_disp.drain()
-        if raw is not None:
-            core.put_disp(sample_from_cdr(raw, now, "position"))
-        raw = self.poll_vel.drain()
-        if raw is not None:
-            core.put_vel(sample_from_cdr(raw, now, "velocity"))
+        got_d, got_v = self.poll_disp.drain_with_time(), self.poll_vel.drain_with_time()
+        now = time.time_ns()  # after the takes, on the clock the plant stamps with: age = now - stamp
+        if got_d is not None:
+            core.put_disp(sample_from_cdr(got_d[0], got_d[1], "position"), now)
+        if got_v is not None:
+            core.put_vel(sample_from_cdr(got_v[0], got_v[1], "velocity"), now)
         u, stamp, status = core.tick(now)
         self._publish_force(u, stamp if stamp is not None else time.time_ns())
         if status not in ("ok", "saturated"):
@@ -206,36 +280,39 @@ class ControllerNode(LifecycleNode):
         self.fatal = f"control loop failed: {type(e).__name__}: {e}"
         self.get_logger().error(self.fatal)
 
-    def _publish_force(self, u: float, stamp: int) -> None:
+    def _publish_force(self, u: float, stamp: int, final: bool = False) -> None:
+        """Publish one force; ``final``: the last one (zero), after which nothing is published."""
         if not math.isfinite(u):  # the core never returns one; this is the last guard
             u = 0.0
         data = cdr.encode_wrench_stamped(stamp, (float(u), 0.0, 0.0), frame_id="main_mass")
         with self._pub_lock:
-            if self.pub_force is not None:
+            if self.pub_force is not None and not self._closed:
                 self.pub_force.publish(data)
+                self._closed = final
 
     def _on_disp(self, raw: bytes) -> None:
         if self.core is not None:
-            self.core.put_disp(sample_from_cdr(raw, time.monotonic(), "position"))
+            self.core.put_disp(sample_from_cdr(raw, 0, "position"))  # lockstep: simulated time only
             self._lockstep()
 
     def _on_vel(self, raw: bytes) -> None:
         if self.core is not None:
-            self.core.put_vel(sample_from_cdr(raw, time.monotonic(), "velocity"))
+            self.core.put_vel(sample_from_cdr(raw, 0, "velocity"))
             self._lockstep()
 
     def _lockstep(self) -> None:
         """Lockstep: one force per new displacement/velocity pair with equal stamps."""
         core = self.core
         with self._lockstep_lock:  # the executor's callbacks and on_activate both answer
-            if self.mode != "lockstep" or not self.active_flag or core.disp is None or core.vel is None:
+            if self.mode != "lockstep" or not self.active_flag or core is None or core.disp is None \
+                    or core.vel is None:
                 return
             s = core.disp.stamp_ns
             if s != core.vel.stamp_ns or s <= self.last_lockstep_stamp:
                 return
             self.last_lockstep_stamp = s
-            u, _, status = core.tick(time.monotonic())
-        self._publish_force(u, s)
+            u, _, status = core.tick(None)  # simulated time: never stale by the wall clock
+            self._publish_force(u, s)  # under the lock: never after stop_and_zero's final zero
         if status not in ("ok", "saturated"):
             self._warn_zero(status)
 
@@ -248,17 +325,45 @@ class ControllerNode(LifecycleNode):
                 f"tuning.allow_runtime is false: {sorted(names & tunable)} cannot change at run time"))
         if self.core is None:
             return SetParametersResult(successful=True)  # validated at configure
-        values = rp.collect(self, SCHEMA)
-        values.update({p.name: p.value for p in params if p.name in values})
-        try:
-            active = active_from_params(values)
-        except ParameterError as e:
-            self.get_logger().warning(f"parameter change rejected, old gains kept: {e}")
+        if self.worker is None:
+            return SetParametersResult(successful=False, reason="live tuning is off")
+        values = {**self._values, **{p.name: p.value for p in params if p.name in self._values}}
+        wait = self._last_change + self.min_interval - time.monotonic()
+        if wait > 0:  # rate limit: sleeping releases the GIL; the loop runs on
+            time.sleep(wait)
+        self._last_change = time.monotonic()
+        try:  # derived and validated in the worker process: this thread waits in recv, without the GIL
+            design, policy, text = self.worker.call(values)
+        except ValueError as e:
+            self.tuning["refused"] += 1
+            self._log_tuning(f"parameter change rejected, old gains kept: {e}", warn=True)
             return SetParametersResult(successful=False, reason=str(e))
-        self.core.swap(active)
-        self.get_logger().info(f"parameter change accepted: {sorted(names)}")
-        self._publish_design(active)
+        except WorkerError as e:
+            self.tuning["worker_errors"] += 1
+            self.get_logger().error(f"parameter change rejected: {e}")
+            return SetParametersResult(successful=False, reason=str(e))
+        self.core.swap(Active(design, make_law(design.control, design.gains), design.control.force_limit,
+                              policy))  # whole, between two ticks
+        self._values = values
+        self.tuning["accepted"] += 1
+        self._log_tuning(f"parameter change accepted: {sorted(names)}")
+        if self.pub_design is not None:
+            self.pub_design.publish(String(data=text))
         return SetParametersResult(successful=True)
+
+    def _log_tuning(self, text: str, warn: bool = False) -> None:
+        """Log a tuning outcome, at most about twice a second (a storm of requests must not
+        cost the loop's process a log line each: rclpy's logger inspects the caller's frame)."""
+        now = time.monotonic()
+        if now - self._last_tuning_log < 0.5:
+            self._tuning_unlogged += 1
+            return
+        more = f" ({self._tuning_unlogged} more changes since the last line)" if self._tuning_unlogged else ""
+        self._last_tuning_log, self._tuning_unlogged = now, 0
+        if warn:  # two call sites: rclpy's logger refuses a severity change at one
+            self.get_logger().warning(text + more)
+        else:
+            self.get_logger().info(text + more)
 
     def _publish_design(self, active: Active | None = None) -> None:
         active = active or self.core.active
@@ -268,16 +373,21 @@ class ControllerNode(LifecycleNode):
                                                                        quick=True))))
 
     # --- diagnostics -------------------------------------------------------------------------
+    def _diagnostics_thread(self) -> None:
+        while not self._diag_stop.wait(1.0):
+            try:
+                self._publish_diagnostics()
+            except Exception as e:  # a publisher destroyed under us at shutdown: end quietly
+                if not self._diag_stop.is_set():
+                    self.get_logger().error(f"diagnostics stopped: {type(e).__name__}: {e}")
+                return
+
     def _publish_diagnostics(self) -> None:
         if self.pub_diag is None or self.core is None:
             return
         c = self.core.counters
         values = {"state": "active" if self.active_flag else "inactive", "mode": self.mode,
-                  "ok_ticks": c.ok, "saturated": c.saturated, "stale_input": c.stale,
-                  "missing_input": c.missing, "bad_input": c.bad, "stamp_skew": c.skew,
-                  "last_problem": c.last_problem}
-        if self.loop is not None:
-            values.update(self.loop.stats.summary(last=2000))
+                  **self._summary(last=2000), "last_problem": c.last_problem}
         level, message = controller_health(self.fatal, self.active_flag, c)
         exc = self.core.active.design.control.excitation
         if exc is not None and not self.fatal:  # law 'excitation': say it runs without feedback
@@ -304,6 +414,8 @@ class _Controller(ControllerNode):
 
     def stop(self) -> None:
         self.stop_and_zero()
+        self._stop_diagnostics()
+        self.close_worker()
 
 
 def main(argv=None) -> None:

@@ -1,0 +1,187 @@
+"""SIGKILL each process of a realtime run at a random moment, with two CPU hogs running.
+
+- controller dies: the plant's drive watchdog (actuator.command_timeout, 50 ms) drops the
+  applied force to zero: the last command is held for at most 50 ms of plant time;
+- plant dies: the controller's commanded force is zero once the newest sample is older
+  than control.sensor_timeout (20 ms), and stays zero;
+- recorder dies: plant and controller run on; the bag is recovered up to its last chunk
+  and tmd-analyze reads it.
+"""
+import os
+import random
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from ros_helpers import ROOT, Ros, executable, force_of, wait_for
+from tmd_control.recording import cdr
+
+pytestmark = pytest.mark.timeout(120)
+CTRL_YAML = f"{ROOT}/config/controller.yaml"
+PLANT_YAML = f"{ROOT}/config/plant.yaml"
+QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+@pytest.fixture
+def ros():
+    r = Ros()
+    yield r
+    r.close()
+
+
+def _listen(ros, name, topic, msg_type=JointState, times=None):
+    """Keep every message's bytes (and, given a list ``times``, its wall-clock receive time [ns])."""
+    from rclpy.node import Node
+
+    node = ros.add(Node(name, context=ros.context))
+    raw = []
+
+    def on(b):
+        if times is not None:
+            times.append(time.time_ns())
+        raw.append(b)
+    sub = node.create_subscription(msg_type, topic, on, QOS, raw=True)
+    return raw, sub
+
+
+def _kill(proc):
+    os.killpg(proc.p.pid, signal.SIGKILL)
+    proc.wait(5)
+
+
+def test_controller_killed_the_drive_drops_the_force_within_its_watchdog_time(procs, ros, hogs):
+    rng = random.Random()
+    truth, sub = _listen(ros, "truth_listener", "ground_truth")
+    plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML)
+    assert wait_for(lambda: sub.get_publisher_count() > 0, 20)
+    ctrl = procs("tmd-controller", "--params-file", CTRL_YAML)
+    # the run is going: the drive applies the controller's (nonzero, varying) forces
+    assert wait_for(lambda: len(truth) > 500 and cdr.decode_joint_state(truth[-1]).effort[1] != 0.0, 30)
+    time.sleep(rng.uniform(0.0, 1.0))
+    n_kill = len(truth)
+    _kill(ctrl)
+
+    def applied_zero_for(n):
+        return len(truth) > n_kill + n and all(cdr.decode_joint_state(b).effort[1] == 0.0 for b in truth[-n:])
+    wait_for(lambda: applied_zero_for(200), 10)  # 200 steps of zero force (or 10 s: failed below)
+    m = [cdr.decode_joint_state(b) for b in truth]
+    stamps = np.array([x.stamp_ns for x in m])
+    applied = np.array([x.effort[1] for x in m])
+    # the last command the drive got: where the applied force last changed to a nonzero value
+    change = np.flatnonzero(np.diff(applied) != 0.0) + 1
+    last_new = change[applied[change] != 0.0][-1]
+    first_zero = change[applied[change] == 0.0]
+    first_zero = first_zero[first_zero > last_new]
+    assert len(first_zero), f"the drive held {applied[-1]:g} N for {(stamps[-1] - stamps[last_new]) / 1e6:.0f} ms"
+    held_ms = (stamps[first_zero[0]] - stamps[last_new]) / 1e6
+    assert held_ms <= 50.0 + 1.0 + 1e-6, held_ms  # command_timeout 50 ms, at one 1 ms step of resolution
+    assert np.all(applied[first_zero[0]:] == 0.0)  # and zero from then on
+    assert plant.p.poll() is None and "Traceback" not in plant.text()
+    assert "command watchdog" in plant.text()
+
+
+def test_plant_killed_the_force_is_zero_within_the_sensor_timeout(procs, ros, hogs):
+    rng = random.Random()
+    forces, fsub = _listen(ros, "force_listener", "actuator_force",
+                           __import__("geometry_msgs.msg", fromlist=["WrenchStamped"]).WrenchStamped)
+    sensors, ssub = _listen(ros, "sensor_listener", "relative_displacement")
+    plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML)
+    assert wait_for(lambda: ssub.get_publisher_count() > 0, 20)
+    ctrl = procs("tmd-controller", "--params-file", CTRL_YAML)
+    assert wait_for(lambda: len(forces) > 500 and force_of(forces[-1])[1] != 0.0, 30)
+    time.sleep(rng.uniform(0.0, 1.0))
+    _kill(plant)
+    n_kill = len(forces)
+    assert wait_for(lambda: len(forces) > n_kill + 300, 30)  # the controller runs on, passive
+    seen = [-1]
+
+    def sensors_done():  # the dead plant's last messages are in: the count no longer moves
+        done = len(sensors) == seen[0]
+        seen[0] = len(sensors)
+        return done
+    assert wait_for(sensors_done, 10, step=0.3)
+    last_sensor = cdr.decode_joint_state(sensors[-1]).stamp_ns
+    f = [force_of(b) for b in forces]
+    # forces computed from the last sample: at most 20 ms of 1 kHz ticks are nonzero
+    from_last = [u for s, u in f if s == last_sensor and u != 0.0]
+    assert len(from_last) <= 21, len(from_last)
+    # from the first zero the last sample gave (it went stale), every force is zero
+    first_stale = next(i for i, (s, u) in enumerate(f) if s == last_sensor and u == 0.0)
+    tail = [u for _, u in f[first_stale:]]
+    assert len(tail) > 100 and all(u == 0.0 for u in tail)
+    assert ctrl.p.poll() is None and "Traceback" not in ctrl.text()
+    ctrl.interrupt()
+    assert ctrl.wait(5) == 0
+
+
+def test_recorder_killed_the_run_goes_on_and_the_bag_is_recovered(procs, ros, tmp_path):
+    from tmd_control.recording.bag import read_bag
+
+    rng = random.Random()
+    bag = tmp_path / "killed"
+    rec = procs("tmd-recorder", "-p", f"out:={bag}", "-p", "flush_period:=0.1")
+    assert wait_for(lambda: "ready" in rec.text(), 20)
+    ctrl = procs("tmd-controller", "--params-file", CTRL_YAML)
+    assert wait_for(lambda: "matched publisher of /actuator_force" in rec.text(), 20)
+    plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", "sim.wait_for_recorder:=true")
+    assert wait_for(lambda: os.path.exists(bag / "killed_0.mcap") and os.path.getsize(bag / "killed_0.mcap") > 200_000,
+                    30)
+    time.sleep(rng.uniform(1.0, 2.0))  # a random moment, with some chunks of the run surely written
+    _kill(rec)
+    time.sleep(0.5)
+    assert plant.p.poll() is None and ctrl.p.poll() is None  # a dead recorder stops nothing
+    plant.interrupt()
+    ctrl.interrupt()
+    assert plant.wait(5) == 0 and ctrl.wait(5) == 0
+    data = read_bag(str(bag))
+    assert not data.complete and "recovered" in data.note
+    assert len(data.messages.get("/ground_truth", [])) > 100, {k: len(v) for k, v in data.messages.items()}
+    an = subprocess.run([executable("tmd-analyze"), str(bag), "--out", str(tmp_path / "an")],
+                        capture_output=True, text=True, timeout=60)
+    assert an.returncode == 0 and "cut short" in an.stdout and "Traceback" not in an.stderr, an.stderr
+
+
+def test_a_stalled_plant_keeps_physical_time(procs, ros):
+    """SIGSTOP the plant for 30 ms a few times: no step is lost or stamped off its time.
+
+    Every ground-truth message is stamped t_start + k Ts (the time of its own state), the
+    newest step is on the wall clock again after each stall, and the TMD's equation of
+    motion m2 z̈2 = -k2 δ - c2 δ̇ holds on the stamps (the plant caught up in whole steps
+    with the force held, instead of pausing).
+    """
+    received = []  # wall-clock receive time of each message
+    truth, sub = _listen(ros, "truth_listener", "ground_truth", times=received)
+    plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", "sim.wait_for_controller:=0.0")
+    assert wait_for(lambda: len(truth) > 300, 30)
+    for _ in range(5):
+        os.kill(plant.p.pid, signal.SIGSTOP)
+        time.sleep(0.03)
+        os.kill(plant.p.pid, signal.SIGCONT)
+        time.sleep(0.2)
+    n = len(truth)
+    assert wait_for(lambda: len(truth) > n + 300, 30)
+    plant.interrupt()
+    assert plant.wait(5) == 0
+    m = [cdr.decode_joint_state(b) for b in truth[:len(received)]]
+    t = np.array([x.stamp_ns for x in m])
+    steps = np.diff(t)
+    assert np.all(steps == 1_000_000), (steps.min(), steps.max(), np.sum(steps != 1_000_000))
+    lag_ms = (np.array(received[:len(t)]) - t) / 1e6
+    # received (at this test's listener, itself a process on a loaded machine) close to its stamp:
+    # the plant is back on the wall clock after each stall, not 30 ms more behind per stall
+    assert np.median(lag_ms) < 20.0 and lag_ms[-1] < 50.0, (np.median(lag_ms), lag_ms[-1])
+    # the TMD's equation of motion on the stamps: Δż2/Δt against the mean of both ends' right-hand side
+    z1, z2 = np.array([x.position[1] for x in m]), np.array([x.position[2] for x in m])
+    v1, v2 = np.array([x.velocity[1] for x in m]), np.array([x.velocity[2] for x in m])
+    m2, k2, c2 = 0.2, 3.0, 2.0
+    acc = (-k2 * (z2 - z1) - c2 * (v2 - v1)) / m2
+    lhs = np.diff(v2) / (np.diff(t) * 1e-9)
+    rhs = 0.5 * (acc[1:] + acc[:-1])
+    assert np.max(np.abs(lhs - rhs)) < 0.02 * np.ptp(acc), np.max(np.abs(lhs - rhs)) / np.ptp(acc)
+    summary = plant.text()
+    assert '"catch_up_steps"' in summary and '"lag_max_us"' in summary, summary[-800:]
