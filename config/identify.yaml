@@ -11,8 +11,8 @@ tmd_controller:
   ros__parameters:
     plant: {m1: 10.0, m2: 0.2, k1: 10.0, k2: 3.0, c1: 10.0, c2: 2.0, beta1: 0.0, beta2: 0.0}
     design: {r1: 1.0, r2: 0.001, c1a: 100.0, c4a: -2.0, k1a: 40.0, beta1a: 0.0, use_recommended: false}
-    control: {rate_hz: 200.0, delay_steps: 1, force_limit: 200.0, law: excitation, mode: lockstep,
-              sensor_timeout: 1.0}  # lockstep waits on a loaded machine: no stale zero-force ticks
+    # lockstep: no wall-clock staleness (simulated time only), so no sensor_timeout override is needed
+    control: {rate_hz: 200.0, delay_steps: 1, force_limit: 200.0, law: excitation, mode: lockstep}
     excitation: {type: multisine, amplitude: 5.0, f_min: 0.05, f_max: 2.0, seed: 1}
 tmd_plant_sim:
   ros__parameters:

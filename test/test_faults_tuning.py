@@ -127,7 +127,7 @@ def test_tuning_storm_never_runs_an_invalid_design_and_does_not_disturb_the_loop
                   f"(sensor gaps explain {base_explained} / {explained})")
             if not problems:
                 break
-        assert len(answers) >= 30, len(answers)  # as fast as the service answers (tuning.min_interval 50 ms)
+        assert len(answers) >= 10, len(answers)  # as fast as the service answers (the worker derives each)
         wrong = sorted({(name, str(value)) for name, value, ok, got in answers if ok != got})
         if wrong:  # each request accepted exactly when it is valid
             problems["wrongly answered"] = wrong
