@@ -400,6 +400,12 @@ class ControllerNode(LifecycleNode):
 class _Controller(ControllerNode):
     """The process's node: autostart through the lifecycle, stop with zero force."""
 
+    _interrupted = False
+
+    def interrupt(self) -> None:
+        """SIGINT/SIGTERM (run_node's handler) during start(): do not go on to activation."""
+        self._interrupted = True
+
     def start(self) -> int:
         if not self.get_parameter("autostart").value:
             self.get_logger().info("autostart false: waiting for lifecycle transitions")
@@ -407,6 +413,8 @@ class _Controller(ControllerNode):
         if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
             self.get_logger().error("configuration failed: the controller will not run an invalid design")
             return 1
+        if self._interrupted:  # SIGINT while configuring: stop here, never start the loop
+            return 0
         if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
             self.get_logger().error("activation failed")
             return 1
