@@ -189,3 +189,33 @@ def test_chirp_end_jump_is_reported_with_its_size():
     assert p.value(5.0 - 1e-9) == pytest.approx(v_end, abs=1e-8)
     with pytest.raises(ParameterError, match=f"jumping from {v_end:.4g} to 0"):
         dist.make_floor(spec)
+
+
+def _recorded():
+    t = np.linspace(0.0, 3.0, 301)
+    return dist.Recorded(t, 0.01 * np.sin(2 * t) ** 2, 0.04 * np.sin(2 * t) * np.cos(2 * t), t0=0.5)
+
+
+@pytest.mark.parametrize("spec", SPECS + ["recorded"],
+                         ids=lambda s: s["type"] if isinstance(s, dict) else str(s)[:8])
+def test_table_equals_the_scalar_calls_bit_for_bit(spec):
+    # the simulator tabulates blocks of steps; each value must be the float the scalar call gives
+    p = _recorded() if spec == "recorded" else dist.make_profile(spec)
+    t = np.concatenate([np.arange(0, 4.0, 1e-3), np.arange(0, 4.0, 1e-3) + 5e-4, [0.0, 2.0, 1e6]])
+    value, rate = p.table(t)
+    assert value.tolist() == [float(p.value(ti)) for ti in t.tolist()]
+    assert rate.tolist() == [float(p.rate(ti)) for ti in t.tolist()]
+
+
+def test_default_table_calls_a_scalar_only_profile_per_time():
+    class Scalar(dist.Profile):  # a user profile written with math, not numpy
+        def value(self, t):
+            import math
+            return math.sin(t)
+
+        def rate(self, t):
+            import math
+            return math.cos(t)
+
+    value, rate = Scalar().table(np.array([0.0, 0.5]))
+    assert value.tolist() == [0.0, np.sin(0.5)] and rate.tolist() == [1.0, np.cos(0.5)]

@@ -9,7 +9,7 @@ from tmd_control.core.design import make_design
 from tmd_control.core.law import make_law
 from tmd_plant_sim.disturbances import make_floor, make_profile
 from tmd_plant_sim.plant import (DivergenceError, PlantIntegrator, StepSizeError, hamiltonian,
-                                 simulate, simulate_continuous)
+                                 local_jacobian, max_eigen_modulus, rhs, rk4_step, substeps_for, simulate, simulate_continuous)
 
 
 def Hd_spec(p, r1, r2, k1a, beta1a, x):
@@ -107,3 +107,41 @@ def test_cubic_spring_stiffening_adds_substeps():
     # local k2 + 3 β2 δ² = 3 + 1.2e6: |λ| ≈ sqrt(1.2e6 / 0.2) ≈ 2450 rad/s, h|λ| ≈ 2.45 > 0.5
     assert sim._n_sub() >= 5
     sim.advance(0.0)  # stays finite
+
+
+@pytest.mark.parametrize("case", ["linear", "cubic", "cubic_stiff", "substeps"])
+def test_tabulated_step_equals_the_reference_rk4_bit_for_bit(case):
+    # advance() uses tabulated disturbances and RK4 written out; rk4_step of rhs calling the
+    # profiles is the reference: the states must be the same floats
+    plant = {"linear": {}, "cubic": dict(beta1=200.0, beta2=50.0), "cubic_stiff": dict(beta2=1e8),
+             "substeps": {}}[case]
+    p = cfg(plant=plant).plant
+    floor = make_floor({"type": "noise", "rms": 0.005, "f_max": 5.0, "seed": 3, "components": 50})
+    force = make_profile([{"type": "pulse", "amplitude": 20.0, "width": 0.1, "t0": 0.05},
+                          {"type": "sine", "amplitude": 1.0, "frequency": 3.0}])
+    x0 = (0.01, 0.05 if case == "cubic_stiff" else 0.02, 0.0, 0.0)
+    substeps = 3 if case == "substeps" else None
+    fast = PlantIntegrator(p, 1e-3, floor, force, x0, substeps)
+    fast.table_steps = 37  # blocks that do not divide the run
+    ref = PlantIntegrator(p, 1e-3, floor, force, x0, substeps)
+    ns = set()
+    for k in range(300):
+        u = 5.0 * np.sin(0.01 * k)
+        x1, x2, p1, p2 = ref.state
+        z0, v0 = float(floor.value(ref.t)), float(floor.rate(ref.t))
+        assert fast.measure() == (x1, x2, p1 / p.m1 - v0, p2 / p.m2 - v0)
+        assert fast.absolute() == (z0, x1 + z0, x2 + z0, v0, p1 / p.m1, p2 / p.m2)
+        assert fast.force_now() == float(force.value(ref.t))
+        n = ref.substeps if not p.cubic else substeps_for(  # the count from the exact |λ|max
+            ref.period, max(max_eigen_modulus(local_jacobian(p, x1, x2)), ref._lam0), substeps, "plant")
+        assert fast._n_sub() == n
+        h = ref.period / n
+        x = ref.state
+        for i in range(n):
+            ti = ref.t + i * h
+            x = rk4_step(lambda t, xi: rhs(p, *xi, u, float(force.value(t)), float(floor.rate(t))), ti, x, h)
+        ref.state = x
+        ref.k += 1
+        assert fast.advance(u) == x
+        ns.add(n)
+    assert len(ns) > 1 if case == "cubic_stiff" else ns == {3 if case == "substeps" else 1}

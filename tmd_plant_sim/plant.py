@@ -91,6 +91,93 @@ def rk4_step(f: Callable, t: float, x: tuple, h: float) -> tuple:
     return tuple(x[i] + h / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) for i in range(4))
 
 
+TABLE_STEPS = 256  #: steps tabulated at once offline (about 12 ms of cosines per block for 400-cosine noise)
+
+
+class _StepTable:
+    """F, z0 and ż0 of a block of steps: at each t_k and at every RK4 stage time of its sub-steps.
+
+    The times are computed exactly as the step computes them (t_k = t0 + k·period,
+    t_i = t_k + i·h, t_i + h/2, t_i + h), and :meth:`Profile.table` gives each value bit
+    for bit as the profile's scalar call, so a tabulated step equals the step that calls
+    the profiles (test_plant tests both).
+    """
+
+    def __init__(self, sim: "PlantIntegrator", k0: int, steps: int):
+        self.k0, self.steps = k0, steps
+        n = sim.substeps
+        h = sim.period / n
+        t = sim.t0 + np.arange(k0, k0 + steps) * sim.period
+        ti = t[:, None] + np.arange(n) * h
+        times = np.concatenate([t, ti.ravel(), (ti + 0.5 * h).ravel(), (ti + h).ravel()])
+        unique, where = np.unique(times, return_inverse=True)
+        z0, v0 = sim.floor.table(unique)
+        F = sim.force.table(unique)[0]
+        F, z0, v0 = F[where], z0[where], v0[where]
+        self.F, self.z0, self.v0 = F[:steps].tolist(), z0[:steps].tolist(), v0[:steps].tolist()
+        F, v0 = F[steps:].reshape(3, steps, n), v0[steps:].reshape(3, steps, n)
+        #: per step, per sub-step: (F, ż0) at t_i, t_i + h/2, t_i + h
+        self.stages = [list(zip(*(a.tolist() for a in (F[0, k], v0[0, k], F[1, k], v0[1, k], F[2, k], v0[2, k]))))
+                       for k in range(steps)]
+
+
+def _rk4_substeps(p: PlantParams, x: tuple, u: float, h: float, stages) -> tuple:
+    """:func:`rk4_step` of :func:`rhs` over the sub-steps of one period, written out.
+
+    The same operations in the same order as those two functions (so the same floats),
+    with F and ż0 at each stage given (``stages``: (F, ż0) at t_i, t_i + h/2, t_i + h).
+    """
+    m1, m2, nk1, k2, c1, c2, b1, b2 = p.m1, p.m2, -p.k1, p.k2, p.c1, p.c2, p.beta1, p.beta2
+    hh, h6 = 0.5 * h, h / 6.0
+    x1, x2, p1, p2 = x
+    for Fa, va, Fb, vb, Fc, vc in stages:
+        # k1 = rhs(x) at t_i
+        a1 = p1 / m1 - va
+        a2 = p2 / m2 - va
+        d = x2 - x1
+        s2 = k2 * d + b2 * d * d * d + c2 * (a2 - a1)
+        a3 = nk1 * x1 - b1 * x1 * x1 * x1 - c1 * a1 + s2 + u + Fa
+        a4 = -s2
+        # k2 at t_i + h/2, x + h/2 k1
+        y1, y2, y3, y4 = x1 + hh * a1, x2 + hh * a2, p1 + hh * a3, p2 + hh * a4
+        e1 = y3 / m1 - vb
+        e2 = y4 / m2 - vb
+        d = y2 - y1
+        s2 = k2 * d + b2 * d * d * d + c2 * (e2 - e1)
+        e3 = nk1 * y1 - b1 * y1 * y1 * y1 - c1 * e1 + s2 + u + Fb
+        e4 = -s2
+        # k3 at t_i + h/2, x + h/2 k2
+        y1, y2, y3, y4 = x1 + hh * e1, x2 + hh * e2, p1 + hh * e3, p2 + hh * e4
+        g1 = y3 / m1 - vb
+        g2 = y4 / m2 - vb
+        d = y2 - y1
+        s2 = k2 * d + b2 * d * d * d + c2 * (g2 - g1)
+        g3 = nk1 * y1 - b1 * y1 * y1 * y1 - c1 * g1 + s2 + u + Fb
+        g4 = -s2
+        # k4 at t_i + h, x + h k3
+        y1, y2, y3, y4 = x1 + h * g1, x2 + h * g2, p1 + h * g3, p2 + h * g4
+        q1 = y3 / m1 - vc
+        q2 = y4 / m2 - vc
+        d = y2 - y1
+        s2 = k2 * d + b2 * d * d * d + c2 * (q2 - q1)
+        q3 = nk1 * y1 - b1 * y1 * y1 * y1 - c1 * q1 + s2 + u + Fc
+        q4 = -s2
+        x1 = x1 + h6 * (a1 + 2 * e1 + 2 * g1 + q1)
+        x2 = x2 + h6 * (a2 + 2 * e2 + 2 * g2 + q2)
+        p1 = p1 + h6 * (a3 + 2 * e3 + 2 * g3 + q3)
+        p2 = p2 + h6 * (a4 + 2 * e4 + 2 * g4 + q4)
+    return x1, x2, p1, p2
+
+
+def _local_norm_bound(p: PlantParams, x1: float, x2: float) -> float:
+    """An upper bound of |λ|max of :func:`local_jacobian`: its ∞-norm (largest absolute row sum), rounded up."""
+    d = x2 - x1
+    K1, K2 = abs(p.k1 + 3 * p.beta1 * x1 * x1), abs(p.k2 + 3 * p.beta2 * d * d)
+    c1, c2 = abs(p.c1), abs(p.c2)
+    rows = (1 / p.m1, 1 / p.m2, abs(K1 + K2) + K2 + (c1 + c2) / p.m1 + c2 / p.m2, 2 * K2 + c2 / p.m1 + c2 / p.m2)
+    return max(rows) * (1 + 1e-9)
+
+
 class PlantIntegrator:
     """The plant advanced one control period at a time with the force held (ZOH).
 
@@ -120,28 +207,53 @@ class PlantIntegrator:
             A, b, d = model.plant_matrices(plant)
             self._Ad, Bd = zoh_discretise(A, np.column_stack([b, d]), period / self.substeps)
             self._Bu, self._Bv = Bd[:, 0], Bd[:, 1]
+        self._table: _StepTable | None = None
+        #: steps of disturbance tabulated at once: 1 in real time (no burst of work in one tick),
+        #: :data:`TABLE_STEPS` offline and in lockstep (the values are the same either way)
+        self.table_steps = 1
 
     @property
     def t(self) -> float:
         """Simulated time t0 + k·period [s] (a product, no drift from repeated addition)."""
         return self.t0 + self.k * self.period
 
+    def _row(self, k: int) -> tuple["_StepTable", int]:
+        """The tabulated disturbances holding step k, and k's row in them."""
+        tab = self._table
+        if tab is None or not tab.k0 <= k < tab.k0 + tab.steps:
+            tab = self._table = _StepTable(self, k, self.table_steps)
+        return tab, k - tab.k0
+
     def measure(self) -> tuple[float, float, float, float]:
         """Relative (x1, x2, ẋ1, ẋ2) now, as the sensors see them."""
         x1, x2, p1, p2 = self.state
-        v0 = self.floor.rate(self.t)
+        tab, j = self._row(self.k)
+        v0 = tab.v0[j]
         return x1, x2, p1 / self.plant.m1 - v0, p2 / self.plant.m2 - v0
 
     def absolute(self) -> tuple[float, float, float, float, float, float]:
         """(z0, z1, z2, ż0, ż1, ż2) now."""
         x1, x2, p1, p2 = self.state
-        z0, v0 = self.floor.value(self.t), self.floor.rate(self.t)
+        tab, j = self._row(self.k)
+        z0, v0 = tab.z0[j], tab.v0[j]
         return z0, x1 + z0, x2 + z0, v0, p1 / self.plant.m1, p2 / self.plant.m2
+
+    def force_now(self) -> float:
+        """The force disturbance F at t_k [N]."""
+        tab, j = self._row(self.k)
+        return tab.F[j]
 
     def _n_sub(self) -> int:
         if not self.plant.cubic:
             return self.substeps
-        lam = max_eigen_modulus(local_jacobian(self.plant, self.state[0], self.state[1]))
+        p, (x1, x2) = self.plant, self.state[:2]
+        bound = _local_norm_bound(p, x1, x2)
+        if self._given_substeps is None:
+            if max(1, math.ceil(self.period * max(bound, self._lam0) / RK4_ACCURACY)) == self.substeps:
+                return self.substeps  # |λ|max <= bound: the exact modulus gives the same count
+        elif (self.period / self._given_substeps) * bound <= RK4_STABILITY:
+            return self._given_substeps  # stable by the bound, so the check below would pass
+        lam = max_eigen_modulus(local_jacobian(p, x1, x2))
         return substeps_for(self.period, max(lam, self._lam0), self._given_substeps, "plant (local)")
 
     def advance(self, u: float) -> tuple[float, float, float, float]:
@@ -150,11 +262,16 @@ class PlantIntegrator:
         h = self.period / n
         x = self.state
         t = self.t
-        for i in range(n):
-            ti = t + i * h
-            x = self._rk4(x, ti, h, u) if self.integrator == "rk4" else self._exact(x, ti, h, u)
+        if self.integrator == "rk4" and n == self.substeps:
+            tab, j = self._row(self.k)
+            x = _rk4_substeps(self.plant, x, u, h, tab.stages[j])
+        else:
+            for i in range(n):
+                ti = t + i * h
+                x = self._rk4(x, ti, h, u) if self.integrator == "rk4" else self._exact(x, ti, h, u)
         self.k += 1
-        if not all(math.isfinite(v) and abs(v) < STATE_LIMIT for v in x):
+        if not (abs(x[0]) < STATE_LIMIT and abs(x[1]) < STATE_LIMIT and abs(x[2]) < STATE_LIMIT
+                and abs(x[3]) < STATE_LIMIT):  # also false for NaN and ±inf
             raise DivergenceError(f"plant state diverged at t = {self.t:.6g} s: state = {x}; "
                                   f"check the design's sampled-data stability and the force limit")
         self.state = x

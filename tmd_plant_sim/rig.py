@@ -25,7 +25,7 @@ from tmd_control.core.params import ParameterError, PlantParams, check_keys, nes
 from tmd_control.core.schema import PLANT, REALTIME, P, defaults
 
 from tmd_plant_sim.disturbances import Profile, make_floor, make_profile
-from tmd_plant_sim.plant import PlantIntegrator, StepSizeError
+from tmd_plant_sim.plant import TABLE_STEPS, PlantIntegrator, StepSizeError
 
 
 def _value(section: str, data: Mapping[str, Any], key: str, default, *, minimum=0.0, integer=False):
@@ -118,7 +118,7 @@ class Rig:
         """Ground truth at step k: absolute z, ż of floor, main mass, TMD, and F."""
         z0, z1, z2, v0, v1, v2 = self.sim.absolute()
         return {"z0": z0, "z1": z1, "z2": z2, "v0": v0, "v1": v1, "v2": v2,
-                "F": float(self.sim.force.value(self.t))}
+                "F": self.sim.force_now()}
 
     def advance(self, u_cmd: float) -> float:
         """Apply the command through the actuator and integrate one period; returns the force applied."""
@@ -166,6 +166,7 @@ def run_lockstep(rig: Rig, law: Law, steps: int, force_limit: float = math.inf, 
 
     The law gets ż1 = NaN like on the rig, or the true ż1 with ``absolute_velocity``.
     """
+    rig.sim.table_steps = TABLE_STEPS  # no real-time deadline here: tabulate in blocks
     t, z0, v0, F, u, ua = (np.empty(steps) for _ in range(6))
     state = np.empty((steps, 4))
     sat = np.zeros(steps, dtype=bool)

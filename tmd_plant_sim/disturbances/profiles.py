@@ -31,6 +31,23 @@ class Profile:
     def rate(self, t):
         raise NotImplementedError
 
+    def table(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(value, rate) at every time of the 1-D array t, equal bit for bit to ``value(t_i)``,
+        ``rate(t_i)`` one time at a time (the simulator tabulates whole blocks of steps).
+
+        This default calls the profile once per time; profiles whose formulas are
+        element-wise use :meth:`vectorised_table` instead.
+        """
+        t = np.asarray(t, dtype=float)
+        return (np.array([float(self.value(ti)) for ti in t.tolist()], dtype=float),
+                np.array([float(self.rate(ti)) for ti in t.tolist()], dtype=float))
+
+    def vectorised_table(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`table` as one array call: exact when value and rate are element-wise formulas."""
+        t = np.asarray(t, dtype=float)
+        return (np.broadcast_to(np.asarray(self.value(t), dtype=float), t.shape),
+                np.broadcast_to(np.asarray(self.rate(t), dtype=float), t.shape))
+
 
 class Zero(Profile):
     """No disturbance."""
@@ -39,6 +56,7 @@ class Zero(Profile):
         return np.zeros_like(t, dtype=float) if np.ndim(t) else 0.0
 
     rate = value
+    table = Profile.vectorised_table
 
 
 class Sum(Profile):
@@ -55,6 +73,11 @@ class Sum(Profile):
 
     def rate(self, t):
         return sum(p.rate(t) for p in self.parts)
+
+    def table(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        parts = [p.table(t) for p in self.parts]  # summed from 0 as value() does, so -0.0 becomes 0.0 alike
+        zero = np.zeros(np.shape(t))
+        return sum((v for v, _ in parts), zero), sum((r for _, r in parts), zero)
 
 
 def _smoothstep(t, t0: float, rise: float):
@@ -84,6 +107,8 @@ class Step(Profile):
         if self.rise > 0:
             return self.a * _out(_smoothstep(t, self.t0, self.rise)[1], t)
         return _out(np.zeros_like(np.asarray(t, dtype=float)), t)
+
+    table = Profile.vectorised_table  # element-wise formulas
 
 
 def _out(x, t):
@@ -131,6 +156,8 @@ class Pulse(Profile):
         if self.shape == "rect":
             return _out(np.zeros_like(tau), t)
         return _out(np.where(on, self.a * np.pi / self.w * np.cos(np.pi * tau / self.w), 0.0), t)
+
+    table = Profile.vectorised_table  # element-wise formulas
 
 
 class SumOfCosines(Profile):
@@ -186,6 +213,23 @@ class SumOfCosines(Profile):
     def rate(self, t):
         return self._both(t)[1]
 
+    TABLE_ROWS = 1024  #: times per cosine matrix in :meth:`table` (bounds its memory)
+
+    def table(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """As the scalar formula: one dot product per time (a matrix product would sum in another order)."""
+        t = np.asarray(t, dtype=float)
+        v, dv = np.empty(len(t)), np.empty(len(t))
+        aw = self.a * self.w
+        for start in range(0, len(t), self.TABLE_ROWS):
+            arg = np.multiply.outer(t[start:start + self.TABLE_ROWS] - self.t0, self.w) + self.phi
+            c, s = np.cos(arg), np.sin(arg)
+            a = self.a
+            for i in range(len(arg)):
+                v[start + i] = c[i] @ a
+                dv[start + i] = -(s[i] @ aw)
+        env, denv = self._envelope(t - self.t0)
+        return v * env, dv * env + v * denv
+
     def _envelope(self, tau):
         if self.fade > 0:
             env, denv = _smoothstep(tau, 0.0, self.fade)
@@ -232,6 +276,8 @@ class Chirp(Profile):
     def rate(self, t):
         ph, dph, on = self._phase(t)
         return _out(np.where(on, self.a * np.cos(ph) * dph, 0.0), t)
+
+    table = Profile.vectorised_table  # element-wise formulas
 
 
 ISO_CLASSES = "ABCDEFGH"

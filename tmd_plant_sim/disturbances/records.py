@@ -42,6 +42,8 @@ class Recorded(Profile):
         inside = (tau > 0) & (tau < self.t_end)
         return _out(np.where(inside, self.spline(np.clip(tau, 0, self.t_end), 1), 0.0), t)
 
+    table = Profile.vectorised_table  # the spline is evaluated point by point
+
 
 def integrate_accelerogram(t: np.ndarray, acc: np.ndarray, order: int = 4
                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
