@@ -56,8 +56,21 @@ def worker(seconds: float) -> None:
     from tmd_plant_sim.disturbances import make_floor, make_profile
     from tmd_plant_sim.rig import ActuatorModel, Rig, run_lockstep
 
+    from tmd_plant_sim import plant as plant_module
+
+    spent = [0.0]  # time inside the disturbance tables (trees that have them)
+    table = getattr(plant_module, "_StepTable", None)
+    if table is not None:
+        init = table.__init__
+
+        def timed(self, *a, **k):
+            t = time.perf_counter()
+            init(self, *a, **k)
+            spent[0] += time.perf_counter() - t
+        table.__init__ = timed
     out = {}
     for name, sc in SCENARIOS.items():
+        spent[0] = 0.0
         cfg = config_from_dict({"plant": sc["plant"], "design": sc["design"], "control": CONTROL})
         design = make_design(cfg)
         law = make_law(cfg.control, design.gains)
@@ -71,6 +84,7 @@ def worker(seconds: float) -> None:
         for a in (r.t, r.x1, r.x2, r.z1, r.u, r.u_applied):
             h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
         out[name] = {"steps_per_s": steps / dt, "sha256": h.hexdigest()[:16],
+                     "table_us": spent[0] / steps * 1e6 if table else None, "total_us": dt / steps * 1e6,
                      "z1_rms": float(math.sqrt(np.mean(np.asarray(r.z1) ** 2)))}
     print(json.dumps(out))
 
@@ -120,8 +134,9 @@ def main() -> int:
         print(f"  round {r + 1}/{a.rounds} done (load {load()})", flush=True)
     ok = True
     print(f"\nOffline closed loop, {a.seconds:g} s simulated at 1 kHz per scenario, best of {a.rounds}:\n")
-    print("| scenario | tree | steps/s | × 4b0cd3f | target | trajectory sha256 | = fbda540 |")
-    print("|---|---|---|---|---|---|---|")
+    print("| scenario | tree | steps/s | × 4b0cd3f | target | µs/step: disturbance tables + loop "
+          "| trajectory sha256 | = fbda540 |")
+    print("|---|---|---|---|---|---|---|---|")
     for sc in SCENARIOS:
         base = best["4b0cd3f"][sc]["steps_per_s"]
         ref = best["fbda540"][sc]["sha256"]
@@ -131,8 +146,13 @@ def main() -> int:
             if label == "this tree" and not same:
                 ok = False
             tgt = f"≥ {TARGETS[sc]:,}" if label == "this tree" else ""
-            print(f"| {sc} | {label} | {v['steps_per_s']:,.0f} | {v['steps_per_s'] / base:.1f} | {tgt} | "
+            split = (f"{v['table_us']:.1f} + {v['total_us'] - v['table_us']:.1f}" if v.get("table_us") is not None
+                     else f"{v['total_us']:.1f} (not split)")
+            print(f"| {sc} | {label} | {v['steps_per_s']:,.0f} | {v['steps_per_s'] / base:.1f} | {tgt} | {split} | "
                   f"{v['sha256']} | {'yes' if same else 'NO'} |")
+    print("\nThe disturbance tables are the floor noise's 400 cosines (and sines) at each distinct RK4 stage"
+          "\ntime, about 2 per step, evaluated by numpy's cos/sin exactly as the scalar formula does (so the"
+          "\ntrajectory stays bit-identical); the loop is sample, law, actuator and the written-out RK4.")
     print(f"\nload average at end: {load()}")
     if not ok:
         print("FAIL: this tree's trajectory differs from the branch point's")
