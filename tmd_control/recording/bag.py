@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import struct
 import time
 from dataclasses import dataclass, field
 
@@ -395,12 +396,15 @@ class BagData:
     files: list[str] = field(default_factory=list)  #: the .mcap files read, in order
 
 
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  #: libyaml's when built with it: the same result, faster
+
+
 def load_metadata(directory: str) -> dict:
     """rosbag2_bagfile_information of DIR/metadata.yaml (a BagError says what is wrong)."""
     path = os.path.join(directory, "metadata.yaml")
     try:
         with open(path, encoding="utf-8") as f:
-            info = yaml.safe_load(f)["rosbag2_bagfile_information"]
+            info = yaml.load(f, Loader=_SAFE_LOADER)["rosbag2_bagfile_information"]
         info["relative_file_paths"]
     except (OSError, yaml.YAMLError, KeyError, TypeError) as e:
         raise BagError(f"{path} is not a rosbag2 metadata file ({type(e).__name__}: {e}); "
@@ -489,6 +493,95 @@ def iter_file(fpath: str, scan: FileScan):
             raise BagError(_explain(fpath, e)) from None
 
 
+_OPCODE_LENGTH = struct.Struct("<BQ")
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  #: channel id, sequence, log time, publish time
+_FOOTER, _SCHEMA, _CHANNEL, _CHUNK = 0x02, 0x03, 0x04, 0x06
+
+
+def read_file(fpath: str, data: "BagData", scan: FileScan) -> None:
+    """Add every message of one .mcap to ``data``, in file order, chunk CRCs checked.
+
+    What :func:`iter_file` yields, read faster: the records are walked here with
+    precompiled structs, message indexes skipped rather than parsed, and each chunk's
+    messages split without an object per message (mcap's own code decompresses and
+    checks each chunk, and parses the few schema and channel records). A file without its
+    closing magic is read up to its last complete record (``scan.complete`` False); any
+    other problem is a BagError.
+    """
+    mcap_writer()  # the pinned mcap library, or a clear error
+    from io import BytesIO
+
+    from mcap.data_stream import ReadDataStream
+    from mcap.exceptions import EndOfFile
+    from mcap.records import Channel, Chunk, Schema
+    from mcap.stream_reader import get_chunk_data_stream
+
+    schemas: dict[int, str] = {}
+    channels: dict[int, tuple[str, str, list]] = {}  #: channel id → (topic, type, its message list)
+
+    def add(ch: int, message: tuple) -> None:
+        topic, type_name, msgs = channels[ch]
+        if not msgs:  # a topic enters the bag with its first message, in file order
+            data.types[topic] = type_name
+            data.messages[topic] = msgs
+        msgs.append(message)
+
+    def records(buf: bytes, i: int, end: int, top: bool) -> int:
+        """Walk the records in buf[i:end]; returns where the walk stopped (a cut record: before it)."""
+        op_length, head = _OPCODE_LENGTH.unpack_from, _MESSAGE_HEAD.unpack_from  # local: the hot loop
+        count = 0
+        while i < end:
+            if i + 9 > end:
+                break
+            op, length = op_length(buf, i)
+            body = i + 9
+            if body + length > end:
+                break
+            if op == 5:  # Message
+                ch, _, log_time, publish_time = head(buf, body)
+                msgs = channels[ch][2]
+                if msgs:
+                    msgs.append((log_time, publish_time, buf[body + 22:body + length]))
+                else:
+                    add(ch, (log_time, publish_time, buf[body + 22:body + length]))
+                count += 1
+            elif op == _SCHEMA:
+                rec = Schema.read(ReadDataStream(BytesIO(buf[body:body + length])))
+                schemas[rec.id] = rec.name
+            elif op == _CHANNEL:
+                rec = Channel.read(ReadDataStream(BytesIO(buf[body:body + length])))
+                channels[rec.id] = (rec.topic, schemas.get(rec.schema_id, ""), data.messages.get(rec.topic, []))
+            elif op == _CHUNK and top:
+                chunk = Chunk.read(ReadDataStream(BytesIO(buf[body:body + length])))
+                stream, size = get_chunk_data_stream(chunk, validate_crc=True)
+                inner = stream.read(size)
+                if records(inner, 0, size, False) != size:
+                    raise EndOfFile()
+            elif op == _FOOTER and top:
+                i = end
+                break
+            i = body + length
+        scan.count += count
+        return i
+
+    scan.size = os.path.getsize(fpath)
+    with open(fpath, "rb") as f:
+        buf = f.read()
+    if buf[:8] != MAGIC:
+        raise BagError(f"{fpath!r} is not an MCAP file (no MCAP magic at its start)")
+    scan.complete = scan.size >= 16 and buf[-8:] == MAGIC
+    try:
+        stop = records(buf, 8, len(buf) - 8 if scan.complete else len(buf), True)
+        if scan.complete and stop != len(buf) - 8:
+            raise EndOfFile()
+    except EndOfFile:
+        raise BagError(_explain(fpath, EndOfFile("a record runs past the end of the file"))) from None
+    except BagError:
+        raise
+    except Exception as e:  # noqa: BLE001 - every other failure is reported, never taken for a cut
+        raise BagError(_explain(fpath, e)) from None
+
+
 def read_bag(path: str) -> BagData:
     """Read every message of every file; a file cut short is recovered up to its last complete chunk."""
     files = bag_files(path)
@@ -496,8 +589,7 @@ def read_bag(path: str) -> BagData:
     notes = []
     for fpath in files:
         scan = FileScan(fpath)
-        for schema, channel, msg in iter_file(fpath, scan):
-            _add(data, schema, channel, msg)
+        read_file(fpath, data, scan)
         if not scan.complete:
             data.complete = False
             notes.append(f"{os.path.basename(fpath)} cut short (no summary: a killed writer); recovered "

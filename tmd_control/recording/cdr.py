@@ -169,3 +169,128 @@ def decode_stamp(data: bytes) -> int:
         raise CdrError("too short for a header stamp")
     sec, nsec = _STAMP.unpack_from(data, 4)
     return sec * 1_000_000_000 + nsec
+
+
+# ---- bulk decoding: many messages of one layout at once (tmd-analyze reads whole bags) ----------
+
+def _joint_state_fields(data: bytes) -> tuple[list[str], list[tuple[int, int]]]:
+    """Names and (byte offset, count) of position, velocity and effort in one JointState's bytes."""
+    r = _Reader(data)
+    r.header()
+    count = r.u32()
+    if count > len(r.b):
+        raise CdrError(f"name count {count} exceeds the message")
+    names = [r.string() for _ in range(count)]
+    fields = []
+    for _ in range(3):
+        n = r.u32()
+        if n > len(r.b):
+            raise CdrError(f"sequence length {n} exceeds the message")
+        if n:
+            r.align(8)
+        fields.append((4 + r.i, n))
+        r.take(8 * n)
+    return names, fields
+
+
+def _wrench_fields(data: bytes) -> list[tuple[int, int]]:
+    r = _Reader(data)
+    r.header()
+    r.align(8)
+    start = 4 + r.i
+    r.take(48)
+    return [(start, 6)]
+
+
+def _same_layout(rows: "np.ndarray", fields: list[tuple[int, int]]) -> bool:
+    """True when every row equals the first outside the stamp (bytes 4-11) and the float fields."""
+    import numpy as np
+
+    fixed = np.ones(rows.shape[1], dtype=bool)
+    fixed[4:12] = False
+    for off, n in fields:
+        fixed[off:off + 8 * n] = False
+    return bool(np.all(rows[:, fixed] == rows[0, fixed]))
+
+
+def _groups(datas: Sequence[bytes]):
+    """Message indices by byte length (one layout per length in practice), as (length, indices)."""
+    import numpy as np
+
+    lengths = np.fromiter((len(d) for d in datas), dtype=np.int64, count=len(datas))
+    for length in np.unique(lengths):
+        yield int(length), np.flatnonzero(lengths == length)
+
+
+def _rows(datas: Sequence[bytes], idx, length: int):
+    import numpy as np
+
+    return np.frombuffer(b"".join([datas[i] for i in idx]), dtype=np.uint8).reshape(len(idx), length)
+
+
+def _stamps(rows) -> "np.ndarray":
+    import numpy as np
+
+    sec = np.ascontiguousarray(rows[:, 4:8]).view("<i4")[:, 0].astype(np.int64)
+    nsec = np.ascontiguousarray(rows[:, 8:12]).view("<u4")[:, 0].astype(np.int64)
+    return sec * 1_000_000_000 + nsec
+
+
+def joint_state_columns(datas: Sequence[bytes], field: str, joints: Sequence[str]
+                        ) -> tuple["np.ndarray", "np.ndarray"]:
+    """Header stamps [ns] and the ``field`` ('position', 'velocity' or 'effort') value of each of
+    ``joints`` for many JointState messages: (stamps (N,), values (N, len(joints))), NaN where a
+    message lacks the joint or its field does not have one value per name.
+
+    Messages that share one layout (the same names and lengths: every message a node
+    publishes) are decoded as one array; any other message one at a time with
+    :func:`decode_joint_state`. The numbers are the same either way.
+    """
+    import numpy as np
+
+    which = ("position", "velocity", "effort").index(field)
+    stamps = np.zeros(len(datas), dtype=np.int64)
+    values = np.full((len(datas), len(joints)), np.nan)
+    for length, idx in _groups(datas):
+        names, fields = _joint_state_fields(datas[idx[0]])
+        rows = _rows(datas, idx, length)
+        if not _same_layout(rows, fields):
+            for i in idx:
+                d = decode_joint_state(datas[i])
+                stamps[i] = d.stamp_ns
+                v = getattr(d, field)
+                if len(v) == len(d.name):
+                    for j, name in enumerate(joints):
+                        if name in d.name:
+                            values[i, j] = v[d.name.index(name)]
+            continue
+        stamps[idx] = _stamps(rows)
+        off, n = fields[which]
+        if n != len(names):
+            continue
+        v = np.ascontiguousarray(rows[:, off:off + 8 * n]).view("<f8")
+        for j, name in enumerate(joints):
+            if name in names:
+                values[idx, j] = v[:, names.index(name)]
+    return stamps, values
+
+
+def wrench_stamped_columns(datas: Sequence[bytes]) -> tuple["np.ndarray", "np.ndarray"]:
+    """Header stamps [ns] and (force x, y, z, torque x, y, z) of many WrenchStamped messages:
+    (stamps (N,), values (N, 6)), decoded as one array per layout (see :func:`joint_state_columns`)."""
+    import numpy as np
+
+    stamps = np.zeros(len(datas), dtype=np.int64)
+    values = np.empty((len(datas), 6))
+    for length, idx in _groups(datas):
+        fields = _wrench_fields(datas[idx[0]])
+        rows = _rows(datas, idx, length)
+        if not _same_layout(rows, fields):
+            for i in idx:
+                s, _, f, t = decode_wrench_stamped(datas[i])
+                stamps[i], values[i] = s, (*f, *t)
+            continue
+        stamps[idx] = _stamps(rows)
+        off, _ = fields[0]
+        values[idx] = np.ascontiguousarray(rows[:, off:off + 48]).view("<f8")
+    return stamps, values

@@ -80,28 +80,26 @@ def load(path: str) -> RunData:
         else:
             missing.append(short)
     run = RunData(path, bag, topics, missing=missing)
-    for short in ("relative_displacement", "relative_velocity", "ground_truth"):
+    joints = {"relative_displacement": [("position", ("main_mass", "tmd"), ("x1", "x2"))],
+              "relative_velocity": [("velocity", ("main_mass", "tmd"), ("v1", "v2"))],
+              "ground_truth": [("position", ("floor", "main_mass", "tmd"), ("z0", "z1", "z2")),
+                               ("velocity", ("floor", "main_mass", "tmd"), ("v0", "v1", "v2")),
+                               ("effort", ("main_mass",), ("u",))]}
+    for short, columns in joints.items():
         if short in topics:
             msgs = bag.messages[topics[short]]
-            dec = [cdr.decode_joint_state(b) for _, _, b in msgs]
+            datas = [m[2] for m in msgs]
             vals = {}
-            if short == "relative_displacement":
-                vals = _joints(dec, "position", ("main_mass", "tmd"), ("x1", "x2"))
-            elif short == "relative_velocity":
-                vals = _joints(dec, "velocity", ("main_mass", "tmd"), ("v1", "v2"))
-            else:
-                vals.update(_joints(dec, "position", ("floor", "main_mass", "tmd"), ("z0", "z1", "z2")))
-                vals.update(_joints(dec, "velocity", ("floor", "main_mass", "tmd"), ("v0", "v1", "v2")))
-                vals.update(_joints(dec, "effort", ("floor", "main_mass", "tmd"), ("_", "u", "__")))
-            run.series[short] = Series(np.array([d.stamp_ns for d in dec], dtype=np.int64),
-                                       np.array([m[0] for m in msgs], dtype=np.int64), vals)
+            for field_name, names, keys in columns:
+                stamps, v = cdr.joint_state_columns(datas, field_name, names)
+                vals.update({k: v[:, j] for j, k in enumerate(keys)})
+            run.series[short] = Series(stamps, np.array([m[0] for m in msgs], dtype=np.int64), vals)
     for short in ("actuator_force", "disturbance_force"):
         if short in topics:
             msgs = bag.messages[topics[short]]
-            dec = [cdr.decode_wrench_stamped(b) for _, _, b in msgs]
-            run.series[short] = Series(np.array([d[0] for d in dec], dtype=np.int64),
-                                       np.array([m[0] for m in msgs], dtype=np.int64),
-                                       {"u" if short == "actuator_force" else "F": np.array([d[2][0] for d in dec])})
+            stamps, v = cdr.wrench_stamped_columns([m[2] for m in msgs])
+            run.series[short] = Series(stamps, np.array([m[0] for m in msgs], dtype=np.int64),
+                                       {"u" if short == "actuator_force" else "F": v[:, 0].copy()})
     if "design" in topics:
         for log_time, _, b in bag.messages[topics["design"]]:
             try:
@@ -113,17 +111,3 @@ def load(path: str) -> RunData:
     elif run.series:
         run.t0 = int(min(s.stamp[0] for s in run.series.values() if len(s)))
     return run
-
-
-def _joints(decoded, field_name: str, names: tuple[str, ...], keys: tuple[str, ...]) -> dict[str, np.ndarray]:
-    """Columns by joint name (order-independent); NaN where a message lacks the joint or field."""
-    out = {k: np.full(len(decoded), np.nan) for k in keys if not k.startswith("_")}
-    for i, d in enumerate(decoded):
-        values = getattr(d, field_name)
-        if len(values) != len(d.name):
-            continue
-        for name, key in zip(names, keys):
-            if key.startswith("_") or name not in d.name:
-                continue
-            out[key][i] = values[d.name.index(name)]
-    return out
