@@ -17,6 +17,7 @@ import re
 import struct
 import time
 from dataclasses import dataclass, field
+from operator import itemgetter
 
 import yaml
 
@@ -517,10 +518,12 @@ def read_file(fpath: str, data: "BagData", scan: FileScan) -> None:
     from mcap.stream_reader import get_chunk_data_stream
 
     schemas: dict[int, str] = {}
-    channels: dict[int, tuple[str, str, list]] = {}  #: channel id → (topic, type, its message list)
+    channels: dict[int, tuple[str, str]] = {}  #: channel id → (topic, type)
+    lists: dict[int, list] = {}  #: channel id → its topic's message list
 
     def add(ch: int, message: tuple) -> None:
-        topic, type_name, msgs = channels[ch]
+        topic, type_name = channels[ch]
+        msgs = lists[ch]
         if not msgs:  # a topic enters the bag with its first message, in file order
             data.types[topic] = type_name
             data.messages[topic] = msgs
@@ -539,7 +542,7 @@ def read_file(fpath: str, data: "BagData", scan: FileScan) -> None:
                 break
             if op == 5:  # Message
                 ch, _, log_time, publish_time = head(buf, body)
-                msgs = channels[ch][2]
+                msgs = lists[ch]
                 if msgs:
                     msgs.append((log_time, publish_time, buf[body + 22:body + length]))
                 else:
@@ -550,7 +553,8 @@ def read_file(fpath: str, data: "BagData", scan: FileScan) -> None:
                 schemas[rec.id] = rec.name
             elif op == _CHANNEL:
                 rec = Channel.read(ReadDataStream(BytesIO(buf[body:body + length])))
-                channels[rec.id] = (rec.topic, schemas.get(rec.schema_id, ""), data.messages.get(rec.topic, []))
+                channels[rec.id] = (rec.topic, schemas.get(rec.schema_id, ""))
+                lists[rec.id] = data.messages.get(rec.topic, [])
             elif op == _CHUNK and top:
                 chunk = Chunk.read(ReadDataStream(BytesIO(buf[body:body + length])))
                 stream, size = get_chunk_data_stream(chunk, validate_crc=True)
@@ -597,7 +601,7 @@ def read_bag(path: str) -> BagData:
     if not data.messages and not data.complete:
         raise BagError(f"{path!r} was cut before its first chunk was complete: nothing to recover")
     for msgs in data.messages.values():
-        msgs.sort(key=lambda m: m[0])
+        msgs.sort(key=itemgetter(0))  # stable: equal log times keep file order
     data.note = "; ".join(notes)
     return data
 

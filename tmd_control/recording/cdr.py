@@ -217,7 +217,7 @@ def _groups(datas: Sequence[bytes]):
     """Message indices by byte length (one layout per length in practice), as (length, indices)."""
     import numpy as np
 
-    lengths = np.fromiter((len(d) for d in datas), dtype=np.int64, count=len(datas))
+    lengths = np.array(list(map(len, datas)), dtype=np.int64)
     for length in np.unique(lengths):
         yield int(length), np.flatnonzero(lengths == length)
 
@@ -236,11 +236,12 @@ def _stamps(rows) -> "np.ndarray":
     return sec * 1_000_000_000 + nsec
 
 
-def joint_state_columns(datas: Sequence[bytes], field: str, joints: Sequence[str]
-                        ) -> tuple["np.ndarray", "np.ndarray"]:
-    """Header stamps [ns] and the ``field`` ('position', 'velocity' or 'effort') value of each of
-    ``joints`` for many JointState messages: (stamps (N,), values (N, len(joints))), NaN where a
-    message lacks the joint or its field does not have one value per name.
+def joint_state_columns(datas: Sequence[bytes], columns: Sequence[tuple[str, Sequence[str]]]
+                        ) -> tuple["np.ndarray", list["np.ndarray"]]:
+    """Header stamps [ns] and, for each (field, joints) of ``columns`` (field 'position',
+    'velocity' or 'effort'), the value of each joint, for many JointState messages:
+    (stamps (N,), [values (N, len(joints)), ...]), NaN where a message lacks the joint or its
+    field does not have one value per name.
 
     Messages that share one layout (the same names and lengths: every message a node
     publishes) are decoded as one array; any other message one at a time with
@@ -248,9 +249,8 @@ def joint_state_columns(datas: Sequence[bytes], field: str, joints: Sequence[str
     """
     import numpy as np
 
-    which = ("position", "velocity", "effort").index(field)
     stamps = np.zeros(len(datas), dtype=np.int64)
-    values = np.full((len(datas), len(joints)), np.nan)
+    out = [np.full((len(datas), len(joints)), np.nan) for _, joints in columns]
     for length, idx in _groups(datas):
         names, fields = _joint_state_fields(datas[idx[0]])
         rows = _rows(datas, idx, length)
@@ -258,21 +258,23 @@ def joint_state_columns(datas: Sequence[bytes], field: str, joints: Sequence[str
             for i in idx:
                 d = decode_joint_state(datas[i])
                 stamps[i] = d.stamp_ns
-                v = getattr(d, field)
-                if len(v) == len(d.name):
-                    for j, name in enumerate(joints):
-                        if name in d.name:
-                            values[i, j] = v[d.name.index(name)]
+                for (field, joints), values in zip(columns, out):
+                    v = getattr(d, field)
+                    if len(v) == len(d.name):
+                        for j, name in enumerate(joints):
+                            if name in d.name:
+                                values[i, j] = v[d.name.index(name)]
             continue
         stamps[idx] = _stamps(rows)
-        off, n = fields[which]
-        if n != len(names):
-            continue
-        v = np.ascontiguousarray(rows[:, off:off + 8 * n]).view("<f8")
-        for j, name in enumerate(joints):
-            if name in names:
-                values[idx, j] = v[:, names.index(name)]
-    return stamps, values
+        for (field, joints), values in zip(columns, out):
+            off, n = fields[("position", "velocity", "effort").index(field)]
+            if n != len(names):
+                continue
+            v = np.ascontiguousarray(rows[:, off:off + 8 * n]).view("<f8")
+            for j, name in enumerate(joints):
+                if name in names:
+                    values[idx, j] = v[:, names.index(name)]
+    return stamps, out
 
 
 def wrench_stamped_columns(datas: Sequence[bytes]) -> tuple["np.ndarray", "np.ndarray"]:

@@ -89,10 +89,8 @@ def load(path: str) -> RunData:
         if short in topics:
             msgs = bag.messages[topics[short]]
             datas = [m[2] for m in msgs]
-            vals = {}
-            for field_name, names, keys in columns:
-                stamps, v = cdr.joint_state_columns(datas, field_name, names)
-                vals.update({k: v[:, j] for j, k in enumerate(keys)})
+            stamps, arrays = cdr.joint_state_columns(datas, [(f, names) for f, names, _ in columns])
+            vals = {k: v[:, j].copy() for (_, _, keys), v in zip(columns, arrays) for j, k in enumerate(keys)}
             run.series[short] = Series(stamps, np.array([m[0] for m in msgs], dtype=np.int64), vals)
     for short in ("actuator_force", "disturbance_force"):
         if short in topics:
