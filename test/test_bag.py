@@ -335,3 +335,27 @@ def test_disk_full_is_a_clear_error(tmp_path):
         for k in range(100):
             w.write("/relative_displacement", cdr.encode_joint_state(k, ["main_mass", "tmd"], [0.0, 0.0]), k)
     os.close(full)
+
+
+@pytest.mark.parametrize("cut", [None, 0.3, 0.5, 0.8])
+def test_fast_reader_gives_what_the_mcap_library_reads(tmp_path, cut):
+    # read_bag walks the records itself; mcap's own reader (iter_file) of the whole file is the
+    # reference. A cut file gives a prefix of it (the complete chunks), wherever the cut falls
+    from tmd_control.recording.bag import FileScan, iter_file
+
+    _write_sample_bag(tmp_path / "whole", n=3000, chunk_bytes=20_000)  # about 10 chunks
+    path = tmp_path / "whole" / "whole_0.mcap"
+    ref: dict = {}
+    for schema, channel, msg in iter_file(str(path), FileScan(str(path))):
+        ref.setdefault(channel.topic, []).append((msg.log_time, msg.publish_time, msg.data))
+    ref = {t: sorted(m, key=lambda x: x[0]) for t, m in ref.items()}
+    if cut is None:
+        got = read_bag(str(path))
+        assert got.complete and got.messages == ref
+        assert list(got.messages) == list(ref)  # topics in the order their first message comes
+        return
+    data = path.read_bytes()
+    (tmp_path / "cut.mcap").write_bytes(data[:int(len(data) * cut)])
+    got = read_bag(str(tmp_path / "cut.mcap"))
+    assert not got.complete and 0 < sum(map(len, got.messages.values())) < sum(map(len, ref.values()))
+    assert all(m == ref[t][:len(m)] for t, m in got.messages.items())

@@ -48,3 +48,38 @@ def test_truncated_is_an_error():
         cdr.decode_joint_state(b[:-5])
     with pytest.raises(cdr.CdrError):
         cdr.decode_joint_state(b"\x00\x00\x00\x00" + b[4:])  # big endian: not ours
+
+
+def test_bulk_joint_state_columns_equal_the_per_message_decoder():
+    # one layout decoded as an array, others one by one: the numbers are the per-message ones
+    msgs = [cdr.encode_joint_state(k * 1_000_000 + 7, ["main_mass", "tmd"], [0.1 * k, -k], [k / 3, 2.0])
+            for k in range(50)]
+    msgs += [cdr.encode_joint_state(99, ["tmd", "main_mass"], [1.0, 2.0], [3.0, 4.0]),  # other order
+             cdr.encode_joint_state(98, ["main_mass"], [5.0], []),  # a joint missing, no velocity
+             cdr.encode_joint_state(97, ["main_mass", "tmd"], [6.0], [7.0, 8.0]),  # position too short
+             cdr.encode_joint_state(96, ["main_mass", "tmd"], [1.5, 2.5], [3.5, 4.5], frame_id="abcd"),
+             cdr.encode_joint_state(95, ["main_mass", "tmd"], [9.0, 8.0], [7.0, 6.0]) + b"\0\0\0\0"]  # padded
+    stamps, (pos, vel) = cdr.joint_state_columns(msgs, [("position", ("main_mass", "tmd")),
+                                                        ("velocity", ("main_mass", "tmd"))])
+    for i, b in enumerate(msgs):
+        d = cdr.decode_joint_state(b)
+        assert stamps[i] == d.stamp_ns
+        for values, field in ((pos, d.position), (vel, d.velocity)):
+            want = [field[d.name.index(j)] if j in d.name and len(field) == len(d.name) else math.nan
+                    for j in ("main_mass", "tmd")]
+            assert [v if v == v else "nan" for v in values[i]] == [v if v == v else "nan" for v in want]
+
+
+def test_bulk_wrench_columns_equal_the_per_message_decoder():
+    msgs = [cdr.encode_wrench_stamped(k, (k * 0.5, -1.0, 2.0), (0.0, 1e-9, k), "main_mass") for k in range(20)]
+    msgs.append(cdr.encode_wrench_stamped(5, (1.0, 2.0, 3.0), frame_id="other_frame"))
+    stamps, values = cdr.wrench_stamped_columns(msgs)
+    for i, b in enumerate(msgs):
+        s, _, f, t = cdr.decode_wrench_stamped(b)
+        assert stamps[i] == s and tuple(values[i]) == (*f, *t)
+
+
+def test_bulk_decode_of_a_malformed_message_is_a_cdr_error():
+    good = cdr.encode_joint_state(1, ["main_mass", "tmd"], [0.0, 0.0])
+    with pytest.raises(cdr.CdrError):
+        cdr.joint_state_columns([good, good[:-9] + b"\xff" * 9], [("position", ("main_mass",))])
