@@ -27,10 +27,10 @@ from tmd_control.ros import params as rp
 from tmd_control.core.params import ParameterError
 from tmd_control.runtime.rate_loop import FixedRateLoop, Ring
 from tmd_control.ros.diagnostics import diagnostic_array
-from tmd_control.ros.polling import SENSOR_QOS, PolledSubscription, io_node
+from tmd_control.ros.polling import SENSOR_QOS, PolledSubscription, Waiter, io_node
 from tmd_control.ros.process import run_node
 
-from tmd_plant_sim.plant import DivergenceError
+from tmd_plant_sim.plant import TABLE_STEPS, DivergenceError
 from tmd_plant_sim.rig import PLANT_SIM, rig_from_params
 
 NODE_NAME = "tmd_plant_sim"
@@ -90,12 +90,11 @@ class PlantNode(Node):
         self.pub_dist = self.create_publisher(WrenchStamped, "disturbance_force", SENSOR_QOS)
         self.pub_clock = self.create_publisher(Clock, "/clock", 10) if self.mode == "lockstep" else None
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        if self.mode == "lockstep":
-            self.create_subscription(WrenchStamped, "actuator_force", self._on_force, SENSOR_QOS, raw=True)
-            self.io = self.poll_force = None
-        else:  # the realtime loop takes the newest force itself at each tick (see tmd_control.ros.polling)
-            self.io = io_node(self)
-            self.poll_force = PolledSubscription(self.io, WrenchStamped, "actuator_force", SENSOR_QOS)
+        # polled, never by an executor: the realtime loop takes the newest force at each tick, the
+        # lockstep thread waits for each one (see tmd_control.ros.polling)
+        self.io = io_node(self)
+        self.poll_force = PolledSubscription(self.io, WrenchStamped, "actuator_force", SENSOR_QOS)
+        self.waiter = Waiter(self.context, [self.poll_force]) if self.mode == "lockstep" else None
 
     # --- process life (run_node) ------------------------------------------------------------
     def start(self) -> int:
@@ -111,6 +110,7 @@ class PlantNode(Node):
             for w in self.loop.start():
                 self.get_logger().warning(w)
         else:
+            self.rig.sim.table_steps = TABLE_STEPS  # no deadline per step: tabulate disturbances in blocks
             self.thread = threading.Thread(target=self._lockstep_run, name="tmd_plant_lockstep", daemon=True)
             self.thread.start()
         return 0
@@ -119,12 +119,17 @@ class PlantNode(Node):
         self._stop.set()
         with self._cv:
             self._cv.notify_all()
+        if self.waiter is not None:
+            self.waiter.wake()
         if self.loop is not None:
             self.loop.stop(1.0)
             st = {**self.loop.stats.summary(), **self._latency_summary()}
             self.get_logger().info("loop summary: " + json.dumps({k: round(v, 3) for k, v in st.items()}))
         if self.thread is not None:
             self.thread.join(1.5)
+        if self.waiter is not None:
+            self.waiter.destroy()
+            self.waiter = None
         if self.io is not None:
             self.io.destroy_node()
             self.io = None
@@ -210,16 +215,19 @@ class PlantNode(Node):
     def _wait_for_force(self, k: int, stamp: int) -> float:
         """The force stamped for step k, or after ``sim.command_timeout`` the last one (a miss)."""
         deadline = time.monotonic() + self.timeout
-        with self._cv:
-            while self._force_stamp != stamp and not self._stop.is_set():
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    self.missed += 1
-                    self.get_logger().warning(f"no force for step {k} within {self.timeout:g} s: holding "
-                                              f"{self._force:g} N ({self.missed} missed)")
-                    break
-                self._cv.wait(left)
-            return self._force
+        while not self._stop.is_set():
+            for raw, _ in self.poll_force.take_all():  # every force, in order
+                self._take_force(raw, realtime=False)
+            if self._force_stamp == stamp:
+                break
+            left = deadline - time.monotonic()
+            if left <= 0:
+                self.missed += 1
+                self.get_logger().warning(f"no force for step {k} within {self.timeout:g} s: holding "
+                                          f"{self._force:g} N ({self.missed} missed)")
+                break
+            self.waiter.wait(min(left, 0.1))
+        return self._force
 
     def _take_force(self, raw: bytes, realtime: bool) -> None:
         try:
@@ -238,10 +246,6 @@ class PlantNode(Node):
             self._force_stamp = stamp
             self.commands += 1
             self._cv.notify_all()
-
-    def _on_force(self, raw: bytes) -> None:
-        """lockstep: the executor delivers each force; the stepping thread waits for it."""
-        self._take_force(raw, realtime=False)
 
     def _publish_diagnostics(self) -> None:
         values = {"mode": self.mode, "sim_time_s": self.rig.t, "steps": self.rig.k,

@@ -30,7 +30,7 @@ from tmd_control.core.frequency import log_grid
 from tmd_control.core.params import ParameterError
 from tmd_control.runtime.rate_loop import FixedRateLoop
 from tmd_control.ros.diagnostics import controller_health, diagnostic_array
-from tmd_control.ros.polling import LATCHED_QOS, SENSOR_QOS, PolledSubscription, io_node
+from tmd_control.ros.polling import LATCHED_QOS, SENSOR_QOS, PolledSubscription, Waiter, io_node
 from tmd_control.ros.process import run_node
 
 SCHEMA = CONTROLLER
@@ -65,6 +65,8 @@ class ControllerNode(LifecycleNode):
         self.pub_force = self.pub_design = self.pub_diag = None
         self.subs = []
         self.io = self.poll_disp = self.poll_vel = None
+        self.waiter = self.lockstep_thread = None
+        self._lockstep_stop = threading.Event()
         self.diag_timer = None
         self.t_activated = 0.0
         self._pub_lock = threading.Lock()
@@ -94,16 +96,17 @@ class ControllerNode(LifecycleNode):
         self.pub_force = self.create_publisher(WrenchStamped, "actuator_force", SENSOR_QOS)
         self.pub_design = self.create_publisher(String, "design", LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        if self.mode == "realtime":  # the loop polls the sensors itself (see tmd_control.ros.polling)
-            self.io = io_node(self)
-            self.poll_disp = PolledSubscription(self.io, JointState, "relative_displacement", SENSOR_QOS)
-            self.poll_vel = PolledSubscription(self.io, JointState, "relative_velocity", SENSOR_QOS)
-        else:  # lockstep: answer each sensor pair as it arrives
-            self.subs = [
-                self.create_subscription(JointState, "relative_displacement", self._on_disp, SENSOR_QOS,
-                                         raw=True),
-                self.create_subscription(JointState, "relative_velocity", self._on_vel, SENSOR_QOS,
-                                         raw=True)]
+        # the realtime loop polls the sensors itself at each tick (see tmd_control.ros.polling)
+        self.io = io_node(self)
+        self.poll_disp = PolledSubscription(self.io, JointState, "relative_displacement", SENSOR_QOS)
+        self.poll_vel = PolledSubscription(self.io, JointState, "relative_velocity", SENSOR_QOS)
+        if self.mode == "lockstep":  # answer each sensor pair as it arrives: a thread waits on both
+            # (one rcl wait set; an executor callback per message capped lockstep near 750 steps/s)
+            self.waiter = Waiter(self.context, [self.poll_disp, self.poll_vel])
+            self._lockstep_stop.clear()
+            self.lockstep_thread = threading.Thread(target=self._lockstep_inputs, name="tmd_control_lockstep",
+                                                    daemon=True)
+            self.lockstep_thread.start()
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
 
     def _log_design(self, active: Active) -> None:
@@ -139,9 +142,20 @@ class ControllerNode(LifecycleNode):
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.stop_and_zero()
+        self._stop_lockstep_inputs()
         return TransitionCallbackReturn.SUCCESS
 
+    def _stop_lockstep_inputs(self) -> None:
+        if self.lockstep_thread is not None:
+            self._lockstep_stop.set()
+            self.waiter.wake()
+            self.lockstep_thread.join(2.0)
+            self.lockstep_thread = None
+            self.waiter.destroy()
+            self.waiter = None
+
     def _destroy_interfaces(self) -> None:
+        self._stop_lockstep_inputs()
         for s in self.subs:
             self.destroy_subscription(s)
         self.subs = []
@@ -214,15 +228,25 @@ class ControllerNode(LifecycleNode):
             if self.pub_force is not None:
                 self.pub_force.publish(data)
 
-    def _on_disp(self, raw: bytes) -> None:
-        if self.core is not None:
-            self.core.put_disp(sample_from_cdr(raw, time.monotonic(), "position"))
-            self._lockstep()
-
-    def _on_vel(self, raw: bytes) -> None:
-        if self.core is not None:
-            self.core.put_vel(sample_from_cdr(raw, time.monotonic(), "velocity"))
-            self._lockstep()
+    def _lockstep_inputs(self) -> None:
+        """lockstep: take each sensor message as it arrives (in order) and answer each new pair."""
+        try:
+            while not self._lockstep_stop.is_set():
+                core = self.core
+                got = False
+                for raw, _ in self.poll_disp.take_all():
+                    core.put_disp(sample_from_cdr(raw, time.monotonic(), "position"))
+                    got = True
+                for raw, _ in self.poll_vel.take_all():
+                    core.put_vel(sample_from_cdr(raw, time.monotonic(), "velocity"))
+                    got = True
+                if got:
+                    self._lockstep()
+                else:
+                    self.waiter.wait(0.1)
+        except Exception as e:  # noqa: BLE001 - reported, never a silent death
+            if not self._lockstep_stop.is_set():
+                self._loop_failed(e)
 
     def _lockstep(self) -> None:
         """Lockstep: one force per new displacement/velocity pair with equal stamps."""
@@ -297,6 +321,7 @@ class _Controller(ControllerNode):
 
     def stop(self) -> None:
         self.stop_and_zero()
+        self._stop_lockstep_inputs()  # before rclpy tears the wait set's entities down
 
 
 def main(argv=None) -> None:

@@ -56,3 +56,40 @@ def io_node(owner: Node, suffix: str = "io") -> Node:
     """A hidden, unspun node in the owner's context and namespace, for polled subscriptions."""
     return Node(f"_{owner.get_name()}_{suffix}", namespace=owner.get_namespace(), context=owner.context,
                 start_parameter_services=False, enable_rosout=False)
+
+
+class Waiter:
+    """Blocks a thread until one of some polled subscriptions has a message: one rcl wait set,
+    no executor (rclpy's executor rebuilds its wait set in Python for every callback, which
+    capped a lockstep run near 750 steps/s). ``wake()`` ends a wait from another thread."""
+
+    def __init__(self, context, subs: list[PolledSubscription]):
+        from rclpy.guard_condition import GuardCondition
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+        self.context, self.subs = context, subs
+        self._gc = GuardCondition(None, None, context=context)
+        self._ws = _rclpy.WaitSet(len(subs), 1, 0, 0, 0, 0, context.handle)
+
+    def wait(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` seconds; True when a subscription has a message to take."""
+        from contextlib import ExitStack
+
+        ws = self._ws
+        with ExitStack() as stack:
+            stack.enter_context(self.context.handle)
+            for s in self.subs:
+                stack.enter_context(s.sub.handle)
+            stack.enter_context(self._gc.handle)
+            ws.clear_entities()
+            for s in self.subs:
+                ws.add_subscription(s.sub.handle)
+            ws.add_guard_condition(self._gc.handle)
+            ws.wait(max(0, int(timeout * 1e9)))
+            return bool(ws.get_ready_entities("subscription"))
+
+    def wake(self) -> None:
+        self._gc.trigger()
+
+    def destroy(self) -> None:
+        self._gc.destroy()
