@@ -69,3 +69,16 @@ def test_return_false_ends_the_loop_normally():
 def test_refused_realtime_settings_warn():
     warnings = apply_realtime(priority=0, cpu=10_000, lock_memory=False)
     assert warnings and "realtime.cpu = 10000" in warnings[0]
+
+
+def test_phase_times_give_percentiles_per_phase():
+    from tmd_control.runtime.rate_loop import PhaseTimes
+
+    ph = PhaseTimes(("take", "law"), window=100)
+    for i in range(1, 201):  # only the newest 100 are kept: take = 101..200 µs, law = 1 µs
+        ph.add(i * 1e-6, 1e-6)
+    s = ph.summary()
+    assert s["take_p50_us"] == pytest.approx(150.5) and s["take_p99_us"] == pytest.approx(199.01)
+    assert s["law_p50_us"] == pytest.approx(1.0) and set(s) == {"take_p50_us", "take_p99_us", "law_p50_us",
+                                                                 "law_p99_us"}
+    assert ph.summary(last=10)["take_p50_us"] == pytest.approx(195.5)

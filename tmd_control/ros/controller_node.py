@@ -28,7 +28,7 @@ from tmd_control.core.report import design_json
 from tmd_control.core.schema import CONTROLLER
 from tmd_control.core.frequency import log_grid
 from tmd_control.core.params import ParameterError
-from tmd_control.runtime.rate_loop import FixedRateLoop
+from tmd_control.runtime.rate_loop import FixedRateLoop, PhaseTimes
 from tmd_control.ros.diagnostics import controller_health, diagnostic_array
 from tmd_control.ros.polling import LATCHED_QOS, SENSOR_QOS, PolledSubscription, Waiter, io_node
 from tmd_control.ros.process import run_node
@@ -72,6 +72,9 @@ class ControllerNode(LifecycleNode):
         self._pub_lock = threading.Lock()
         self._lockstep_lock = threading.Lock()
         self._last_warn = -1e9
+        #: where a realtime tick's time goes: take (both drains), decode (CDR → samples), law
+        #: (the core's tick), encode (the force's CDR), publish; p50/p99 in /diagnostics
+        self.phases = PhaseTimes(("take", "decode", "law", "encode", "publish"))
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
     # --- lifecycle -------------------------------------------------------------------------
@@ -178,7 +181,7 @@ class ControllerNode(LifecycleNode):
         if self.loop is not None:
             if not self.loop.stop(1.0):
                 self.get_logger().error("control loop thread did not stop within 1 s")
-            summary = {k: round(v, 3) for k, v in self.loop.stats.summary().items()}
+            summary = {k: round(v, 3) for k, v in {**self.loop.stats.summary(), **self.phases.summary()}.items()}
             if self.core is not None:
                 c = self.core.counters
                 summary.update(stale_input=c.stale, bad_input=c.bad, missing_input=c.missing,
@@ -196,15 +199,23 @@ class ControllerNode(LifecycleNode):
         core = self.core
         if core is None:
             return
+        clock = time.perf_counter  # the phases of the tick, for the breakdown in /diagnostics
+        t0 = clock()
         now = time.monotonic()
-        raw = self.poll_disp.drain()
-        if raw is not None:
-            core.put_disp(sample_from_cdr(raw, now, "position"))
-        raw = self.poll_vel.drain()
-        if raw is not None:
-            core.put_vel(sample_from_cdr(raw, now, "velocity"))
+        raw_d, raw_v = self.poll_disp.drain(), self.poll_vel.drain()
+        t1 = clock()
+        if raw_d is not None:
+            core.put_disp(sample_from_cdr(raw_d, now, "position"))
+        if raw_v is not None:
+            core.put_vel(sample_from_cdr(raw_v, now, "velocity"))
+        t2 = clock()
         u, stamp, status = core.tick(now)
-        self._publish_force(u, stamp if stamp is not None else time.time_ns())
+        t3 = clock()
+        data = self._encode_force(u, stamp if stamp is not None else time.time_ns())
+        t4 = clock()
+        self._send_force(data)
+        t5 = clock()
+        self.phases.add(t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4)
         if status not in ("ok", "saturated"):
             self._warn_zero(status)
 
@@ -221,9 +232,15 @@ class ControllerNode(LifecycleNode):
         self.get_logger().error(self.fatal)
 
     def _publish_force(self, u: float, stamp: int) -> None:
+        self._send_force(self._encode_force(u, stamp))
+
+    @staticmethod
+    def _encode_force(u: float, stamp: int) -> bytes:
         if not math.isfinite(u):  # the core never returns one; this is the last guard
             u = 0.0
-        data = cdr.encode_wrench_stamped(stamp, (float(u), 0.0, 0.0), frame_id="main_mass")
+        return cdr.encode_wrench_stamped(stamp, (float(u), 0.0, 0.0), frame_id="main_mass")
+
+    def _send_force(self, data: bytes) -> None:
         with self._pub_lock:
             if self.pub_force is not None:
                 self.pub_force.publish(data)
@@ -300,6 +317,7 @@ class ControllerNode(LifecycleNode):
                   "last_problem": c.last_problem}
         if self.loop is not None:
             values.update(self.loop.stats.summary(last=2000))
+            values.update(self.phases.summary(last=2000))
         level, message = controller_health(self.fatal, self.active_flag, c)
         self.pub_diag.publish(diagnostic_array(self, f"{NODE_NAME}: control loop", level, message, values))
 

@@ -65,6 +65,29 @@ class Ring:
         return min(self.n, len(self.buf))
 
 
+class PhaseTimes:
+    """How long each named phase of a tick took [s], the newest ``window`` ticks of each."""
+
+    def __init__(self, phases: tuple[str, ...], window: int = 60_000):
+        self.phases = phases
+        self.rings = {p: Ring(window) for p in phases}
+
+    def add(self, *seconds: float) -> None:
+        """One tick's phase durations, in the order of ``phases``."""
+        for p, s in zip(self.phases, seconds):
+            self.rings[p].append(s)
+
+    def summary(self, last: int | None = None) -> dict[str, float]:
+        """``<phase>_p50_us`` and ``<phase>_p99_us`` of each phase."""
+        out = {}
+        for p, ring in self.rings.items():
+            v = ring.last(last) * 1e6
+            if len(v):
+                out[f"{p}_p50_us"] = float(np.percentile(v, 50))
+                out[f"{p}_p99_us"] = float(np.percentile(v, 99))
+        return out
+
+
 class LoopStats:
     """Tick start times and compute times of the last ``window`` ticks, plus counters."""
 

@@ -1,0 +1,20 @@
+<?xml version="1.0" encoding="UTF-8" ?>
+<!-- Fast DDS profile for the rig on one machine: shared-memory transport only (no UDP), for
+     discovery and data. Set through FASTRTPS_DEFAULT_PROFILES_FILE (scripts/env.sh sets it
+     when TMD_FASTDDS_PROFILE=shm); measured with test/bench/rig_timing.py (variant shm). -->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>tmd_shm</transport_id>
+      <type>SHM</type>
+    </transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="tmd_shm_participant" is_default_profile="true">
+    <rtps>
+      <userTransports>
+        <transport_id>tmd_shm</transport_id>
+      </userTransports>
+      <useBuiltinTransports>false</useBuiltinTransports>
+    </rtps>
+  </participant>
+</profiles>

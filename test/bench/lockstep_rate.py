@@ -1,0 +1,100 @@
+"""Lockstep through ROS (plant and controller processes): simulated steps per second, against the branch point.
+
+    python test/bench/lockstep_rate.py [--seconds S] [--quick]
+
+For this tree and for the branch point fbda540 (checked out under /tmp), the controller is
+started in lockstep, then the plant in lockstep for a short run (1 s simulated) and for a
+long one (1 + S s); steps/s = the extra steps / the extra wall time of the plant process,
+so start-up and connection cancel. Shipped config (config/plant.yaml, config/controller.yaml).
+Set ROS_DOMAIN_ID to keep other ROS processes out. The trajectory's equality with the
+offline run is test_nodes_processes.py::test_lockstep_run_equals_offline_simulation.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(HERE))
+BASE = "fbda540"
+TARGET = 2500
+
+
+def load() -> str:
+    return " ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
+def checkout(commit: str) -> str:
+    path = f"/tmp/tmd_bench_{commit}"
+    if not os.path.isdir(path):
+        os.makedirs(path + ".part", exist_ok=True)
+        arch = subprocess.run(["git", "-C", ROOT, "archive", commit], check=True, capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", path + ".part"], input=arch, check=True)
+        os.replace(path + ".part", path)
+    return path
+
+
+def plant_wall_time(root: str, seconds: float) -> float:
+    """Wall time of one lockstep plant process for ``seconds`` simulated, the controller already up."""
+    env = {**os.environ, "PYTHONPATH": root}
+    py = [sys.executable, "-c"]
+    ctrl_cmd = "from tmd_control.ros.controller_node import main; main()"
+    plant_cmd = "from tmd_plant_sim.node import main; main()"
+    ctrl = subprocess.Popen(py + [ctrl_cmd, "--ros-args", "--params-file", f"{root}/config/controller.yaml",
+                                  "-p", "control.mode:=lockstep"], cwd=root, env=env, start_new_session=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        for line in ctrl.stdout:  # wait until it is configured and active
+            if "design valid" in line:
+                break
+        time.sleep(0.5)
+        t = time.perf_counter()
+        p = subprocess.run(py + [plant_cmd, "--ros-args", "--params-file", f"{root}/config/plant.yaml",
+                                 "-p", "sim.mode:=lockstep", "-p", f"sim.duration:={seconds}"],
+                           cwd=root, env=env, capture_output=True, text=True, timeout=600)
+        dt = time.perf_counter() - t
+        if p.returncode or " 0 missed commands" not in p.stdout + p.stderr:
+            raise SystemExit(f"lockstep plant in {root} failed or missed commands:\n{(p.stdout + p.stderr)[-2000:]}")
+        return dt
+    finally:
+        os.killpg(ctrl.pid, signal.SIGINT)
+        try:
+            ctrl.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(ctrl.pid, signal.SIGKILL)
+            ctrl.wait()
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds of the long run (default 10)")
+    ap.add_argument("--quick", action="store_true", help="4 s")
+    a = ap.parse_args()
+    if a.quick:
+        a.seconds = 4.0
+    print(f"load average at start: {load()}   ({os.cpu_count()} CPUs, ROS_DOMAIN_ID="
+          f"{os.environ.get('ROS_DOMAIN_ID', 'unset')})")
+    rows = []
+    for label, root in (("this tree", ROOT), (BASE, checkout(BASE))):
+        short = plant_wall_time(root, 1.0)
+        long = plant_wall_time(root, 1.0 + a.seconds)
+        rate = a.seconds * 1000 / (long - short)
+        rows.append((label, short, long, rate))
+        print(f"  {label}: {short:.2f} s for 1 s, {long:.2f} s for {1 + a.seconds:g} s (load {load()})", flush=True)
+    print(f"\nLockstep through ROS, plant + controller, 1 kHz, {a.seconds:g} s simulated:\n")
+    print("| tree | simulated steps/s | × real time | ×", BASE, "| target |")
+    print("|---|---|---|---|---|")
+    base = rows[-1][3]
+    for label, _, _, rate in rows:
+        print(f"| {label} | {rate:,.0f} | {rate / 1000:.2f} | {rate / base:.1f} | "
+              f"{'≥ 2,500' if label == 'this tree' else ''} |")
+    print(f"\nload average at end: {load()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,215 @@
+"""The full rig's timing: tmd-run's three processes (plant, controller, recorder) for N s.
+
+    python test/bench/rig_timing.py [--seconds S] [--quick] [--hog] [--variants NAMES]
+
+Each variant runs tmd-run's default scenario once (tmd_control.tools.run.run_once: plant,
+controller and recorder, realtime, S s) and prints, from /proc and the nodes' own loop
+summaries (which /diagnostics carries too, over the newest 2 s):
+
+  - CPU of one core per process over the run;
+  - controller compute per tick p50/p99, period error p99/max, overruns, stale-input ticks;
+  - the controller's tick breakdown (take, decode, law, encode, publish) p50/p99;
+  - the plant's compute and period error, and sensor → command latency at the plant;
+  - plant lag p99/max when the plant reports it (the physical-time plant).
+
+Variants: ``plain`` (the normal scheduler: realtime.priority 0, no pinning, no mlockall),
+``fifo`` (controller SCHED_FIFO 80 on CPU 1 with mlockall, plant SCHED_FIFO 70; the node
+warns and falls back when not permitted), ``shm`` (plain with the Fast DDS profile
+config/fastdds_shm.xml: shared-memory transport only), ``sync``/``async`` (publication mode).
+``--hog`` adds one busy process (a CPU hog) for the run. Set ROS_DOMAIN_ID.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(HERE))
+sys.path.insert(0, ROOT)
+
+FIFO = {"controller": ["-p", "realtime.priority:=80", "-p", "realtime.cpu:=1", "-p", "realtime.lock_memory:=true"],
+        "plant": ["-p", "realtime.priority:=70", "-p", "realtime.cpu:=0"]}
+VARIANTS = {
+    "plain": ({}, {}),
+    "fifo": (FIFO, {}),
+    "shm": ({}, {"FASTRTPS_DEFAULT_PROFILES_FILE": os.path.join(ROOT, "config", "fastdds_shm.xml"),
+                 "RMW_FASTRTPS_USE_QOS_FROM_XML": "0"}),
+    "sync": ({}, {"RMW_FASTRTPS_PUBLICATION_MODE": "SYNCHRONOUS"}),
+    "async": ({}, {"RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS"}),
+}
+TICK = os.sysconf("SC_CLK_TCK")
+
+
+def load() -> str:
+    return " ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(d))
+            except (OSError, IndexError, ValueError):
+                pass
+    return out
+
+
+def _cpu_s(pid: int) -> float | None:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / TICK
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def _role(pid: int) -> str | None:
+    try:
+        cmd = open(f"/proc/{pid}/cmdline", "rb").read().decode(errors="replace")
+    except OSError:
+        return None
+    for role, module in (("plant", "tmd_plant_sim.node"), ("controller", "controller_node"),
+                         ("recorder", "recorder_node")):
+        if module in cmd:
+            return role
+    return None
+
+
+class CpuSampler(threading.Thread):
+    """CPU seconds of each of this process's node children, over the plant's run (first to last sample)."""
+
+    def __init__(self):
+        super().__init__(daemon=True)
+        self.first: dict[str, tuple[float, float]] = {}
+        self.last: dict[str, tuple[float, float]] = {}
+        self.stop = threading.Event()
+
+    def run(self):
+        while not self.stop.wait(0.25):
+            pids = {_role(p): p for p in _children(os.getpid())}
+            if "plant" not in pids:
+                continue
+            now = time.monotonic()
+            for role, pid in pids.items():
+                if role is None:
+                    continue
+                c = _cpu_s(pid)
+                if c is not None:
+                    self.first.setdefault(role, (now, c))
+                    self.last[role] = (now, c)
+
+    def percent(self) -> dict[str, float]:
+        out = {}
+        for role, (t0, c0) in self.first.items():
+            t1, c1 = self.last[role]
+            if t1 - t0 > 1.0:
+                out[role] = 100.0 * (c1 - c0) / (t1 - t0)
+        return out
+
+
+def _summary(log: str) -> dict:
+    """The last 'loop summary: {json}' of a node's log."""
+    found = re.findall(r"loop summary: (\{.*\})", open(log, encoding="utf-8", errors="replace").read())
+    return json.loads(found[-1]) if found else {}
+
+
+def run_variant(name: str, seconds: float, hog: bool) -> dict:
+    from tmd_control.core.scenario import default_scenario
+    from tmd_control.tools.run import run_once
+    import yaml
+
+    extra, env = VARIANTS[name]
+    out = tempfile.mkdtemp(prefix=f"tmd_rig_timing_{name}_")
+    doc = default_scenario()
+    doc["tmd_plant_sim"]["ros__parameters"]["sim"]["duration"] = seconds
+    scenario = os.path.join(out, "scenario.yaml")
+    with open(scenario, "w") as f:
+        yaml.safe_dump(doc, f)
+    saved = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    hog_p = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if hog else None
+    sampler = CpuSampler()
+    sampler.start()
+    try:
+        run_once(scenario, out, "run", seconds, extra, lambda: False)
+    finally:
+        sampler.stop.set()
+        if hog_p is not None:
+            hog_p.kill()
+            hog_p.wait()
+        for k, v in saved.items():
+            os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
+    return {"cpu": sampler.percent(), "controller": _summary(os.path.join(out, "logs", "run_controller.log")),
+            "plant": _summary(os.path.join(out, "logs", "run_plant.log")), "out": out}
+
+
+def _f(d: dict, key: str, fmt: str = "{:,.0f}") -> str:
+    v = d.get(key)
+    return "–" if v is None else fmt.format(v)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=60.0, help="simulated = wall seconds per run (default 60)")
+    ap.add_argument("--quick", action="store_true", help="15 s runs")
+    ap.add_argument("--hog", action="store_true", help="one CPU hog during each run")
+    ap.add_argument("--variants", default="plain,fifo", help="comma-separated, of: " + ", ".join(VARIANTS))
+    a = ap.parse_args()
+    if a.quick:
+        a.seconds = 15.0
+    names = a.variants.split(",")
+    print(f"load average at start: {load()}   ({os.cpu_count()} CPUs, ROS_DOMAIN_ID="
+          f"{os.environ.get('ROS_DOMAIN_ID', 'unset')}){'  + one CPU hog' if a.hog else ''}")
+    res = {}
+    for n in names:
+        t = time.monotonic()
+        res[n] = run_variant(n, a.seconds, a.hog)
+        print(f"  {n}: {time.monotonic() - t:.0f} s, logs in {res[n]['out']} (load {load()})", flush=True)
+    rows = [
+        ("plant CPU of one core [%] (target ≤ 20)", lambda r: _f(r["cpu"], "plant", "{:.0f}")),
+        ("controller CPU [%] (≤ 10)", lambda r: _f(r["cpu"], "controller", "{:.0f}")),
+        ("recorder CPU [%] (≤ 10)", lambda r: _f(r["cpu"], "recorder", "{:.0f}")),
+        ("controller compute per tick p50 / p99 [µs] (≤ 60 / 150)",
+         lambda r: f"{_f(r['controller'], 'compute_p50_us')} / {_f(r['controller'], 'compute_p99_us')}"),
+        ("controller period error p99 / max [µs] (≤ 100 / 2,000)",
+         lambda r: f"{_f(r['controller'], 'period_err_p99_us')} / {_f(r['controller'], 'period_err_max_us')}"),
+        ("controller rate [Hz] / overruns",
+         lambda r: f"{_f(r['controller'], 'rate_hz', '{:.1f}')} / {_f(r['controller'], 'overruns')}"),
+        ("stale-input ticks (0)", lambda r: _f(r["controller"], "stale_input")),
+    ] + [(f"  tick: {p} p50 / p99 [µs]",
+          (lambda p: lambda r: f"{_f(r['controller'], p + '_p50_us', '{:.1f}')} / "
+                               f"{_f(r['controller'], p + '_p99_us', '{:.1f}')}")(p))
+         for p in ("take", "decode", "law", "encode", "publish")] + [
+        ("plant compute p50 / p99 [µs]",
+         lambda r: f"{_f(r['plant'], 'compute_p50_us')} / {_f(r['plant'], 'compute_p99_us')}"),
+        ("plant period error p99 / max [µs]",
+         lambda r: f"{_f(r['plant'], 'period_err_p99_us')} / {_f(r['plant'], 'period_err_max_us')}"),
+        ("plant rate [Hz] / overruns",
+         lambda r: f"{_f(r['plant'], 'rate_hz', '{:.1f}')} / {_f(r['plant'], 'overruns')}"),
+        ("plant lag p99 / max [µs] (≤ 200 p99)",
+         lambda r: f"{_f(r['plant'], 'lag_p99_us')} / {_f(r['plant'], 'lag_max_us')}"),
+        ("sensor → command at the plant p50 / p99 [µs]",
+         lambda r: f"{_f(r['plant'], 'command_latency_p50_us')} / {_f(r['plant'], 'command_latency_p99_us')}"),
+    ]
+    print(f"\nFull rig (tmd-run: plant, controller, recorder), default scenario, {a.seconds:g} s"
+          f"{', one CPU hog' if a.hog else ''}:\n")
+    print("| | " + " | ".join(names) + " |")
+    print("|---|" + "---|" * len(names))
+    for label, f in rows:
+        print(f"| {label} | " + " | ".join(f(res[n]) for n in names) + " |")
+    print(f"\nload average at end: {load()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
