@@ -83,3 +83,10 @@ def test_bulk_decode_of_a_malformed_message_is_a_cdr_error():
     good = cdr.encode_joint_state(1, ["main_mass", "tmd"], [0.0, 0.0])
     with pytest.raises(cdr.CdrError):
         cdr.joint_state_columns([good, good[:-9] + b"\xff" * 9], [("position", ("main_mass",))])
+
+
+def test_clock_matches_rclpy():
+    from rosgraph_msgs.msg import Clock
+
+    m = deserialize_message(cdr.encode_clock(1_797_000_123_456_789_012), Clock)
+    assert (m.clock.sec, m.clock.nanosec) == (1_797_000_123, 456_789_012)

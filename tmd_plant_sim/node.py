@@ -15,7 +15,6 @@ import threading
 import time
 
 import numpy as np
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
@@ -25,7 +24,7 @@ from sensor_msgs.msg import JointState
 from tmd_control.recording import cdr
 from tmd_control.ros import params as rp
 from tmd_control.core.params import ParameterError
-from tmd_control.runtime.rate_loop import FixedRateLoop, Ring
+from tmd_control.runtime.rate_loop import FixedRateLoop, PhaseTimes, Ring
 from tmd_control.ros.diagnostics import diagnostic_array
 from tmd_control.ros.polling import SENSOR_QOS, PolledSubscription, Waiter, io_node
 from tmd_control.ros.process import run_node
@@ -37,11 +36,6 @@ NODE_NAME = "tmd_plant_sim"
 SCHEMA = PLANT_SIM
 STATE_NAMES = ("main_mass", "tmd")
 TRUTH_NAMES = ("floor", "main_mass", "tmd")
-
-
-def _stamp(ns: int) -> Time:
-    s, n = divmod(int(ns), 1_000_000_000)
-    return Time(sec=s, nanosec=n)
 
 
 class PlantNode(Node):
@@ -77,6 +71,7 @@ class PlantNode(Node):
         self.missed = 0
         self.commands = 0
         self.latency = Ring(120_000)  # two minutes at 1 kHz [ns]
+        self.phases = PhaseTimes(("publish", "wait", "advance"), window=120_000)  # lockstep steps [s]
         self._cv = threading.Condition()
         self._force = 0.0
         self._force_stamp = -1
@@ -155,7 +150,7 @@ class PlantNode(Node):
         x1, x2, v1, v2, _ = rig.sample()
         g = rig.truth()
         if self.pub_clock is not None:
-            self.pub_clock.publish(Clock(clock=_stamp(stamp_ns)))
+            self.pub_clock.publish(cdr.encode_clock(stamp_ns))
         # pre-encoded CDR (tmd_control.cdr): a few µs each instead of rclpy's conversion
         self.pub_disp.publish(cdr.encode_joint_state(stamp_ns, STATE_NAMES, (x1, x2)))
         self.pub_vel.publish(cdr.encode_joint_state(stamp_ns, STATE_NAMES, (), (v1, v2)))
@@ -197,6 +192,8 @@ class PlantNode(Node):
                                       f"anyway ({'forces will be missed' if self.mode == 'lockstep' else 'passive'})")
 
     def _lockstep_run(self) -> None:
+        clock = time.perf_counter  # where a step's wall time goes: publish, wait for the force, advance
+        t_start = clock()
         try:
             while not self._stop.is_set():
                 k = self.rig.k
@@ -204,13 +201,22 @@ class PlantNode(Node):
                     self.finished = True
                     return
                 stamp = k * self.period_ns
+                t0 = clock()
                 self._publish_step(stamp)
+                t1 = clock()
                 u = self._wait_for_force(k, stamp)
                 if self._stop.is_set():
                     return
+                t2 = clock()
                 self.rig.advance(u)
+                self.phases.add(t1 - t0, t2 - t1, clock() - t2)
         except Exception as e:  # divergence or any other failure: reported, never a silent death
             self._failed(e)
+        finally:
+            wall = clock() - t_start
+            self.get_logger().info("lockstep summary: " + json.dumps(
+                {"steps": self.rig.k, "wall_s": round(wall, 3), "steps_per_s": round(self.rig.k / wall, 1),
+                 **{k: round(v, 1) for k, v in self.phases.summary().items()}}))
 
     def _wait_for_force(self, k: int, stamp: int) -> float:
         """The force stamped for step k, or after ``sim.command_timeout`` the last one (a miss)."""

@@ -12,7 +12,9 @@ offline run is test_nodes_processes.py::test_lockstep_run_equals_offline_simulat
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -22,6 +24,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 BASE = "fbda540"
 TARGET = 2500
+PHASES: dict[str, dict] = {}  #: the plant's own lockstep summary of its last run, by tree
 
 
 def load() -> str:
@@ -57,6 +60,9 @@ def plant_wall_time(root: str, seconds: float) -> float:
                                  "-p", "sim.mode:=lockstep", "-p", f"sim.duration:={seconds}"],
                            cwd=root, env=env, capture_output=True, text=True, timeout=600)
         dt = time.perf_counter() - t
+        found = re.findall(r"lockstep summary: (\{.*\})", p.stdout + p.stderr)
+        if found:
+            PHASES[root] = json.loads(found[-1])
         if p.returncode or " 0 missed commands" not in p.stdout + p.stderr:
             raise SystemExit(f"lockstep plant in {root} failed or missed commands:\n{(p.stdout + p.stderr)[-2000:]}")
         return dt
@@ -72,16 +78,17 @@ def plant_wall_time(root: str, seconds: float) -> float:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds of the long run (default 10)")
-    ap.add_argument("--quick", action="store_true", help="4 s")
+    ap.add_argument("--rounds", type=int, default=2, help="runs of each length; the fastest counts (default 2)")
+    ap.add_argument("--quick", action="store_true", help="4 s, one round")
     a = ap.parse_args()
     if a.quick:
-        a.seconds = 4.0
+        a.seconds, a.rounds = 4.0, 1
     print(f"load average at start: {load()}   ({os.cpu_count()} CPUs, ROS_DOMAIN_ID="
           f"{os.environ.get('ROS_DOMAIN_ID', 'unset')})")
     rows = []
     for label, root in (("this tree", ROOT), (BASE, checkout(BASE))):
-        short = plant_wall_time(root, 1.0)
-        long = plant_wall_time(root, 1.0 + a.seconds)
+        short = min(plant_wall_time(root, 1.0) for _ in range(a.rounds))
+        long = min(plant_wall_time(root, 1.0 + a.seconds) for _ in range(a.rounds))
         rate = a.seconds * 1000 / (long - short)
         rows.append((label, short, long, rate))
         print(f"  {label}: {short:.2f} s for 1 s, {long:.2f} s for {1 + a.seconds:g} s (load {load()})", flush=True)
@@ -92,6 +99,14 @@ def main() -> int:
     for label, _, _, rate in rows:
         print(f"| {label} | {rate:,.0f} | {rate / 1000:.2f} | {rate / base:.1f} | "
               f"{'≥ 2,500' if label == 'this tree' else ''} |")
+    ph = PHASES.get(ROOT)
+    if ph:
+        print(f"\nThis tree's plant, its last run: {ph['steps']} steps in {ph['wall_s']} s of stepping "
+              f"({ph['steps_per_s']:,.0f} steps/s); per step p50 / p99 [µs]:")
+        for p in ("publish", "wait", "advance"):
+            print(f"  {p:8s} {ph.get(p + '_p50_us', 0):8.1f} / {ph.get(p + '_p99_us', 0):8.1f}"
+                  + ("   (five messages: clock, sensors, truth, F)" if p == "publish" else
+                     "   (controller: wake, take, decode, law, publish; plant: wake, take)" if p == "wait" else ""))
     print(f"\nload average at end: {load()}")
     return 0
 

@@ -1,4 +1,4 @@
-"""CDR (XCDR1, little endian) for the two message types of the loop, with no ROS imports.
+"""CDR (XCDR1, little endian) for the two message types of the loop (and Clock), with no ROS imports.
 
 rclpy's message conversion costs tens of microseconds per message; these encoders and
 decoders take a few, so the 1 kHz loops stay cheap, and they produce exactly the bytes
@@ -91,6 +91,12 @@ def encode_wrench_stamped(stamp_ns: int, force: Sequence[float], torque: Sequenc
     w.align(8)
     w.raw(struct.pack("<6d", *force, *torque))
     return w.bytes()
+
+
+def encode_clock(stamp_ns: int) -> bytes:
+    """rosgraph_msgs/msg/Clock (builtin_interfaces/Time clock) as CDR bytes."""
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    return ENCAPSULATION + _STAMP.pack(sec, nsec)
 
 
 class JointStateData(NamedTuple):
