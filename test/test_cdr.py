@@ -90,3 +90,15 @@ def test_clock_matches_rclpy():
 
     m = deserialize_message(cdr.encode_clock(1_797_000_123_456_789_012), Clock)
     assert (m.clock.sec, m.clock.nanosec) == (1_797_000_123, 456_789_012)
+
+
+def test_joint_state_reader_equals_the_decoder_across_layouts():
+    r = cdr.JointStateReader()
+    msgs = [cdr.encode_joint_state(k, ["main_mass", "tmd"], [k * 0.1, -1.0]) for k in range(5)]
+    msgs += [cdr.encode_joint_state(9, ["main_mass", "tmd"], [], [1.0, 2.0]),  # another layout
+             cdr.encode_joint_state(10, ["tmd", "main_mass"], [3.0, 4.0]),  # same length, names swapped
+             cdr.encode_joint_state(11, ["main_mass", "tmd"], [5.0, 6.0], frame_id="a"),
+             cdr.encode_joint_state(12, ["main_mass", "tmd"], [7.0, 8.0], frame_id="b"),  # frame differs
+             cdr.encode_joint_state(13, ["main_mass", "tmd"], [7.5, 8.5]) + b"\0\0\0\0"]  # padding
+    for b in msgs + msgs:
+        assert r.read(b) == cdr.decode_joint_state(b)

@@ -92,6 +92,7 @@ def rk4_step(f: Callable, t: float, x: tuple, h: float) -> tuple:
 
 
 TABLE_STEPS = 256  #: steps tabulated at once offline (about 12 ms of cosines per block for 400-cosine noise)
+REALTIME_TABLE_STEPS = 8  #: in real time: about 0.3 ms once every 8 steps (1 step: 130 µs/step, 8: 40)
 
 
 class _StepTable:
@@ -208,9 +209,9 @@ class PlantIntegrator:
             self._Ad, Bd = zoh_discretise(A, np.column_stack([b, d]), period / self.substeps)
             self._Bu, self._Bv = Bd[:, 0], Bd[:, 1]
         self._table: _StepTable | None = None
-        #: steps of disturbance tabulated at once: 1 in real time (no burst of work in one tick),
-        #: :data:`TABLE_STEPS` offline and in lockstep (the values are the same either way)
-        self.table_steps = 1
+        #: steps of disturbance tabulated at once: :data:`REALTIME_TABLE_STEPS` in real time (a short
+        #: burst in one tick), :data:`TABLE_STEPS` offline and in lockstep (the values are the same)
+        self.table_steps = REALTIME_TABLE_STEPS
 
     @property
     def t(self) -> float:

@@ -302,3 +302,37 @@ def wrench_stamped_columns(datas: Sequence[bytes]) -> tuple["np.ndarray", "np.nd
         off, _ = fields[0]
         values[idx] = np.ascontiguousarray(rows[:, off:off + 48]).view("<f8")
     return stamps, values
+
+
+class JointStateReader:
+    """Decodes a stream of JointStates that share one layout (a node's every message) with one
+    precompiled struct: about 1 µs instead of the general decoder's 15-20 µs. A message of any
+    other layout goes through :func:`decode_joint_state` and becomes the layout expected next."""
+
+    def __init__(self):
+        self.length = -1
+        self.fixed: list[tuple[int, bytes]] = []  #: (offset, bytes) outside the stamp and the floats
+        self.names: list[str] = []
+        self.fields: list[tuple[int, int]] = []
+        self.structs: list[struct.Struct | None] = []
+
+    def read(self, data: bytes) -> JointStateData:
+        """The message as :func:`decode_joint_state` gives it (tuples of floats, the names list shared)."""
+        if len(data) == self.length and all(data[o:o + len(b)] == b for o, b in self.fixed):
+            sec, nsec = _STAMP.unpack_from(data, 4)
+            p, v, e = (s.unpack_from(data, off) if s else () for s, (off, _) in zip(self.structs, self.fields))
+            return JointStateData(sec * 1_000_000_000 + nsec, self.frame, self.names, p, v, e)
+        d = decode_joint_state(data)
+        self.names, self.fields = _joint_state_fields(data)
+        self.frame = d.frame_id
+        self.structs = [struct.Struct(f"<{n}d") if n else None for _, n in self.fields]
+        variable = sorted([(4, 12)] + [(off, off + 8 * n) for off, n in self.fields])
+        self.fixed, at = [], 0
+        for start, end in variable:
+            if start > at:
+                self.fixed.append((at, bytes(data[at:start])))
+            at = max(at, end)
+        if at < len(data):
+            self.fixed.append((at, bytes(data[at:])))
+        self.length = len(data)
+        return d

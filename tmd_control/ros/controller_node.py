@@ -37,11 +37,12 @@ SCHEMA = CONTROLLER
 NODE_NAME = "tmd_controller"
 
 
-def sample_from_cdr(raw: bytes, received: float, field: str) -> Sample:
-    """A JointState's bytes → Sample of its ``field`` ('position' or 'velocity')."""
+def sample_from_cdr(raw: bytes, received: float, field: str, reader: cdr.JointStateReader | None = None) -> Sample:
+    """A JointState's bytes → Sample of its ``field`` ('position' or 'velocity'); ``reader``
+    keeps the layout of the topic's previous message (one precompiled struct when it repeats)."""
     topic = "relative_displacement" if field == "position" else "relative_velocity"
     try:
-        m = cdr.decode_joint_state(raw)
+        m = reader.read(raw) if reader is not None else cdr.decode_joint_state(raw)
     except cdr.CdrError as e:
         return Sample(0, received, error=f"{topic}: undecodable message ({e})")
     return parse_joints(m.stamp_ns, received, m.name, getattr(m, field), f"{topic}.{field}")
@@ -75,6 +76,7 @@ class ControllerNode(LifecycleNode):
         #: where a realtime tick's time goes: take (both drains), decode (CDR → samples), law
         #: (the core's tick), encode (the force's CDR), publish; p50/p99 in /diagnostics
         self.phases = PhaseTimes(("take", "decode", "law", "encode", "publish"))
+        self._read_disp, self._read_vel = cdr.JointStateReader(), cdr.JointStateReader()
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
     # --- lifecycle -------------------------------------------------------------------------
@@ -205,9 +207,9 @@ class ControllerNode(LifecycleNode):
         raw_d, raw_v = self.poll_disp.drain(), self.poll_vel.drain()
         t1 = clock()
         if raw_d is not None:
-            core.put_disp(sample_from_cdr(raw_d, now, "position"))
+            core.put_disp(sample_from_cdr(raw_d, now, "position", self._read_disp))
         if raw_v is not None:
-            core.put_vel(sample_from_cdr(raw_v, now, "velocity"))
+            core.put_vel(sample_from_cdr(raw_v, now, "velocity", self._read_vel))
         t2 = clock()
         u, stamp, status = core.tick(now)
         t3 = clock()
@@ -252,10 +254,10 @@ class ControllerNode(LifecycleNode):
                 core = self.core
                 got = False
                 for raw, _ in self.poll_disp.take_all():
-                    core.put_disp(sample_from_cdr(raw, time.monotonic(), "position"))
+                    core.put_disp(sample_from_cdr(raw, time.monotonic(), "position", self._read_disp))
                     got = True
                 for raw, _ in self.poll_vel.take_all():
-                    core.put_vel(sample_from_cdr(raw, time.monotonic(), "velocity"))
+                    core.put_vel(sample_from_cdr(raw, time.monotonic(), "velocity", self._read_vel))
                     got = True
                 if got:
                     self._lockstep()
