@@ -159,6 +159,10 @@ class ControllerNode(LifecycleNode):
             self.waiter.destroy()
             self.waiter = None
 
+    def destroy_node(self):
+        self._stop_lockstep_inputs()  # its wait set must not outlive the node's entities
+        return super().destroy_node()
+
     def _destroy_interfaces(self) -> None:
         self._stop_lockstep_inputs()
         for s in self.subs:
