@@ -15,3 +15,12 @@ tmd_controller:
     plant: {m1: 10.0, m2: 0.2, k1: 10.0, k2: 3.0, c1: 10.0, c2: 2.0, beta1: 0.0, beta2: 0.0}
     design: {r1: 1.0, r2: 0.001, c1a: 100.0, c4a: -2.0, k1a: 40.0, beta1a: 0.0, use_recommended: false}
     control: {rate_hz: 1000.0, delay_steps: 1, force_limit: 200.0, law: ida_pbc}
+    # Real-time settings of the loop thread (as ros2_control's controller manager: it tries
+    # SCHED_FIFO and warns when it cannot). Measured with test/bench/rig_timing.py (the full
+    # rig, 20 s, this 2-core machine; README "Timing"): SCHED_FIFO 80 on CPU 1 with mlockall
+    # cut the controller's period error p99 from 1,613 to 256 µs and its overruns from 748 to
+    # 24 against the normal scheduler; a 300 µs busy-wait before each tick (TMD_LOOP_SPIN_US=300)
+    # brings p99 to 106 µs but doubles the controller's CPU (23 → 43 % of a core), so it is off.
+    # Without permission (no CAP_SYS_NICE / rtprio limit, no CAP_IPC_LOCK) the node warns and
+    # runs on the normal scheduler; priority 0 chooses that explicitly.
+    realtime: {priority: 80, cpu: 1, lock_memory: true}

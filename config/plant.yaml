@@ -14,3 +14,6 @@ tmd_plant_sim:
       force: "{type: pulse, amplitude: 20.0, width: 0.1, period: 5.0, count: 1000, t0: 1.0, shape: half_sine}"
     sensor: {noise_position: 0.0, noise_velocity: 0.0, delay_steps: 0}
     actuator: {force_limit: 0.0, time_constant: 0.0, delay_steps: 0}
+    # the simulator's loop: SCHED_FIFO 70 on CPU 0, the controller has CPU 1 (config/controller.yaml;
+    # the node warns and falls back without permission); rig_timing.py: plant overruns 942 → 19
+    realtime: {priority: 70, cpu: 0, lock_memory: false}

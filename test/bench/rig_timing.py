@@ -12,10 +12,11 @@ summaries (which /diagnostics carries too, over the newest 2 s):
   - the plant's compute and period error, and sensor → command latency at the plant;
   - plant lag p99/max when the plant reports it (the physical-time plant).
 
-Variants: ``plain`` (the normal scheduler: realtime.priority 0, no pinning, no mlockall),
-``fifo`` (controller SCHED_FIFO 80 on CPU 1 with mlockall, plant SCHED_FIFO 70; the node
-warns and falls back when not permitted), ``shm`` (plain with the Fast DDS profile
-config/fastdds_shm.xml: shared-memory transport only), ``sync``/``async`` (publication mode).
+Variants: ``defaults`` (the shipped config: controller SCHED_FIFO 80 on CPU 1 with mlockall,
+plant SCHED_FIFO 70 on CPU 0; a node warns and falls back when not permitted), ``plain`` (the
+normal scheduler, no pinning, no mlockall), ``spin`` (defaults + a 300 µs busy-wait before each
+tick), ``shm`` (defaults + the Fast DDS profile config/fastdds_shm.xml: shared-memory transport
+only), ``sync`` / ``async`` (defaults + that Fast DDS publication mode).
 ``--hog`` adds one busy process (a CPU hog) for the run. Set ROS_DOMAIN_ID.
 """
 from __future__ import annotations
@@ -34,13 +35,13 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, ROOT)
 
-FIFO = {"controller": ["-p", "realtime.priority:=80", "-p", "realtime.cpu:=1", "-p", "realtime.lock_memory:=true"],
-        "plant": ["-p", "realtime.priority:=70", "-p", "realtime.cpu:=0"]}
-VARIANTS = {
-    "plain": ({}, {}),
-    "fifo": (FIFO, {}),
-    "shm": ({}, {"FASTRTPS_DEFAULT_PROFILES_FILE": os.path.join(ROOT, "config", "fastdds_shm.xml"),
-                 "RMW_FASTRTPS_USE_QOS_FROM_XML": "0"}),
+PLAIN = {node: ["-p", "realtime.priority:=0", "-p", "realtime.cpu:=-1", "-p", "realtime.lock_memory:=false"]
+         for node in ("controller", "plant")}
+VARIANTS = {  # (extra node arguments, environment) on top of the shipped config
+    "defaults": ({}, {}),  # config/controller.yaml + plant.yaml: SCHED_FIFO 80 / 70 on CPU 1 / 0, mlockall
+    "plain": (PLAIN, {}),  # the normal scheduler, no pinning, no mlockall
+    "spin": ({}, {"TMD_LOOP_SPIN_US": "300"}),  # defaults with a 300 µs busy-wait before each tick
+    "shm": ({}, {"FASTRTPS_DEFAULT_PROFILES_FILE": os.path.join(ROOT, "config", "fastdds_shm.xml")}),
     "sync": ({}, {"RMW_FASTRTPS_PUBLICATION_MODE": "SYNCHRONOUS"}),
     "async": ({}, {"RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS"}),
 }
@@ -123,6 +124,31 @@ def _summary(log: str) -> dict:
     return json.loads(found[-1]) if found else {}
 
 
+def stale_while_running(bag: str) -> int | None:
+    """The controller's stale-input count in its last /diagnostics before the plant's last step
+    (ticks after the plant stops, while tmd-run winds down, do not count)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+
+    from tmd_control.recording.bag import read_bag
+
+    data = read_bag(bag)
+    truth = data.messages.get("/ground_truth")
+    if not truth:
+        return None
+    end = truth[-1][0]
+    stale = None
+    for log_time, _, raw in data.messages.get("/diagnostics", []):
+        if log_time > end:
+            break
+        for st in deserialize_message(raw, DiagnosticArray).status:
+            if "control loop" in st.name:
+                v = {kv.key: kv.value for kv in st.values}
+                if "stale_input" in v:
+                    stale = int(float(v["stale_input"]))
+    return stale
+
+
 def run_variant(name: str, seconds: float, hog: bool) -> dict:
     from tmd_control.core.scenario import default_scenario
     from tmd_control.tools.run import run_once
@@ -149,7 +175,9 @@ def run_variant(name: str, seconds: float, hog: bool) -> dict:
             hog_p.wait()
         for k, v in saved.items():
             os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
-    return {"cpu": sampler.percent(), "controller": _summary(os.path.join(out, "logs", "run_controller.log")),
+    ctrl = _summary(os.path.join(out, "logs", "run_controller.log"))
+    ctrl["stale_while_running"] = stale_while_running(os.path.join(out, "run"))
+    return {"cpu": sampler.percent(), "controller": ctrl,
             "plant": _summary(os.path.join(out, "logs", "run_plant.log")), "out": out}
 
 
@@ -163,7 +191,7 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=60.0, help="simulated = wall seconds per run (default 60)")
     ap.add_argument("--quick", action="store_true", help="15 s runs")
     ap.add_argument("--hog", action="store_true", help="one CPU hog during each run")
-    ap.add_argument("--variants", default="plain,fifo", help="comma-separated, of: " + ", ".join(VARIANTS))
+    ap.add_argument("--variants", default="defaults,plain", help="comma-separated, of: " + ", ".join(VARIANTS))
     a = ap.parse_args()
     if a.quick:
         a.seconds = 15.0
@@ -185,7 +213,8 @@ def main() -> int:
          lambda r: f"{_f(r['controller'], 'period_err_p99_us')} / {_f(r['controller'], 'period_err_max_us')}"),
         ("controller rate [Hz] / overruns",
          lambda r: f"{_f(r['controller'], 'rate_hz', '{:.1f}')} / {_f(r['controller'], 'overruns')}"),
-        ("stale-input ticks (0)", lambda r: _f(r["controller"], "stale_input")),
+        ("stale-input ticks while the plant runs (0) / in all",
+         lambda r: f"{_f(r['controller'], 'stale_while_running')} / {_f(r['controller'], 'stale_input')}"),
     ] + [(f"  tick: {p} p50 / p99 [µs]",
           (lambda p: lambda r: f"{_f(r['controller'], p + '_p50_us', '{:.1f}')} / "
                                f"{_f(r['controller'], p + '_p99_us', '{:.1f}')}")(p))

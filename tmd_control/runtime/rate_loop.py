@@ -130,9 +130,10 @@ class FixedRateLoop:
                  on_error: Callable[[BaseException], None] | None = None):
         self.period = 1.0 / rate_hz
         self.tick = tick
-        # busy-wait the last 300 µs only under SCHED_FIFO: without it, spinning just steals a
-        # core from the other processes of a 2-core rig and buys little
-        self.spin_s = spin_s if spin_s is not None else (300e-6 if priority > 0 else 0.0)
+        # no busy-wait unless asked (TMD_LOOP_SPIN_US, for measuring): under SCHED_FIFO the thread
+        # wakes on time anyway (test/bench/rig_timing.py: fifo vs fifo_spin), and spinning takes
+        # a third of a core on a 2-core rig
+        self.spin_s = spin_s if spin_s is not None else float(os.environ.get("TMD_LOOP_SPIN_US", "0")) * 1e-6
         self.rt = (priority, cpu, lock_memory)
         self.stats = LoopStats(self.period, window=max(5000, int(rate_hz * 60)))  # a minute
         self.warnings: list[str] = []
