@@ -2,7 +2,8 @@
 
     python test/bench/offline_loop.py [--seconds S] [--quick] [--rounds N]
 
-Each scenario (tmd-run's default disturbance with the linear plant, and with cubic springs)
+Each scenario (tmd-run's default disturbance with the linear plant, and with cubic springs; each
+also with the force pulses only, the loop without the 400-cosine floor noise)
 runs S simulated seconds at 1 kHz in this tree and in checkouts of the baseline commits
 (4b0cd3f, the issue's baseline, and the branch point, whose trajectory must be equal bit for
 bit), each in its own process, interleaved over N rounds so all see the same machine load.
@@ -23,7 +24,7 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 BASELINES = {"4b0cd3f": "issue baseline", "fbda540": "branch point (trajectory reference)"}
-TARGETS = {"linear": 50_000, "cubic": 30_000}
+TARGETS = {"linear": 50_000, "cubic": 30_000, "linear, pulses only": 50_000, "cubic, pulses only": 30_000}
 
 PLANT = dict(m1=10.0, m2=0.2, k1=10.0, k2=3.0, c1=10.0, c2=2.0, beta1=0.0, beta2=0.0)
 SCENARIOS = {
@@ -35,6 +36,8 @@ SCENARIOS = {
                   design=dict(r1=1.0, r2=0.001, c1a=100.0, c4a=-2.0, k1a=40.0, beta1a=150.0,
                               use_recommended=False)),
 }
+SCENARIOS["linear, pulses only"] = {**SCENARIOS["linear"], "no_floor": True}  # the loop without the noise
+SCENARIOS["cubic, pulses only"] = {**SCENARIOS["cubic"], "no_floor": True}
 FLOOR = {"type": "noise", "rms": 0.005, "f_min": 0.2, "f_max": 5.0, "duration": 12.0, "fade_out": 1.0,
          "seed": 7}
 FORCE = {"type": "pulse", "amplitude": 20.0, "width": 0.1, "t0": 2.0, "period": 4.0, "count": 3,
@@ -75,7 +78,7 @@ def worker(seconds: float) -> None:
         design = make_design(cfg)
         law = make_law(cfg.control, design.gains)
         steps = int(seconds * 1000)
-        rig = Rig(cfg.plant, 1000.0, make_floor(FLOOR), make_profile(FORCE),
+        rig = Rig(cfg.plant, 1000.0, None if sc.get("no_floor") else make_floor(FLOOR), make_profile(FORCE),
                   actuator=ActuatorModel(force_limit=50.0), seed=7)
         t0 = time.perf_counter()
         r = run_lockstep(rig, law, steps, cfg.control.force_limit)
