@@ -114,8 +114,8 @@ def run_tree(root: str, seconds: float) -> dict:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per scenario (default 20)")
-    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds; the best is shown (default 3)")
+    ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per scenario (default 10)")
+    ap.add_argument("--rounds", type=int, default=2, help="interleaved rounds; the best is shown (default 2)")
     ap.add_argument("--quick", action="store_true", help="5 s, 2 rounds")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()

@@ -606,11 +606,6 @@ def read_bag(path: str) -> BagData:
     return data
 
 
-def _add(data: BagData, schema, channel, msg) -> None:
-    data.types[channel.topic] = schema.name if schema else ""
-    data.messages.setdefault(channel.topic, []).append((msg.log_time, msg.publish_time, msg.data))
-
-
 def rewrite_with_summary(fpath: str, metadata: dict) -> int:
     """Rewrite a cut .mcap whole: its recoverable messages in file order, then a summary and footer.
 
