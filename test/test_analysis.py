@@ -111,3 +111,18 @@ def test_analyze_cli_errors_and_foreign_bags(tmp_path):
     assert "ground_truth" in m["missing_topics"] and "relative_displacement" not in m["missing_topics"]
     assert math.isclose(m["duration_s"], 99e-9)
     assert flatten({"a": {"b": 1}}) == {"a.b": 1}
+
+
+def test_plot_envelope_keeps_every_bins_extremes_in_time_order():
+    from tmd_control.tools.analysis_report import envelope
+
+    t = np.arange(100_000) * 1e-3
+    y = np.sin(t * 7.0) + (t == 50.0) * 5.0  # a one-sample spike
+    te, ye = envelope(t, y, bins=1000)
+    assert len(te) == 2000 and np.all(np.diff(te) >= 0)
+    assert ye.max() == y.max() and ye.min() == y.min()  # the spike and the troughs survive
+    chunks = np.array_split(np.arange(len(y)), 1000)  # the bins as linspace edges cut them (100 each)
+    assert all(ye[2 * i:2 * i + 2].max() == y[c].max() and ye[2 * i:2 * i + 2].min() == y[c].min()
+               for i, c in enumerate(chunks))
+    short = np.arange(10.0)
+    assert envelope(short, short)[1] is short

@@ -18,6 +18,32 @@ def _save(fig, outdir: str, name: str) -> str:
     return path
 
 
+PLOT_BINS = 2000  #: a long time history is drawn as the min and max of this many bins (a PNG is ~1,100 px wide)
+
+
+def envelope(t: np.ndarray, y: np.ndarray, bins: int = PLOT_BINS) -> tuple[np.ndarray, np.ndarray]:
+    """(t, y) reduced for drawing: each of ``bins`` equal runs of samples as its min and its max,
+    in time order. What a PNG shows of it is the same as of every sample (matplotlib draws
+    60,000 points per line several times slower); short series are returned whole."""
+    n = len(y)
+    if n <= 4 * bins:
+        return t, y
+    edges = np.linspace(0, n, bins + 1).astype(int)
+    i_lo = np.array([a + int(np.argmin(y[a:b])) for a, b in zip(edges[:-1], edges[1:])])
+    i_hi = np.array([a + int(np.argmax(y[a:b])) for a, b in zip(edges[:-1], edges[1:])])
+    first = i_lo <= i_hi
+    idx = np.empty(2 * bins, dtype=int)
+    idx[0::2] = np.where(first, i_lo, i_hi)
+    idx[1::2] = np.where(first, i_hi, i_lo)
+    return t[idx], y[idx]
+
+
+def _line(ax, t, y, *args, plot=None, **kwargs):
+    """ax.plot (or ``plot``) of the :func:`envelope` of (t, y)."""
+    te, ye = envelope(np.asarray(t), np.asarray(y))
+    return (plot or ax.plot)(te, ye, *args, **kwargs)
+
+
 def plots(run, compares, fdata, pas, outdir) -> list[str]:
     """The report's PNGs: time history, frequency response, loop timing (those the data allows)."""
     import matplotlib
@@ -41,24 +67,24 @@ def _time_history(run, compares, pas, outdir) -> list[str]:
         go = other.series.get("ground_truth")
         if go is not None:
             olaw = (other.design or {}).get("control", {}).get("law", "compared")
-            ax[0].plot(other.t("ground_truth"), go.values["z1"] * 1e3, lw=0.8, color="gray", label=f"z1, {olaw}")
-    ax[0].plot(t, g.values["z1"] * 1e3, lw=0.9, color="tab:red", label=f"z1, {law}")
-    ax[0].plot(t, g.values["z0"] * 1e3, lw=0.6, color="tab:green", alpha=0.6, label="floor z0")
+            _line(ax[0], other.t("ground_truth"), go.values["z1"] * 1e3, lw=0.8, color="gray", label=f"z1, {olaw}")
+    _line(ax[0], t, g.values["z1"] * 1e3, lw=0.9, color="tab:red", label=f"z1, {law}")
+    _line(ax[0], t, g.values["z0"] * 1e3, lw=0.6, color="tab:green", alpha=0.6, label="floor z0")
     ax[0].set_ylabel("displacement [mm]")
     ax[0].legend(loc="upper right", fontsize=8)
     if "actuator_force" in run.series:
-        ax[1].plot(run.t("actuator_force"), run.series["actuator_force"].values["u"], lw=0.6, label="u (actuator)")
+        _line(ax[1], run.t("actuator_force"), run.series["actuator_force"].values["u"], lw=0.6, label="u (actuator)")
     if "disturbance_force" in run.series:
-        ax[1].plot(run.t("disturbance_force"), run.series["disturbance_force"].values["F"], lw=0.8,
-                   label="F (disturbance)")
+        _line(ax[1], run.t("disturbance_force"), run.series["disturbance_force"].values["F"], lw=0.8,
+              label="F (disturbance)")
     ax[1].set_ylabel("force [N]")
     ax[1].legend(loc="upper right", fontsize=8)
-    ax[2].plot(t, (g.values["z2"] - g.values["z1"]) * 1e3, lw=0.7, color="tab:purple")
+    _line(ax[2], t, (g.values["z2"] - g.values["z1"]) * 1e3, lw=0.7, color="tab:purple")
     ax[2].set_ylabel("TMD stroke δ [mm]")
     if pas.get("available"):
         E = pas["series"]
         top = float(np.nanmax(E)) if np.any(E > 0) else 1.0
-        ax[3].semilogy(t, np.maximum(E, 1e-9 * top), lw=0.8)
+        _line(ax[3], t, np.maximum(E, 1e-9 * top), lw=0.8, plot=ax[3].semilogy)
         ax[3].set_ylim(1e-6 * top, 2 * top)
         for sgm in pas["segments"]:
             ax[3].axvspan(sgm["t_start_s"], sgm["t_end_s"], color="tab:green", alpha=0.1)
