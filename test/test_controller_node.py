@@ -86,13 +86,14 @@ def test_valid_yaml_starts_and_publishes_at_rate(ros):
     rig = Rig(ros)
     activate(node)
     assert wait_for(rig.connected)
-    rig.forces.clear()
-    t0 = time.monotonic()
-    time.sleep(1.0)
-    n = sum(1 for f in list(rig.forces) if f[2] >= t0)
-    assert 900 <= n <= 1020, n  # 1 kHz (missing input: zero force, still at rate)
+    assert wait_for(lambda: node.loop.stats.ticks >= 1000, 30)  # a second of 1 kHz ticks (or more, loaded)
+    ticks = node.loop.stats.ticks
+    # every tick publishes one force, also without input (zero force: missing input, still at rate)
+    assert wait_for(lambda: len(rig.forces) >= ticks - 50, 10), (len(rig.forces), ticks)
     assert all(f[1] == 0.0 for f in rig.forces)  # no sensors yet: passive
-    assert node.core.counters.missing > 0
+    assert node.core.counters.missing >= ticks - 50
+    # the loop keeps its 1 ms schedule: the typical tick starts within 0.5 ms of its deadline
+    assert node.loop.stats.summary()["period_err_p50_us"] < 500
 
 
 def test_force_equals_the_law_on_the_samples_sent(ros):
@@ -144,8 +145,9 @@ def test_bad_input_gives_zero_force_and_recovers(ros):
             want = good if kind == "good" else 0.0
             assert wait_for(lambda: last_force() is not None and abs(last_force() - want) < 1e-9, 3.0), \
                 (kind, last_force())
-            time.sleep(0.1)
-            assert abs(last_force() - want) < 1e-9, kind  # and it stays there
+            n = len(rig.forces)
+            assert wait_for(lambda: len(rig.forces) >= n + 50, 10)
+            assert all(abs(f[1] - want) < 1e-9 for f in rig.forces[n:]), kind  # and it stays there
             if kind in problem:  # each bad input is named for what it is
                 assert problem[kind] in node.core.counters.last_problem, (kind, node.core.counters.last_problem)
     finally:
@@ -206,3 +208,77 @@ def test_design_topic_is_latched(ros):
     assert wait_for(lambda: got, 5.0)
     d = json.loads(got[0])
     assert d["valid"] and d["gains"]["k_delta"] == pytest.approx(2997.0)  # k2 (r1/r2 - 1)
+
+
+def test_a_huge_message_is_refused_unread(monkeypatch):
+    """A 2 MB JointState costs a length check: the decoder is never called."""
+    from tmd_control.recording import cdr
+    from tmd_control.ros import controller_node
+
+    huge = cdr.encode_joint_state(1, [f"j{i}" for i in range(100_000)], [0.0] * 100_000)
+
+    def no_decode(raw):
+        raise AssertionError("decoded")
+    monkeypatch.setattr(cdr, "decode_joint_state", no_decode)
+    s = controller_node.sample_from_cdr(huge, 0, "position")
+    assert s.error and "refused unread" in s.error and str(len(huge)) in s.error
+
+
+def test_design_topic_carries_the_certificates(ros):
+    import json
+
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    from std_msgs.msg import String
+
+    node = make_controller(ros, **{"control.min_box": 0.2})  # ±20 % on all six: the default design holds
+    activate(node)
+    late = ros.add(Node("late_listener", context=ros.context))
+    got = []
+    late.create_subscription(String, "design", lambda m: got.append(m.data),
+                             QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    assert wait_for(lambda: got, 5.0)
+    d = json.loads(got[0])
+    assert d["iss"]["alpha"] > 0 and d["iss"]["eps_intervals"][0][0] == 0.0
+    assert d["robustness"]["box"] == 0.2 and d["robustness"]["sampled"]["box_stable"] is True
+    assert any(c["name"] == "sampled_min_box" and c["ok"] for c in d["checks"])
+
+
+def test_min_box_the_loop_cannot_survive_fails_configure(ros):
+    node = make_controller(ros, **{"control.min_box": 0.85})  # the sampled loop is lost near ±79 %
+    assert node.trigger_configure() != TransitionCallbackReturn.SUCCESS
+    assert node.core is None
+
+
+EXCITATION = {"control.law": "excitation", "excitation.amplitude": 3.0, "excitation.f_min": 0.5,
+              "excitation.f_max": 5.0, "excitation.seed": 2}
+
+
+def test_excitation_law_is_refused_without_excitation_parameters(ros):
+    node = make_controller(ros, **{"control.law": "excitation"})  # excitation.amplitude left at 0
+    assert node.trigger_configure() != TransitionCallbackReturn.SUCCESS
+
+
+def test_excitation_law_is_open_loop_in_sample_time_and_says_so(ros):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.node import Node
+
+    from tmd_control.core.excitation import ExcitationParams, one_period
+
+    node = make_controller(ros, **{"control.mode": "lockstep", **EXCITATION})
+    rig = Rig(ros)
+    diags = []
+    ros.add(Node("diag_listener", context=ros.context)).create_subscription(
+        DiagnosticArray, "/diagnostics", lambda m: diags.extend(s.message for s in m.status), 10)
+    activate(node)
+    assert wait_for(rig.connected)
+    time.sleep(0.2)
+    table = one_period(ExcitationParams("multisine", 3.0, 0.5, 5.0, 2), 1000.0)
+    steps = (0, 1, 2, 1999, 2000, 2001, 4003)  # sample k at t = k ms; the period is 2 s = 2000 samples
+    for i, k in enumerate(steps):
+        rig.send(k * 1_000_000, (0.1 * i, -0.2), (0.3, 0.01 * i))  # the state must not matter
+        assert wait_for(lambda: len(rig.forces) >= i + 1, 2.0)
+    for (stamp, u, _), k in zip(rig.forces, steps):
+        assert stamp == k * 1_000_000
+        assert u == pytest.approx(table[k % 2000], abs=1e-12)
+    assert wait_for(lambda: any("OPEN LOOP" in m for m in diags), 5.0), diags

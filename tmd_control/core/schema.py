@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from tmd_control.core.law import LAWS, law_params
+from tmd_control.core.params import PAPER_PLANT
 
 
 @dataclass(frozen=True)
@@ -23,15 +24,16 @@ class P:
     range: tuple[float, float] | None = None
     read_only: bool = False
     tunable: bool = True  #: a design/limit parameter (frozen when tuning.allow_runtime is false)
+    safety: bool = False  #: a safety limit: read-only at run time unless safety.allow_runtime is true
 
 
 PLANT = [
-    P("plant.m1", 10.0, "main mass m1 [kg], > 0", (0.0, 1e9)),
-    P("plant.m2", 0.2, "TMD mass m2 [kg], > 0", (0.0, 1e9)),
-    P("plant.k1", 10.0, "floor-to-main-mass spring k1 [N/m], > 0", (0.0, 1e12)),
-    P("plant.k2", 3.0, "main-mass-to-TMD spring k2 [N/m], > 0", (0.0, 1e12)),
-    P("plant.c1", 10.0, "floor-to-main-mass damper c1 [N s/m], > 0", (0.0, 1e12)),
-    P("plant.c2", 2.0, "main-mass-to-TMD damper c2 [N s/m], > 0", (0.0, 1e12)),
+    P("plant.m1", PAPER_PLANT.m1, "main mass m1 [kg], > 0", (0.0, 1e9)),
+    P("plant.m2", PAPER_PLANT.m2, "TMD mass m2 [kg], > 0", (0.0, 1e9)),
+    P("plant.k1", PAPER_PLANT.k1, "floor-to-main-mass spring k1 [N/m], > 0", (0.0, 1e12)),
+    P("plant.k2", PAPER_PLANT.k2, "main-mass-to-TMD spring k2 [N/m], > 0", (0.0, 1e12)),
+    P("plant.c1", PAPER_PLANT.c1, "floor-to-main-mass damper c1 [N s/m], > 0", (0.0, 1e12)),
+    P("plant.c2", PAPER_PLANT.c2, "main-mass-to-TMD damper c2 [N s/m], > 0", (0.0, 1e12)),
     P("plant.beta1", 0.0, "cubic term of spring 1 beta1 [N/m^3], >= 0 (Section 5)", (0.0, 1e15)),
     P("plant.beta2", 0.0, "cubic term of spring 2 beta2 [N/m^3], >= 0 (Section 5)", (0.0, 1e15)),
 ]
@@ -51,14 +53,24 @@ CONTROL = [
       read_only=True, tunable=False),
     P("control.delay_steps", 1, "samples of delay assumed by the sampled-data check", (0, 50),
       read_only=True, tunable=False),
-    P("control.force_limit", 200.0, "actuator saturation |u| <= force_limit [N]", (0.0, 1e9)),
+    P("control.force_limit", 200.0, "actuator saturation |u| <= force_limit [N] (safety limit: read-only "
+      "unless safety.allow_runtime)", (0.0, 1000.0), safety=True),
     P("control.law", "ida_pbc", "; ".join(f"{s.name}: {s.summary}" for s in LAWS.values())),
     *(P(f"control.{p.key}", p.default, p.description, (p.minimum, 1e12)) for p in law_params()),
+    P("control.min_box", 0.0, "sampled loop must stay stable for ±min_box on m1..c2 at once "
+      "(fraction, 0 = off)", (0.0, 0.99)),
     P("control.mode", "realtime", "realtime (own fixed-rate loop) | lockstep (one force per sensor pair)",
       read_only=True, tunable=False),
-    P("control.sensor_timeout", 0.02, "a sample older than this [s] gives zero force", (0.0, 10.0)),
-    P("control.max_stamp_skew", 0.0015, "displacement/velocity stamps must agree within this [s]",
-      (0.0, 10.0)),
+    P("control.sensor_timeout", 0.02, "realtime: a sample older than this [s] (now - stamp) gives zero force "
+      "(safety limit: read-only unless safety.allow_runtime)", (0.001, 0.1), safety=True),
+    P("control.max_stamp_skew", 0.0015, "displacement/velocity stamps must agree within this [s] (safety limit)",
+      (0.0, 0.01), safety=True),
+    P("control.max_future_stamp", 0.005, "realtime: a sample stamped further ahead of now [s] is bad input "
+      "(safety limit)", (0.0, 0.05), safety=True),
+    P("control.max_position", 1.0, "|x1|, |x2| beyond this [m] is an implausible reading (bad input); "
+      "the rig's travel is well inside it (safety limit)", (0.001, 10.0), safety=True),
+    P("control.max_velocity", 10.0, "|ẋ1|, |ẋ2| beyond this [m/s] is an implausible reading (bad input) "
+      "(safety limit)", (0.001, 100.0), safety=True),
 ]
 
 REALTIME = [
@@ -70,12 +82,26 @@ REALTIME = [
 ]
 
 
+EXCITATION = [  # law 'excitation' (identification run, tmd_control/core/excitation.py)
+    P("excitation.type", "multisine", "multisine (random phases) | chirp (log sweep), period 1/f_min"),
+    P("excitation.amplitude", 0.0, "peak force [N]; 0 = unset: law excitation is refused", (0.0, 1e9)),
+    P("excitation.f_min", 0.05, "lowest line and line spacing [Hz]; the period is 1/f_min", (0.0, 1e6)),
+    P("excitation.f_max", 2.0, "highest line [Hz]", (0.0, 1e6)),
+    P("excitation.seed", 1, "seed of the multisine's random phases", (0, 2 ** 31 - 1)),
+]
+
+
 NODE = [
     P("autostart", True, "configure and activate at start", read_only=True),
     P("tuning.allow_runtime", True, "false freezes design and limit parameters at run time", read_only=True),
+    P("tuning.min_interval", 0.05, "live tuning answers at most one change per this many seconds (a storm "
+      "of requests then costs the loop's process a bounded share of the GIL); 0 = no limit",
+      (0.0, 10.0), read_only=True),
+    P("safety.allow_runtime", False, "true lets the safety limits (force limit, sensor timeout, stamp and "
+      "range checks) change at run time, within their bounds", read_only=True),
 ]
 
-CONTROLLER = PLANT + DESIGN + CONTROL + REALTIME
+CONTROLLER = PLANT + DESIGN + CONTROL + EXCITATION + REALTIME
 """Every parameter of tmd_controller except :data:`NODE` (declared first, see the node)."""
 
 

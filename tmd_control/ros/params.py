@@ -27,14 +27,16 @@ def descriptor(p: P, read_only: bool) -> ParameterDescriptor:
     return d
 
 
-def declare(node, schema: list[P], frozen: bool = False) -> None:
-    """Declare every parameter of ``schema``; tunable ones are read-only when ``frozen``.
+def declare(node, schema: list[P], frozen: bool = False, safety_frozen: bool = True) -> None:
+    """Declare every parameter of ``schema``; tunable ones are read-only when ``frozen``, safety
+    limits unless ``safety_frozen`` is False (the explicit opt-in).
 
     Raises ValueError with a clear message for a value of the wrong type or out of range.
     """
     for p in schema:
         try:
-            node.declare_parameter(p.name, p.default, descriptor(p, p.read_only or (frozen and p.tunable)))
+            node.declare_parameter(p.name, p.default, descriptor(
+                p, p.read_only or (frozen and p.tunable) or (safety_frozen and p.safety)))
         except Exception as e:  # rclpy raises several types here; all mean a bad override
             raise ValueError(f"parameter {p.name}: {e} (expected a {type(p.default).__name__}"
                              f"{', e.g. 10.0 not 10' if isinstance(p.default, float) else ''})") from None
