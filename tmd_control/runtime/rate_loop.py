@@ -32,8 +32,6 @@ def apply_realtime(priority: int = 0, cpu: int = -1, lock_memory: bool = False) 
         except (OSError, PermissionError) as e:
             warnings.append(f"realtime.priority = {priority}: SCHED_FIFO refused ({e}); "
                             f"running with the normal scheduler")
-        else:
-            _raise_other_threads(max(1, priority - 1))
     if lock_memory:
         try:
             libc = ctypes.CDLL("libc.so.6", use_errno=True)
@@ -42,24 +40,6 @@ def apply_realtime(priority: int = 0, cpu: int = -1, lock_memory: bool = False) 
         except OSError as e:
             warnings.append(f"realtime.lock_memory: mlockall refused ({e}); memory may page")
     return warnings
-
-
-def _raise_other_threads(priority: int) -> None:
-    """The process's other threads (the executor, the middleware's receive threads) to SCHED_FIFO
-    just below the loop: the loop needs the GIL they hold and the messages they deliver, and on
-    the normal scheduler other processes preempted them for tens of ms (priority inversion).
-    Best effort: a thread that ends meanwhile or refuses is left as it is."""
-    me = threading.get_native_id()
-    try:
-        tids = [int(t) for t in os.listdir("/proc/self/task")]
-    except OSError:
-        return
-    for tid in tids:
-        if tid != me:
-            try:
-                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
-            except OSError:
-                pass
 
 
 class Ring:
