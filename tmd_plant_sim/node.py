@@ -23,7 +23,6 @@ import threading
 import time
 
 import numpy as np
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
@@ -33,12 +32,12 @@ from sensor_msgs.msg import JointState
 from tmd_control.recording import cdr
 from tmd_control.ros import params as rp
 from tmd_control.core.params import ParameterError
-from tmd_control.runtime.rate_loop import FixedRateLoop, Ring
+from tmd_control.runtime.rate_loop import FixedRateLoop, PhaseTimes, Ring
 from tmd_control.ros.diagnostics import diagnostic_array
-from tmd_control.ros.polling import SENSOR_QOS, PolledSubscription, io_node
+from tmd_control.ros.polling import SENSOR_QOS, PolledSubscription, Waiter, io_node
 from tmd_control.ros.process import run_node
 
-from tmd_plant_sim.plant import DivergenceError
+from tmd_plant_sim.plant import TABLE_STEPS, DivergenceError
 from tmd_plant_sim.rig import PLANT_SIM, rig_from_params
 
 NODE_NAME = "tmd_plant_sim"
@@ -49,11 +48,6 @@ TRUTH_NAMES = ("floor", "main_mass", "tmd")
 
 class LagError(RuntimeError):
     """The realtime plant fell further behind physical time than sim.max_lag."""
-
-
-def _stamp(ns: int) -> Time:
-    s, n = divmod(int(ns), 1_000_000_000)
-    return Time(sec=s, nanosec=n)
 
 
 class PlantNode(Node):
@@ -95,6 +89,7 @@ class PlantNode(Node):
         self.missed = 0
         self.commands = 0
         self.latency = Ring(120_000)  # two minutes at 1 kHz [ns]
+        self.phases = PhaseTimes(("publish", "wait", "advance"), window=120_000)  # lockstep steps [s]
         self._cv = threading.Condition()
         self._force = 0.0
         self._force_stamp = -1
@@ -108,12 +103,11 @@ class PlantNode(Node):
         self.pub_dist = self.create_publisher(WrenchStamped, "disturbance_force", SENSOR_QOS)
         self.pub_clock = self.create_publisher(Clock, "/clock", 10) if self.mode == "lockstep" else None
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        if self.mode == "lockstep":
-            self.create_subscription(WrenchStamped, "actuator_force", self._on_force, SENSOR_QOS, raw=True)
-            self.io = self.poll_force = None
-        else:  # the realtime loop takes the newest force itself at each tick (see tmd_control.ros.polling)
-            self.io = io_node(self)
-            self.poll_force = PolledSubscription(self.io, WrenchStamped, "actuator_force", SENSOR_QOS)
+        # polled, never by an executor: the realtime loop takes the newest force at each tick, the
+        # lockstep thread waits for each one (see tmd_control.ros.polling)
+        self.io = io_node(self)
+        self.poll_force = PolledSubscription(self.io, WrenchStamped, "actuator_force", SENSOR_QOS)
+        self.waiter = Waiter(self.context, [self.poll_force]) if self.mode == "lockstep" else None
 
     # --- process life (run_node) ------------------------------------------------------------
     def interrupt(self) -> None:
@@ -138,6 +132,7 @@ class PlantNode(Node):
             for w in self.loop.start():
                 self.get_logger().warning(w)
         else:
+            self.rig.sim.table_steps = TABLE_STEPS  # no deadline per step: tabulate disturbances in blocks
             self.thread = threading.Thread(target=self._lockstep_run, name="tmd_plant_lockstep", daemon=True)
             self.thread.start()
         return 0
@@ -146,6 +141,8 @@ class PlantNode(Node):
         self._stop.set()
         with self._cv:
             self._cv.notify_all()
+        if self.waiter is not None:
+            self.waiter.wake()
         if self.loop is not None:
             if not self.loop.stop(1.0):
                 self.get_logger().error("plant loop thread did not stop within 1 s; waiting for it")
@@ -158,6 +155,9 @@ class PlantNode(Node):
             if self.thread.is_alive():
                 self.get_logger().error("lockstep thread did not stop within 1.5 s; waiting for it")
                 self.thread.join(5.0)
+        if self.waiter is not None:
+            self.waiter.destroy()
+            self.waiter = None
         if self.io is not None:
             self.io.destroy_node()
             self.io = None
@@ -190,7 +190,7 @@ class PlantNode(Node):
         rig = self.rig
         x1, x2, v1, v2, _ = rig.sample()
         if self.pub_clock is not None:
-            self.pub_clock.publish(Clock(clock=_stamp(stamp_ns)))
+            self.pub_clock.publish(cdr.encode_clock(stamp_ns))
         # pre-encoded CDR (tmd_control.cdr): a few µs each instead of rclpy's conversion
         self.pub_disp.publish(cdr.encode_joint_state(stamp_ns, STATE_NAMES, (x1, x2)))
         self.pub_vel.publish(cdr.encode_joint_state(stamp_ns, STATE_NAMES, (), (v1, v2)))
@@ -296,6 +296,8 @@ class PlantNode(Node):
                                       f"anyway ({'forces will be missed' if self.mode == 'lockstep' else 'passive'})")
 
     def _lockstep_run(self) -> None:
+        clock = time.perf_counter  # where a step's wall time goes: publish, wait for the force, advance
+        t_start = clock()
         try:
             while not self._stop.is_set():
                 k = self.rig.k
@@ -303,28 +305,40 @@ class PlantNode(Node):
                     self.finished = True
                     return
                 stamp = k * self.period_ns
+                t0 = clock()
                 self._publish_step(stamp)
+                t1 = clock()
                 got = self._wait_for_force(k, stamp)
                 if self._stop.is_set():
                     return
+                t2 = clock()
                 self._advance(got)
+                self.phases.add(t1 - t0, t2 - t1, clock() - t2)
         except Exception as e:  # divergence or any other failure: reported, never a silent death
             self._failed(e)
+        finally:
+            wall = clock() - t_start
+            self.get_logger().info("lockstep summary: " + json.dumps(
+                {"steps": self.rig.k, "wall_s": round(wall, 3), "steps_per_s": round(self.rig.k / wall, 1),
+                 **{k: round(v, 1) for k, v in self.phases.summary().items()}}))
 
     def _wait_for_force(self, k: int, stamp: int) -> bool:
         """Wait for the force stamped for step k (it becomes ``_force``): True when it came, False
         after ``sim.command_timeout`` (a miss: the drive holds the last one until its watchdog)."""
         deadline = time.monotonic() + self.timeout
-        with self._cv:
-            while self._force_stamp != stamp and not self._stop.is_set():
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    self.missed += 1
-                    self.get_logger().warning(f"no force for step {k} within {self.timeout:g} s: the drive "
-                                              f"holds {self._force:g} N until its watchdog ({self.missed} missed)")
-                    return False
-                self._cv.wait(left)
-            return True
+        while not self._stop.is_set():
+            for raw, _ in self.poll_force.take_all():  # every force, in order
+                self._take_force(raw, realtime=False)
+            if self._force_stamp == stamp:
+                return True
+            left = deadline - time.monotonic()
+            if left <= 0:
+                self.missed += 1
+                self.get_logger().warning(f"no force for step {k} within {self.timeout:g} s: the drive "
+                                          f"holds {self._force:g} N until its watchdog ({self.missed} missed)")
+                return False
+            self.waiter.wait(min(left, 0.1))
+        return False
 
     def _take_force(self, raw: bytes, realtime: bool) -> None:
         try:
@@ -343,10 +357,6 @@ class PlantNode(Node):
             self._force_stamp = stamp
             self.commands += 1
             self._cv.notify_all()
-
-    def _on_force(self, raw: bytes) -> None:
-        """lockstep: the executor delivers each force; the stepping thread waits for it."""
-        self._take_force(raw, realtime=False)
 
     def _publish_diagnostics(self) -> None:
         rig = self.rig

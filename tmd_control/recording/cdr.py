@@ -1,4 +1,4 @@
-"""CDR (XCDR1, little endian) for the two message types of the loop, with no ROS imports.
+"""CDR (XCDR1, little endian) for the two message types of the loop (and Clock), with no ROS imports.
 
 rclpy's message conversion costs tens of microseconds per message; these encoders and
 decoders take a few, so the 1 kHz loops stay cheap, and they produce exactly the bytes
@@ -93,6 +93,12 @@ def encode_wrench_stamped(stamp_ns: int, force: Sequence[float], torque: Sequenc
     return w.bytes()
 
 
+def encode_clock(stamp_ns: int) -> bytes:
+    """rosgraph_msgs/msg/Clock (builtin_interfaces/Time clock) as CDR bytes."""
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    return ENCAPSULATION + _STAMP.pack(sec, nsec)
+
+
 class JointStateData(NamedTuple):
     stamp_ns: int
     frame_id: str
@@ -169,3 +175,164 @@ def decode_stamp(data: bytes) -> int:
         raise CdrError("too short for a header stamp")
     sec, nsec = _STAMP.unpack_from(data, 4)
     return sec * 1_000_000_000 + nsec
+
+
+# ---- bulk decoding: many messages of one layout at once (tmd-analyze reads whole bags) ----------
+
+def _joint_state_fields(data: bytes) -> tuple[list[str], list[tuple[int, int]]]:
+    """Names and (byte offset, count) of position, velocity and effort in one JointState's bytes."""
+    r = _Reader(data)
+    r.header()
+    count = r.u32()
+    if count > len(r.b):
+        raise CdrError(f"name count {count} exceeds the message")
+    names = [r.string() for _ in range(count)]
+    fields = []
+    for _ in range(3):
+        n = r.u32()
+        if n > len(r.b):
+            raise CdrError(f"sequence length {n} exceeds the message")
+        if n:
+            r.align(8)
+        fields.append((4 + r.i, n))
+        r.take(8 * n)
+    return names, fields
+
+
+def _wrench_fields(data: bytes) -> list[tuple[int, int]]:
+    r = _Reader(data)
+    r.header()
+    r.align(8)
+    start = 4 + r.i
+    r.take(48)
+    return [(start, 6)]
+
+
+def _same_layout(rows: "np.ndarray", fields: list[tuple[int, int]]) -> bool:
+    """True when every row equals the first outside the stamp (bytes 4-11) and the float fields."""
+    import numpy as np
+
+    fixed = np.ones(rows.shape[1], dtype=bool)
+    fixed[4:12] = False
+    for off, n in fields:
+        fixed[off:off + 8 * n] = False
+    return bool(np.all(rows[:, fixed] == rows[0, fixed]))
+
+
+def _groups(datas: Sequence[bytes]):
+    """Message indices by byte length (one layout per length in practice), as (length, indices)."""
+    import numpy as np
+
+    lengths = np.array(list(map(len, datas)), dtype=np.int64)
+    for length in np.unique(lengths):
+        yield int(length), np.flatnonzero(lengths == length)
+
+
+def _rows(datas: Sequence[bytes], idx, length: int):
+    import numpy as np
+
+    return np.frombuffer(b"".join([datas[i] for i in idx]), dtype=np.uint8).reshape(len(idx), length)
+
+
+def _stamps(rows) -> "np.ndarray":
+    import numpy as np
+
+    sec = np.ascontiguousarray(rows[:, 4:8]).view("<i4")[:, 0].astype(np.int64)
+    nsec = np.ascontiguousarray(rows[:, 8:12]).view("<u4")[:, 0].astype(np.int64)
+    return sec * 1_000_000_000 + nsec
+
+
+def joint_state_columns(datas: Sequence[bytes], columns: Sequence[tuple[str, Sequence[str]]]
+                        ) -> tuple["np.ndarray", list["np.ndarray"]]:
+    """Header stamps [ns] and, for each (field, joints) of ``columns`` (field 'position',
+    'velocity' or 'effort'), the value of each joint, for many JointState messages:
+    (stamps (N,), [values (N, len(joints)), ...]), NaN where a message lacks the joint or its
+    field does not have one value per name.
+
+    Messages that share one layout (the same names and lengths: every message a node
+    publishes) are decoded as one array; any other message one at a time with
+    :func:`decode_joint_state`. The numbers are the same either way.
+    """
+    import numpy as np
+
+    stamps = np.zeros(len(datas), dtype=np.int64)
+    out = [np.full((len(datas), len(joints)), np.nan) for _, joints in columns]
+    for length, idx in _groups(datas):
+        names, fields = _joint_state_fields(datas[idx[0]])
+        rows = _rows(datas, idx, length)
+        if not _same_layout(rows, fields):
+            for i in idx:
+                d = decode_joint_state(datas[i])
+                stamps[i] = d.stamp_ns
+                for (field, joints), values in zip(columns, out):
+                    v = getattr(d, field)
+                    if len(v) == len(d.name):
+                        for j, name in enumerate(joints):
+                            if name in d.name:
+                                values[i, j] = v[d.name.index(name)]
+            continue
+        stamps[idx] = _stamps(rows)
+        for (field, joints), values in zip(columns, out):
+            off, n = fields[("position", "velocity", "effort").index(field)]
+            if n != len(names):
+                continue
+            v = np.ascontiguousarray(rows[:, off:off + 8 * n]).view("<f8")
+            for j, name in enumerate(joints):
+                if name in names:
+                    values[idx, j] = v[:, names.index(name)]
+    return stamps, out
+
+
+def wrench_stamped_columns(datas: Sequence[bytes]) -> tuple["np.ndarray", "np.ndarray"]:
+    """Header stamps [ns] and (force x, y, z, torque x, y, z) of many WrenchStamped messages:
+    (stamps (N,), values (N, 6)), decoded as one array per layout (see :func:`joint_state_columns`)."""
+    import numpy as np
+
+    stamps = np.zeros(len(datas), dtype=np.int64)
+    values = np.empty((len(datas), 6))
+    for length, idx in _groups(datas):
+        fields = _wrench_fields(datas[idx[0]])
+        rows = _rows(datas, idx, length)
+        if not _same_layout(rows, fields):
+            for i in idx:
+                s, _, f, t = decode_wrench_stamped(datas[i])
+                stamps[i], values[i] = s, (*f, *t)
+            continue
+        stamps[idx] = _stamps(rows)
+        off, _ = fields[0]
+        values[idx] = np.ascontiguousarray(rows[:, off:off + 48]).view("<f8")
+    return stamps, values
+
+
+class JointStateReader:
+    """Decodes a stream of JointStates that share one layout (a node's every message) with one
+    precompiled struct: about 1 µs instead of the general decoder's 15-20 µs. A message of any
+    other layout goes through :func:`decode_joint_state` and becomes the layout expected next."""
+
+    def __init__(self):
+        self.length = -1
+        self.fixed: list[tuple[int, bytes]] = []  #: (offset, bytes) outside the stamp and the floats
+        self.names: list[str] = []
+        self.fields: list[tuple[int, int]] = []
+        self.structs: list[struct.Struct | None] = []
+
+    def read(self, data: bytes) -> JointStateData:
+        """The message as :func:`decode_joint_state` gives it (tuples of floats, the names list shared)."""
+        if len(data) == self.length and all(data[o:o + len(b)] == b for o, b in self.fixed):
+            sec, nsec = _STAMP.unpack_from(data, 4)
+            p, v, e = (s.unpack_from(data, off) if s else () for s, (off, _) in zip(self.structs, self.fields))
+            return JointStateData(sec * 1_000_000_000 + nsec, self.frame, self.names, p, v, e)
+        d = decode_joint_state(data)
+        self.names, self.fields = _joint_state_fields(data)
+        self.frame = d.frame_id
+        self.structs = [struct.Struct(f"<{n}d") if n else None for _, n in self.fields]
+        variable = sorted([(4, 12)] + [(off, off + 8 * n) for off, n in self.fields])
+        self.fixed, at = [], 0
+        for start, end in variable:
+            if start > at:
+                self.fixed.append((at, bytes(data[at:start])))
+            at = max(at, end)
+        if at < len(data):
+            self.fixed.append((at, bytes(data[at:])))
+        self.length = len(data)
+        return d

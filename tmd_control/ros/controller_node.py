@@ -39,17 +39,18 @@ from tmd_control.core.frequency import log_grid
 from tmd_control.core.law import make_law
 from tmd_control.core.params import ParameterError
 from tmd_control.runtime.design_worker import DesignWorker, WorkerError
-from tmd_control.runtime.rate_loop import FixedRateLoop
+from tmd_control.runtime.rate_loop import FixedRateLoop, PhaseTimes
 from tmd_control.ros.diagnostics import controller_health, diagnostic_array
-from tmd_control.ros.polling import LATCHED_QOS, SENSOR_QOS, PolledSubscription, io_node
+from tmd_control.ros.polling import LATCHED_QOS, SENSOR_QOS, PolledSubscription, Waiter, io_node
 from tmd_control.ros.process import run_node
 
 SCHEMA = CONTROLLER
 NODE_NAME = "tmd_controller"
 
 
-def sample_from_cdr(raw: bytes, received_ns: int, field: str) -> Sample:
-    """A JointState's bytes → Sample of its ``field`` ('position' or 'velocity').
+def sample_from_cdr(raw: bytes, received_ns: int, field: str, reader: cdr.JointStateReader | None = None) -> Sample:
+    """A JointState's bytes → Sample of its ``field`` ('position' or 'velocity'); ``reader``
+    keeps the layout of the topic's previous message (one precompiled struct when it repeats).
 
     A message longer than a two-joint JointState can be is refused unread, so a huge one
     costs the loop a length check, not a decode.
@@ -59,7 +60,7 @@ def sample_from_cdr(raw: bytes, received_ns: int, field: str) -> Sample:
         return Sample(0, received_ns, error=f"{topic}: {len(raw)}-byte message refused unread "
                                             f"(a 2-joint JointState is under {MAX_MESSAGE_BYTES} bytes)")
     try:
-        m = cdr.decode_joint_state(raw)
+        m = reader.read(raw) if reader is not None else cdr.decode_joint_state(raw)
     except cdr.CdrError as e:
         return Sample(0, received_ns, error=f"{topic}: undecodable message ({e})")
     return parse_joints(m.stamp_ns, received_ns, m.name, getattr(m, field), f"{topic}.{field}")
@@ -88,6 +89,8 @@ class ControllerNode(LifecycleNode):
         self.pub_force = self.pub_design = self.pub_diag = None
         self.subs = []
         self.io = self.poll_disp = self.poll_vel = None
+        self.waiter = self.lockstep_thread = None
+        self._lockstep_stop = threading.Event()
         self.diag_timer = None
         self.t_activated = 0.0
         self._pub_lock = threading.Lock()
@@ -96,6 +99,10 @@ class ControllerNode(LifecycleNode):
         self._last_warn = -1e9
         self._last_tuning_log, self._tuning_unlogged = -1e9, 0
         self._values: dict = {}
+        #: where a realtime tick's time goes: take (both drains), decode (CDR → samples), law
+        #: (the core's tick), encode (the force's CDR), publish; p50/p99 in /diagnostics
+        self.phases = PhaseTimes(("take", "decode", "law", "encode", "publish"))
+        self._read_disp, self._read_vel = cdr.JointStateReader(), cdr.JointStateReader()
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
     # --- lifecycle -------------------------------------------------------------------------
@@ -123,16 +130,18 @@ class ControllerNode(LifecycleNode):
         self.pub_design = self.create_publisher(String, "design", LATCHED_QOS)
         self._publish_design()  # before the sensor subscriptions: a lockstep plant starts when they match
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        if self.mode == "realtime":  # the loop polls the sensors itself (see tmd_control.ros.polling)
-            self.io = io_node(self)
-            self.poll_disp = PolledSubscription(self.io, JointState, "relative_displacement", SENSOR_QOS)
-            self.poll_vel = PolledSubscription(self.io, JointState, "relative_velocity", SENSOR_QOS)
-        else:  # lockstep: answer each sensor pair as it arrives
-            self.subs = [
-                self.create_subscription(JointState, "relative_displacement", self._on_disp, SENSOR_QOS,
-                                         raw=True),
-                self.create_subscription(JointState, "relative_velocity", self._on_vel, SENSOR_QOS,
-                                         raw=True)]
+        # polled, never by an executor: the realtime loop takes the newest sensors at each tick; in
+        # lockstep a thread waits on both (one rcl wait set; an executor callback per message
+        # capped lockstep near 750 steps/s) and answers each pair (see tmd_control.ros.polling)
+        self.io = io_node(self)
+        self.poll_disp = PolledSubscription(self.io, JointState, "relative_displacement", SENSOR_QOS)
+        self.poll_vel = PolledSubscription(self.io, JointState, "relative_velocity", SENSOR_QOS)
+        if self.mode == "lockstep":
+            self.waiter = Waiter(self.context, [self.poll_disp, self.poll_vel])
+            self._lockstep_stop.clear()
+            self.lockstep_thread = threading.Thread(target=self._lockstep_inputs, name="tmd_control_lockstep",
+                                                    daemon=True)
+            self.lockstep_thread.start()
         # its own thread, not an executor timer: a live-tuning request blocks the executor while
         # the worker derives (up to ~0.2 s on a loaded machine); /diagnostics must go on
         self._diag_stop = threading.Event()
@@ -173,9 +182,20 @@ class ControllerNode(LifecycleNode):
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.stop_and_zero()
+        self._stop_lockstep_inputs()
         return TransitionCallbackReturn.SUCCESS
 
+    def _stop_lockstep_inputs(self) -> None:
+        if self.lockstep_thread is not None:
+            self._lockstep_stop.set()
+            self.waiter.wake()
+            self.lockstep_thread.join(2.0)
+            self.lockstep_thread = None
+            self.waiter.destroy()
+            self.waiter = None
+
     def destroy_node(self):
+        self._stop_lockstep_inputs()  # its wait set must not outlive the node's entities
         self._stop_diagnostics()
         self.close_worker()
         return super().destroy_node()
@@ -193,6 +213,7 @@ class ControllerNode(LifecycleNode):
             self.worker = None
 
     def _destroy_interfaces(self) -> None:
+        self._stop_lockstep_inputs()
         for s in self.subs:
             self.destroy_subscription(s)
         self.subs = []
@@ -237,7 +258,8 @@ class ControllerNode(LifecycleNode):
         out = {}
         if self.loop is not None:
             try:
-                out.update({k: round(v, 3) for k, v in self.loop.stats.summary(last).items()})
+                out.update({k: round(v, 3) for k, v in {**self.loop.stats.summary(last),
+                                                        **self.phases.summary(last)}.items()})
             except RuntimeError:
                 pass  # a buffer changed under us; next time
         if self.core is not None:
@@ -257,14 +279,23 @@ class ControllerNode(LifecycleNode):
         core = self.core
         if core is None or self._closed:
             return
+        clock = time.perf_counter  # the phases of the tick, for the breakdown in /diagnostics
+        t0 = clock()
         got_d, got_v = self.poll_disp.drain_with_time(), self.poll_vel.drain_with_time()
+        t1 = clock()
         now = time.time_ns()  # after the takes, on the clock the plant stamps with: age = now - stamp
         if got_d is not None:
-            core.put_disp(sample_from_cdr(got_d[0], got_d[1], "position"), now)
+            core.put_disp(sample_from_cdr(got_d[0], got_d[1], "position", self._read_disp), now)
         if got_v is not None:
-            core.put_vel(sample_from_cdr(got_v[0], got_v[1], "velocity"), now)
+            core.put_vel(sample_from_cdr(got_v[0], got_v[1], "velocity", self._read_vel), now)
+        t2 = clock()
         u, stamp, status = core.tick(now)
-        self._publish_force(u, stamp if stamp is not None else time.time_ns())
+        t3 = clock()
+        data = self._encode_force(u, stamp if stamp is not None else time.time_ns())
+        t4 = clock()
+        self._send_force(data)
+        t5 = clock()
+        self.phases.add(t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4)
         if status not in ("ok", "saturated"):
             self._warn_zero(status)
 
@@ -282,23 +313,39 @@ class ControllerNode(LifecycleNode):
 
     def _publish_force(self, u: float, stamp: int, final: bool = False) -> None:
         """Publish one force; ``final``: the last one (zero), after which nothing is published."""
+        self._send_force(self._encode_force(u, stamp), final)
+
+    @staticmethod
+    def _encode_force(u: float, stamp: int) -> bytes:
         if not math.isfinite(u):  # the core never returns one; this is the last guard
             u = 0.0
-        data = cdr.encode_wrench_stamped(stamp, (float(u), 0.0, 0.0), frame_id="main_mass")
+        return cdr.encode_wrench_stamped(stamp, (float(u), 0.0, 0.0), frame_id="main_mass")
+
+    def _send_force(self, data: bytes, final: bool = False) -> None:
         with self._pub_lock:
             if self.pub_force is not None and not self._closed:
                 self.pub_force.publish(data)
                 self._closed = final
 
-    def _on_disp(self, raw: bytes) -> None:
-        if self.core is not None:
-            self.core.put_disp(sample_from_cdr(raw, 0, "position"))  # lockstep: simulated time only
-            self._lockstep()
-
-    def _on_vel(self, raw: bytes) -> None:
-        if self.core is not None:
-            self.core.put_vel(sample_from_cdr(raw, 0, "velocity"))
-            self._lockstep()
+    def _lockstep_inputs(self) -> None:
+        """lockstep: take each sensor message as it arrives (in order) and answer each new pair."""
+        try:
+            while not self._lockstep_stop.is_set():
+                core = self.core
+                got = False
+                for raw, _ in self.poll_disp.take_all():  # lockstep: simulated time only
+                    core.put_disp(sample_from_cdr(raw, 0, "position", self._read_disp))
+                    got = True
+                for raw, _ in self.poll_vel.take_all():
+                    core.put_vel(sample_from_cdr(raw, 0, "velocity", self._read_vel))
+                    got = True
+                if got:
+                    self._lockstep()
+                else:
+                    self.waiter.wait(0.1)
+        except Exception as e:  # noqa: BLE001 - reported, never a silent death
+            if not self._lockstep_stop.is_set():
+                self._loop_failed(e)
 
     def _lockstep(self) -> None:
         """Lockstep: one force per new displacement/velocity pair with equal stamps."""
@@ -422,6 +469,7 @@ class _Controller(ControllerNode):
 
     def stop(self) -> None:
         self.stop_and_zero()
+        self._stop_lockstep_inputs()  # before rclpy tears the wait set's entities down
         self._stop_diagnostics()
         self.close_worker()
 

@@ -65,6 +65,29 @@ class Ring:
         return min(self.n, len(self.buf))
 
 
+class PhaseTimes:
+    """How long each named phase of a tick took [s], the newest ``window`` ticks of each."""
+
+    def __init__(self, phases: tuple[str, ...], window: int = 60_000):
+        self.phases = phases
+        self.rings = {p: Ring(window) for p in phases}
+
+    def add(self, *seconds: float) -> None:
+        """One tick's phase durations, in the order of ``phases``."""
+        for p, s in zip(self.phases, seconds):
+            self.rings[p].append(s)
+
+    def summary(self, last: int | None = None) -> dict[str, float]:
+        """``<phase>_p50_us`` and ``<phase>_p99_us`` of each phase."""
+        out = {}
+        for p, ring in self.rings.items():
+            v = ring.last(last) * 1e6
+            if len(v):
+                out[f"{p}_p50_us"] = float(np.percentile(v, 50))
+                out[f"{p}_p99_us"] = float(np.percentile(v, 99))
+        return out
+
+
 class LoopStats:
     """Tick start times and compute times of the last ``window`` ticks, plus counters."""
 
@@ -107,9 +130,10 @@ class FixedRateLoop:
                  on_error: Callable[[BaseException], None] | None = None):
         self.period = 1.0 / rate_hz
         self.tick = tick
-        # busy-wait the last 300 µs only under SCHED_FIFO: without it, spinning just steals a
-        # core from the other processes of a 2-core rig and buys little
-        self.spin_s = spin_s if spin_s is not None else (300e-6 if priority > 0 else 0.0)
+        # no busy-wait unless asked (TMD_LOOP_SPIN_US, for measuring): under SCHED_FIFO the thread
+        # wakes on time anyway (test/bench/rig_timing.py: fifo vs fifo_spin), and spinning takes
+        # a third of a core on a 2-core rig
+        self.spin_s = spin_s if spin_s is not None else float(os.environ.get("TMD_LOOP_SPIN_US", "0")) * 1e-6
         self.rt = (priority, cpu, lock_memory)
         self.stats = LoopStats(self.period, window=max(5000, int(rate_hz * 60)))  # a minute
         self.warnings: list[str] = []
