@@ -1,6 +1,7 @@
 """Helpers for the ROS tests: an isolated rclpy context, a spinning executor, child processes."""
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -12,6 +13,17 @@ import time
 import yaml
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def installed_type_hash(type_name):
+    """The RIHS01 hash as the interface package installed it (share/<pkg>/msg/<Type>.json)."""
+    pkg, _, name = type_name.partition("/msg/")
+    for prefix in os.environ["AMENT_PREFIX_PATH"].split(":"):
+        path = os.path.join(prefix, "share", pkg, "msg", name + ".json")
+        if os.path.exists(path):
+            with open(path) as f:
+                return [h["hash_string"] for h in json.load(f)["type_hashes"] if h["type_name"] == type_name][0]
+    raise AssertionError(f"{type_name}: no installed type description")
 
 
 def flatten(d: dict, prefix: str = "") -> dict:

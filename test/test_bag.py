@@ -10,7 +10,7 @@ import pytest
 import yaml
 import zstandard
 
-from ros_helpers import ROOT
+from ros_helpers import ROOT, installed_type_hash
 from tmd_control.recording import cdr
 from tmd_control.recording.bag import BagError, BagWriter, message_definition, read_bag
 
@@ -25,17 +25,6 @@ def test_message_definition_has_every_dependency_once():
                      "MSG: builtin_interfaces/Time"]
     with open(os.path.join(os.environ["AMENT_PREFIX_PATH"].split(":")[0], "share/std_msgs/msg/Header.msg")) as f:
         assert blocks[3].split("\n", 1)[1] == f.read()  # the file's text, comments included
-
-
-def _installed_hash(type_name):
-    """The RIHS01 hash as the interface package installed it (share/<pkg>/msg/<Type>.json)."""
-    pkg, _, name = type_name.partition("/msg/")
-    for prefix in os.environ["AMENT_PREFIX_PATH"].split(":"):
-        path = os.path.join(prefix, "share", pkg, "msg", name + ".json")
-        if os.path.exists(path):
-            with open(path) as f:
-                return [h["hash_string"] for h in json.load(f)["type_hashes"] if h["type_name"] == type_name][0]
-    raise AssertionError(f"{type_name}: no installed type description")
 
 
 TYPES = {"/relative_displacement": "sensor_msgs/msg/JointState", "/actuator_force": "geometry_msgs/msg/WrenchStamped",
@@ -89,7 +78,7 @@ def test_bag_opens_in_rosbags_with_types_counts_times_qos_and_hashes(tmp_path):
         assert [q.durability for q in qos["/actuator_force"]] == [QosDurability.VOLATILE]
         assert [q.depth for q in qos["/design"]] == [1]
         # rosbags takes the hash from metadata.yaml's type_description_hash
-        assert {c.topic: c.digest for c in r.connections} == {t: _installed_hash(ty) for t, ty in TYPES.items()}
+        assert {c.topic: c.digest for c in r.connections} == {t: installed_type_hash(ty) for t, ty in TYPES.items()}
 
 
 def test_mcap_reader_validates_every_chunk_crc_the_summary_and_the_times(tmp_path):
@@ -119,7 +108,7 @@ def test_mcap_reader_validates_every_chunk_crc_the_summary_and_the_times(tmp_pat
         chans = {c.topic: c for c in summary.channels.values()}
         assert {t: c.message_encoding for t, c in chans.items()} == {t: "cdr" for t in TYPES}
         assert {t: c.metadata["topic_type_hash"] for t, c in chans.items()} == \
-            {t: _installed_hash(ty) for t, ty in TYPES.items()}
+            {t: installed_type_hash(ty) for t, ty in TYPES.items()}
         times = [(m.log_time, m.publish_time, m.sequence) for _, c, m in reader.iter_messages(topics=["/relative_displacement"])]
     assert times == [(_log(k), _pub(k), 0) for k in range(3000)]
 
@@ -141,7 +130,7 @@ def test_metadata_yaml_and_the_rosbag2_record_match_the_file(tmp_path):
     assert per_topic == {"/relative_displacement": 500, "/actuator_force": 500, "/design": 1}
     for t in meta["topics_with_message_count"]:
         tm = t["topic_metadata"]
-        assert tm["type_description_hash"] == _installed_hash(tm["type"]) and tm["serialization_format"] == "cdr"
+        assert tm["type_description_hash"] == installed_type_hash(tm["type"]) and tm["serialization_format"] == "cdr"
         # version 9: a sequence of profiles (rosbag2_storage yaml.hpp), not a string
         (q,) = tm["offered_qos_profiles"]
         assert q["durability"] == ("transient_local" if tm["name"] == "/design" else "volatile")

@@ -192,21 +192,26 @@ def test_invalid_design_fails_configure(ros):
     assert node.core is None
 
 
-def test_design_topic_is_latched(ros):
+def latched_design(ros) -> dict:
+    """The design object a listener that joins after activation receives on the latched topic."""
     import json
 
     from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy, QoSProfile
     from std_msgs.msg import String
 
-    node = make_controller(ros)
-    activate(node)
     late = ros.add(Node("late_listener", context=ros.context))
     got = []
     late.create_subscription(String, "design", lambda m: got.append(m.data),
                              QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
     assert wait_for(lambda: got, 5.0)
-    d = json.loads(got[0])
+    return json.loads(got[0])
+
+
+def test_design_topic_is_latched(ros):
+    node = make_controller(ros)
+    activate(node)
+    d = latched_design(ros)
     assert d["valid"] and d["gains"]["k_delta"] == pytest.approx(2997.0)  # k2 (r1/r2 - 1)
 
 
@@ -225,20 +230,9 @@ def test_a_huge_message_is_refused_unread(monkeypatch):
 
 
 def test_design_topic_carries_the_certificates(ros):
-    import json
-
-    from rclpy.node import Node
-    from rclpy.qos import DurabilityPolicy, QoSProfile
-    from std_msgs.msg import String
-
     node = make_controller(ros, **{"control.min_box": 0.2})  # ±20 % on all six: the default design holds
     activate(node)
-    late = ros.add(Node("late_listener", context=ros.context))
-    got = []
-    late.create_subscription(String, "design", lambda m: got.append(m.data),
-                             QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
-    assert wait_for(lambda: got, 5.0)
-    d = json.loads(got[0])
+    d = latched_design(ros)
     assert d["iss"]["alpha"] > 0 and d["iss"]["eps_intervals"][0][0] == 0.0
     assert d["robustness"]["box"] == 0.2 and d["robustness"]["sampled"]["box_stable"] is True
     assert any(c["name"] == "sampled_min_box" and c["ok"] for c in d["checks"])

@@ -10,24 +10,13 @@ import numpy as np
 import pytest
 import yaml
 
-from ros_helpers import ROOT, executable, wait_for
+from ros_helpers import ROOT, executable, installed_type_hash, wait_for
 from tmd_control.recording import cdr
 from tmd_control.recording.bag import read_bag
 
 pytestmark = pytest.mark.timeout(120)
 CTRL_YAML = f"{ROOT}/config/controller.yaml"
 PLANT_YAML = f"{ROOT}/config/plant.yaml"
-
-
-def _installed_hash(type_name):
-    """The RIHS01 hash as the interface package installed it (share/<pkg>/msg/<Type>.json)."""
-    pkg, _, name = type_name.partition("/msg/")
-    for prefix in os.environ["AMENT_PREFIX_PATH"].split(":"):
-        path = os.path.join(prefix, "share", pkg, "msg", name + ".json")
-        if os.path.exists(path):
-            with open(path) as f:
-                return [h["hash_string"] for h in json.load(f)["type_hashes"] if h["type_name"] == type_name][0]
-    raise AssertionError(f"{type_name}: no installed type description")
 
 
 def test_lockstep_recording_loses_nothing(procs, tmp_path):
@@ -59,7 +48,7 @@ def test_lockstep_recording_loses_nothing(procs, tmp_path):
         durability = {c.topic: {q.durability.name for q in c.ext.offered_qos_profiles} for c in r.connections}
     assert {k: got[k] for k in want} == want
     assert types["/ground_truth"] == "sensor_msgs/msg/JointState" and types["/clock"] == "rosgraph_msgs/msg/Clock"
-    assert hashes == {t: _installed_hash(ty) for t, ty in types.items()}
+    assert hashes == {t: installed_type_hash(ty) for t, ty in types.items()}
     assert "publishers use type hash" not in rec.text()  # the publishers' hashes are the installed ones
     # the publishers' offered QoS, as ros2 bag record stores it: design is latched, the rest volatile
     assert durability["/design"] == {"TRANSIENT_LOCAL"} and durability["/ground_truth"] == {"VOLATILE"}

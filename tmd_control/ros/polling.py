@@ -19,26 +19,15 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durabi
 
 
 class PolledSubscription:
-    """A raw subscription whose messages are taken by ``drain()``, never by an executor."""
+    """A raw subscription whose messages are taken by ``drain_with_time()`` or ``take_all()``, never by an executor."""
 
     def __init__(self, node: Node, msg_type, topic: str, qos):
         self.sub = node.create_subscription(msg_type, topic, lambda _: None, qos, raw=True)
         self.count = 0  #: messages taken so far
 
-    def drain(self) -> bytes | None:
-        """Take all waiting messages; return the newest one's bytes (None if none waited)."""
-        newest = None
-        handle = self.sub.handle
-        with handle:
-            while True:
-                got = handle.take_message(self.sub.msg_type, True)
-                if got is None:
-                    return newest
-                newest = got[0]
-                self.count += 1
-
     def drain_with_time(self) -> tuple[bytes, int] | None:
-        """Like ``drain()``, with the newest message's DDS receive time [ns, system clock]."""
+        """Take all waiting messages; the newest one's (bytes, DDS receive time [ns, system clock]),
+        or None if none waited."""
         newest = None
         handle = self.sub.handle
         with handle:
