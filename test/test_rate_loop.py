@@ -44,6 +44,8 @@ def test_overruns_are_counted_and_not_replayed():
     assert k_next >= k_stall + 30  # the missed ticks were skipped ...
     after = [t for _, t in calls[11:] if t < t_next + 0.005]
     assert len(after) <= 7  # ... not run in a burst: about one call a millisecond afterwards
+    ks = [k for k, _ in calls]  # every deadline is a tick or a skipped one: k counts them
+    assert loop.stats.ticks + loop.stats.skipped == ks[-1] + 1
 
 
 def test_error_is_reported_and_ends_the_loop():

@@ -3,8 +3,11 @@
 SIGINT lands anywhere from the imports to the running loop, including while the plant
 waits for a controller: every process must exit within 2 s of it, with status 0,
 and print no traceback. (Python's own start-up, before the first line of a node module
-runs, is the interpreter's: 0.15 s idle, 0.3 s and more on a loaded 2-core machine; a
-SIGINT there gets Python's KeyboardInterrupt. The first SIGINT comes 0.5 s after the exec.)
+runs, is the interpreter's: 0.15 s idle, more than 0.5 s on a loaded 2-core machine; a
+SIGINT there gets Python's KeyboardInterrupt or a "Fatal Python error". So each SIGINT
+comes at a random moment up to 2.5 s after the node's code took the signals over: its
+first line, ``quiet_until_running``, installs a SIGTERM handler, which the interpreter's
+default never does; /proc shows it.)
 """
 import os
 import random
@@ -31,8 +34,51 @@ def _cycle(tmp_path, i, rng):
         log = tmp_path / f"{i}_{name}.log"
         p = subprocess.Popen(args, stdout=open(log, "w"), stderr=subprocess.STDOUT, cwd=ROOT,
                              start_new_session=True)
-        running.append((name, p, log, time.monotonic() + rng.uniform(0.5, 3.0)))
+        running.append((name, p, log, rng.uniform(0.0, 2.5)))
     return running
+
+
+def _catches_sigterm(pid: int) -> bool:
+    """True once the process has a SIGTERM handler (the node's code runs: quiet_until_running)."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            caught = next(int(line.split()[1], 16) for line in f if line.startswith("SigCgt:"))
+    except (OSError, StopIteration):
+        return False
+    return bool(caught & (1 << (signal.SIGTERM - 1)))
+
+
+def _signal_and_watch(batch, problems: list, timeout: float = 60.0) -> None:
+    """SIGINT each process its random delay after its code took the signals over; note each
+    that does not exit within 2 s with status 0, or prints a traceback."""
+    waiting = list(batch)  # (name, p, log, delay)
+    due, sent = [], []     # (at, name, p, log), (when, name, p, log)
+    end = time.monotonic() + timeout
+    while (waiting or due or sent) and time.monotonic() < end:
+        now = time.monotonic()
+        for r in list(waiting):
+            if _catches_sigterm(r[1].pid) or r[1].poll() is not None:
+                waiting.remove(r)
+                due.append((now + r[3], r[0], r[1], r[2]))
+        for r in [r for r in due if r[0] <= now]:
+            due.remove(r)
+            r[2].send_signal(signal.SIGINT)
+            sent.append((time.monotonic(), *r[1:]))
+        for r in list(sent):
+            when, name, p, log = r
+            code = p.poll()
+            if code is None and now - when < 5.0:
+                continue
+            sent.remove(r)
+            took = time.monotonic() - when
+            if code is None:  # stuck: ask for every thread's stack (run_node's faulthandler)
+                p.send_signal(signal.SIGUSR1)
+                time.sleep(1.0)
+            text = log.read_text(errors="replace")
+            if code != 0 or took > 2.0 or "Traceback" in text or "terminate called" in text:
+                problems.append((log.name, code, round(took, 2), text[-400:] if code is not None else text[-6000:]))
+        time.sleep(0.002)
+    assert not (waiting or due or sent), f"processes still running after {timeout:g} s: {waiting + due + sent}"
 
 
 def test_thirty_start_stop_cycles_exit_quickly_and_cleanly(tmp_path):
@@ -41,20 +87,8 @@ def test_thirty_start_stop_cycles_exit_quickly_and_cleanly(tmp_path):
     while done < CYCLES:
         batch = [p for i in range(done, min(CYCLES, done + PARALLEL)) for p in _cycle(tmp_path, i, rng)]
         done += PARALLEL
-        pending = sorted(batch, key=lambda r: r[3])
         try:
-            for name, p, log, at in pending:
-                time.sleep(max(0.0, at - time.monotonic()))
-                sent = time.monotonic()
-                p.send_signal(signal.SIGINT)
-                try:
-                    code = p.wait(timeout=5.0)
-                except subprocess.TimeoutExpired:
-                    code = None
-                took = time.monotonic() - sent
-                text = log.read_text(errors="replace")
-                if code != 0 or took > 2.0 or "Traceback" in text or "terminate called" in text:
-                    problems.append((log.name, code, round(took, 2), text[-400:]))
+            _signal_and_watch(batch, problems)
         finally:
             for _, p, _, _ in batch:
                 if p.poll() is None:

@@ -35,7 +35,7 @@ from tmd_control.core.params import ParameterError
 from tmd_control.runtime.rate_loop import FixedRateLoop, PhaseTimes, Ring
 from tmd_control.ros.diagnostics import diagnostic_array
 from tmd_control.ros.polling import SENSOR_QOS, PolledSubscription, Waiter, io_node
-from tmd_control.ros.process import run_node
+from tmd_control.ros.process import exit_process, run_node
 
 from tmd_plant_sim.plant import TABLE_STEPS, DivergenceError
 from tmd_plant_sim.rig import PLANT_SIM, rig_from_params
@@ -374,7 +374,7 @@ class PlantNode(Node):
 
 
 def main(argv=None) -> None:
-    sys.exit(run_node(PlantNode, argv if argv is not None else sys.argv))
+    exit_process(run_node(PlantNode, argv if argv is not None else sys.argv))
 
 
 if __name__ == "__main__":

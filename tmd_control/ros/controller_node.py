@@ -42,7 +42,7 @@ from tmd_control.runtime.design_worker import DesignWorker, WorkerError
 from tmd_control.runtime.rate_loop import FixedRateLoop, PhaseTimes
 from tmd_control.ros.diagnostics import controller_health, diagnostic_array
 from tmd_control.ros.polling import LATCHED_QOS, SENSOR_QOS, PolledSubscription, Waiter, io_node
-from tmd_control.ros.process import run_node
+from tmd_control.ros.process import Interrupted, exit_process, run_node
 
 SCHEMA = CONTROLLER
 NODE_NAME = "tmd_controller"
@@ -106,29 +106,41 @@ class ControllerNode(LifecycleNode):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
     # --- lifecycle -------------------------------------------------------------------------
+    _interruptible = False  #: deriving in the main thread: interrupt() may raise Interrupted
+
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         if self.mode not in ("realtime", "lockstep"):
             self.get_logger().error(f"control.mode = {self.mode!r}: expected realtime or lockstep")
             return TransitionCallbackReturn.FAILURE
         self._values = rp.collect(self, SCHEMA)  # kept up to date by live tuning
+        # pure computation (derivation and certificates: 0.4 s idle, seconds on a loaded machine):
+        # in the main thread a SIGINT abandons it at once (run_node's handler raises Interrupted
+        # here through interrupt()); nothing else in configure may be interrupted half way
+        self._interruptible = threading.current_thread() is threading.main_thread()
         try:
             active = active_from_params(self._values)
+            design_text = self._design_text(active)
         except ParameterError as e:
             for part in str(e).split("; "):
                 self.get_logger().error(part)
             return TransitionCallbackReturn.FAILURE
+        except Interrupted:
+            return TransitionCallbackReturn.FAILURE
+        finally:
+            self._interruptible = False
         self.core = ControllerCore(active)
         if self.allow_runtime and self.worker is None:
             self.worker = DesignWorker(derive_for_tuning)
-        self._create_interfaces()
+        self._create_interfaces(design_text)
         self._log_design(active)
         return TransitionCallbackReturn.SUCCESS
 
-    def _create_interfaces(self) -> None:
+    def _create_interfaces(self, design_text: str) -> None:
         """Publishers, the sensor inputs of the mode (polled in realtime, callbacks in lockstep), diagnostics."""
         self.pub_force = self.create_publisher(WrenchStamped, "actuator_force", SENSOR_QOS)
         self.pub_design = self.create_publisher(String, "design", LATCHED_QOS)
-        self._publish_design()  # before the sensor subscriptions: a lockstep plant starts when they match
+        self.pub_design.publish(String(data=design_text))  # before the sensor subscriptions: a lockstep
+        # plant starts when they match
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         # polled, never by an executor: the realtime loop takes the newest sensors at each tick; in
         # lockstep a thread waits on both (one rcl wait set; an executor callback per message
@@ -412,12 +424,11 @@ class ControllerNode(LifecycleNode):
         else:
             self.get_logger().info(text + more)
 
-    def _publish_design(self, active: Active | None = None) -> None:
-        active = active or self.core.active
-        if self.pub_design is not None:
-            # quick: coarser mismatch grids (robustness ~25 ms instead of ~110 ms; whole call ~0.1 s)
-            self.pub_design.publish(String(data=json.dumps(design_json(active.design, log_grid(points=100),
-                                                                       quick=True))))
+    @staticmethod
+    def _design_text(active: Active) -> str:
+        """The ``design`` topic's JSON report; quick: coarser mismatch grids (robustness ~25 ms
+        instead of ~110 ms; whole call ~0.1 s)."""
+        return json.dumps(design_json(active.design, log_grid(points=100), quick=True))
 
     # --- diagnostics -------------------------------------------------------------------------
     def _diagnostics_thread(self) -> None:
@@ -450,14 +461,19 @@ class _Controller(ControllerNode):
     _interrupted = False
 
     def interrupt(self) -> None:
-        """SIGINT/SIGTERM (run_node's handler) during start(): do not go on to activation."""
+        """SIGINT/SIGTERM (run_node's handler) during start(): do not go on to activation;
+        during configure (seconds of derivation and certificates on a loaded machine) stop at once."""
         self._interrupted = True
+        if self._interruptible:
+            self._interruptible = False
+            raise Interrupted()
+
 
     def start(self) -> int:
         if not self.get_parameter("autostart").value:
             self.get_logger().info("autostart false: waiting for lifecycle transitions")
             return 0
-        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS and not self._interrupted:
             self.get_logger().error("configuration failed: the controller will not run an invalid design")
             return 1
         if self._interrupted:  # SIGINT while configuring: stop here, never start the loop
@@ -475,7 +491,7 @@ class _Controller(ControllerNode):
 
 
 def main(argv=None) -> None:
-    sys.exit(run_node(_Controller, argv if argv is not None else sys.argv))
+    exit_process(run_node(_Controller, argv if argv is not None else sys.argv))
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """Process life of a node: rclpy without its signal handlers, spin thread, ordered stop."""
 from __future__ import annotations
 
+import faulthandler
 import os
 import signal
 import sys
@@ -9,6 +10,12 @@ import threading
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
+
+
+class Interrupted(Exception):
+    """Raised by a node's ``interrupt()`` into its own long computation in the main thread
+    (the controller's configure: derivation and certificates, seconds on a loaded machine),
+    so that SIGINT/SIGTERM ends it at once instead of after it."""
 
 
 def run_node(node_factory, argv=None) -> int:
@@ -32,6 +39,9 @@ def run_node(node_factory, argv=None) -> int:
             created[0].interrupt()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, on_signal)
+    # `kill -USR1 <pid>`: every thread's Python stack on stderr, also when the process is stuck
+    # (faulthandler writes from its C signal handler, without the GIL)
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     # the fixed-rate loop thread shares the GIL with the executor thread: with Python's default
     # 5 ms switch interval a tick can wait milliseconds for it; 100 µs keeps waits short
     sys.setswitchinterval(float(os.environ.get('TMD_SWITCH_INTERVAL', '1e-4')))
@@ -60,15 +70,31 @@ def run_node(node_factory, argv=None) -> int:
         executor.add_node(node)
         spin = threading.Thread(target=_spin, args=(executor,), name="ros_spin", daemon=True)
         spin.start()
-        if not stop.is_set():
-            code = node.start() if hasattr(node, "start") else 0
-        while code == 0 and not stop.wait(0.05):
-            if getattr(node, "fatal", None) or getattr(node, "finished", False):
-                code = 1 if node.fatal else 0
-                break
+        try:
+            if not stop.is_set():
+                code = node.start() if hasattr(node, "start") else 0
+            while code == 0 and not stop.wait(0.05):
+                if getattr(node, "fatal", None) or getattr(node, "finished", False):
+                    code = 1 if node.fatal else 0
+                    break
+        except Interrupted:  # the signal ended the node's start-up computation: a normal stop
+            code = 0
         return code
     finally:
         _stop_in_order(node, executor, spin, code)
+
+
+def exit_process(code: int) -> None:
+    """End the process at once after run_node's ordered stop: flush stdout/stderr, then
+    os._exit. Everything the node owns is already closed (bag, threads, worker, rclpy);
+    Python's own finalisation of numpy/scipy/rclpy modules took 0.3-0.5 s more on a loaded
+    machine, and an exit hang in it was seen here before (see _exit_watchdog)."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
 
 
 def _stop_in_order(node, executor, spin, code: int) -> None:

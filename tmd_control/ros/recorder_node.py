@@ -34,7 +34,7 @@ from tmd_control.ros import params as rp
 from tmd_control.recording.bag import BagError, BagWriter, message_definition, qos_profile, type_description_hash
 from tmd_control.runtime.rate_loop import FixedRateLoop
 from tmd_control.ros.polling import PolledSubscription, io_node
-from tmd_control.ros.process import run_node
+from tmd_control.ros.process import exit_process, run_node
 
 NODE_NAME = "tmd_recorder"
 #: topic → (message class, has a std_msgs/Header, stamped in simulated time in lockstep)
@@ -199,7 +199,7 @@ class RecorderNode(Node):
 
 
 def main(argv=None) -> None:
-    sys.exit(run_node(RecorderNode, argv if argv is not None else sys.argv))
+    exit_process(run_node(RecorderNode, argv if argv is not None else sys.argv))
 
 
 if __name__ == "__main__":

@@ -100,15 +100,14 @@ class DesignWorker:
         self._start()
 
     def _stop_process(self) -> None:
-        """Close the pipe (an idle worker ends at once); one still busy or starting up is killed
-        after 0.3 s: it holds nothing worth waiting for."""
+        """Close the pipe and kill the worker: it holds nothing worth waiting for (no file, no
+        peer), and one still starting up (imports: 0.3 s and more on a loaded machine) would
+        not see the pipe close until it is up."""
         if self._conn is not None:
             self._conn.close()
         if self._proc is not None:
-            self._proc.join(0.3)
-            if self._proc.is_alive():
-                self._proc.kill()
-                self._proc.join(2.0)
+            self._proc.kill()
+            self._proc.join(2.0)
 
     def close(self) -> None:
         """Stop the worker (closing the pipe ends it) and wait for it."""

@@ -96,14 +96,15 @@ class LoopStats:
         self.compute = Ring(window)  # callback duration [s]
         self.starts = Ring(window)  # tick start times [s, perf_counter]
         self.ticks = 0
-        self.overruns = 0
+        self.overruns = 0  #: ticks that started more than a period late
+        self.skipped = 0  #: deadlines passed without a tick (after overruns): ticks + skipped = deadlines
 
     def summary(self, last: int | None = None) -> dict[str, float]:
         """Achieved rate [Hz], period error p50/p99/max [µs], compute p50/p99/max [µs], counters.
 
         ``last``: only the newest ticks (cheap enough for 1 Hz diagnostics); None: all kept.
         """
-        out = {"ticks": float(self.ticks), "overruns": float(self.overruns)}
+        out = {"ticks": float(self.ticks), "overruns": float(self.overruns), "skipped": float(self.skipped)}
         starts = self.starts.last(last)
         if len(starts) > 1:
             out["rate_hz"] = (len(starts) - 1) / (starts[-1] - starts[0])
@@ -181,6 +182,7 @@ class FixedRateLoop:
             if late > period:  # overrun: skip the missed ticks, do not replay them
                 missed = int(late / period)
                 st.overruns += 1
+                st.skipped += missed
                 k += missed
                 deadline = t0 + k * period
             st.starts.append(start)
