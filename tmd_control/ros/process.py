@@ -99,6 +99,9 @@ def exit_process(code: int) -> None:
 
 def _stop_in_order(node, executor, spin, code: int) -> None:
     """node.stop() → executor.shutdown → join spin → destroy_node → rclpy.try_shutdown."""
+    # the last resort, needing no GIL: a stop stuck for 8 s (a deadlock) prints every thread's
+    # stack and ends the process with status 1; the normal stop takes milliseconds
+    faulthandler.dump_traceback_later(8.0, exit=True)
     try:
         if node is not None and hasattr(node, "stop"):
             node.stop()  # our threads stopped, zero force published: the safe state is reached
@@ -111,6 +114,7 @@ def _stop_in_order(node, executor, spin, code: int) -> None:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        faulthandler.cancel_dump_traceback_later()
 
 
 def _exit_watchdog(code: int, seconds: float) -> None:
