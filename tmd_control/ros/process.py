@@ -1,6 +1,7 @@
 """Process life of a node: rclpy without its signal handlers, spin thread, ordered stop."""
 from __future__ import annotations
 
+import ctypes
 import faulthandler
 import os
 import signal
@@ -85,7 +86,7 @@ def run_node(node_factory, argv=None) -> int:
 
 
 def exit_process(code: int) -> None:
-    """End the process at once after run_node's ordered stop: flush stdout/stderr, then
+    """End the process at once after run_node's ordered stop: flush stdout/stderr (Python's and C's), then
     os._exit. Everything the node owns is already closed (bag, threads, worker, rclpy);
     Python's own finalisation of numpy/scipy/rclpy modules took 0.3-0.5 s more on a loaded
     machine, and an exit hang in it was seen here before (see _exit_watchdog)."""
@@ -94,6 +95,10 @@ def exit_process(code: int) -> None:
             stream.flush()
         except (OSError, ValueError):
             pass
+    try:  # and C's stdio buffers (rcutils' console log lines), which os._exit does not flush
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):
+        pass
     os._exit(code)
 
 
