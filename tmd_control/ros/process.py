@@ -27,7 +27,7 @@ def run_node(node_factory, argv=None) -> int:
     through ``node.interrupt()`` if it has one) and while running. Whatever ends the run
     (a signal, ``node.fatal``, ``node.finished``, an exception), the stop runs in order in
     a ``finally``: ``node.stop()`` (our threads stopped, zero force published: the safe
-    state), executor.shutdown(timeout), join the spin thread, destroy_node(),
+    state), the spin thread out of rclpy and joined, executor.shutdown(timeout), destroy_node(),
     rclpy.try_shutdown() (docs/architecture.md, "Process life"). Returns the process exit
     status (0 after a signal).
     """
@@ -56,6 +56,8 @@ def run_node(node_factory, argv=None) -> int:
               file=sys.stderr)
         return 1
     node = executor = spin = None
+    spinning = threading.Event()
+    spinning.set()  # cleared by the stop: the spin thread leaves rclpy before executor.shutdown
     code = 0
     try:
         if stop.is_set():
@@ -69,7 +71,7 @@ def run_node(node_factory, argv=None) -> int:
         created.append(node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        spin = threading.Thread(target=_spin, args=(executor,), name="ros_spin", daemon=True)
+        spin = threading.Thread(target=_spin, args=(executor, spinning), name="ros_spin", daemon=True)
         spin.start()
         try:
             if not stop.is_set():
@@ -82,7 +84,7 @@ def run_node(node_factory, argv=None) -> int:
             code = 0
         return code
     finally:
-        _stop_in_order(node, executor, spin, code)
+        _stop_in_order(node, executor, spin, spinning, code)
 
 
 def exit_process(code: int) -> None:
@@ -102,8 +104,13 @@ def exit_process(code: int) -> None:
     os._exit(code)
 
 
-def _stop_in_order(node, executor, spin, code: int) -> None:
-    """node.stop() → executor.shutdown → join spin → destroy_node → rclpy.try_shutdown."""
+def _stop_in_order(node, executor, spin, spinning: threading.Event, code: int) -> None:
+    """node.stop() → spin thread out of rclpy, joined → executor.shutdown → destroy_node → rclpy.try_shutdown.
+
+    The spin thread leaves before executor.shutdown(): shutting an executor down while
+    another thread is in its wait raced in rclpy (the spin thread met the executor's guard
+    condition already destroyed: AttributeError 'NoneType' object has no attribute 'handle').
+    """
     # the last resort, needing no GIL: a stop stuck for 8 s (a deadlock) prints every thread's
     # stack and ends the process with status 1; the normal stop takes milliseconds
     faulthandler.dump_traceback_later(8.0, exit=True)
@@ -112,10 +119,13 @@ def _stop_in_order(node, executor, spin, code: int) -> None:
             node.stop()  # our threads stopped, zero force published: the safe state is reached
     finally:
         _exit_watchdog(code, 1.5)
+        spinning.clear()
         if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
+            executor.wake()
         if spin is not None:
             spin.join(1.0)
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
@@ -133,9 +143,10 @@ def _exit_watchdog(code: int, seconds: float) -> None:
     t.start()
 
 
-def _spin(executor) -> None:
+def _spin(executor, spinning: threading.Event) -> None:
+    """Execute callbacks while ``spinning`` is set (run_node's stop clears it and wakes the executor)."""
     try:
-        executor.spin()
+        while spinning.is_set():
+            executor.spin_once(timeout_sec=0.5)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-
