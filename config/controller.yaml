@@ -22,5 +22,8 @@ tmd_controller:
     # 24 against the normal scheduler; a 300 µs busy-wait before each tick (TMD_LOOP_SPIN_US=300)
     # brings p99 to 106 µs but doubles the controller's CPU (23 → 43 % of a core), so it is off.
     # Without permission (no CAP_SYS_NICE / rtprio limit, no CAP_IPC_LOCK) the node warns and
-    # runs on the normal scheduler; priority 0 chooses that explicitly.
+    # runs on the normal scheduler; priority 0 chooses that explicitly. One rig per machine:
+    # several rigs with these settings pin all their loops to the same two CPUs under SCHED_FIFO
+    # (three plants took CPU 0 whole and starved every normal thread); give each rig its own
+    # CPUs, or priority 0.
     realtime: {priority: 80, cpu: 1, lock_memory: true}

@@ -19,8 +19,12 @@ import pytest
 
 from ros_helpers import ROOT, executable
 
-pytestmark = pytest.mark.timeout(150)
-CYCLES, PARALLEL = 30, 3
+pytestmark = pytest.mark.timeout(240)
+# one rig at a time: the shipped real-time settings pin every plant's loop to CPU 0 and every
+# controller's to CPU 1 under SCHED_FIFO; three rigs at once saturated CPU 0 with FIFO threads
+# (3 x 28 %, plus their catch-up) and starved the normal threads of all six processes for
+# seconds (a controller took over 5 s to see its SIGINT in CI)
+CYCLES, PARALLEL = 30, 1
 CTRL_YAML = f"{ROOT}/config/controller.yaml"
 PLANT_YAML = f"{ROOT}/config/plant.yaml"
 
