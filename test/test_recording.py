@@ -19,7 +19,7 @@ CTRL_YAML = f"{ROOT}/config/controller.yaml"
 PLANT_YAML = f"{ROOT}/config/plant.yaml"
 
 
-def test_lockstep_recording_loses_nothing(procs, tmp_path):
+def test_lockstep_recording_loses_nothing(procs, tmp_path, hogs):
     from rosbags.highlevel import AnyReader
 
     bag = tmp_path / "lock"
@@ -93,7 +93,7 @@ def test_unwritable_output_is_a_clear_error(procs):
     assert "cannot create bag" in rec.text() and "Traceback" not in rec.text()
 
 
-def test_sigkilled_recorder_during_a_split_loses_at_most_the_last_chunk_of_the_last_file(procs, tmp_path):
+def test_sigkilled_recorder_during_a_split_loses_at_most_the_last_chunk_of_the_last_file(procs, tmp_path, hogs):
     from mcap.reader import make_reader
     from rosbags.highlevel import AnyReader
 

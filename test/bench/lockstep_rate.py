@@ -1,11 +1,14 @@
 """Lockstep through ROS (plant and controller processes): simulated steps per second, against the branch point.
 
-    python test/bench/lockstep_rate.py [--seconds S] [--quick]
+    python test/bench/lockstep_rate.py [--seconds S] [--quick] [--recorder]
 
 For this tree and for the branch point fbda540 (checked out under /tmp), the controller is
 started in lockstep, then the plant in lockstep for a short run (1 s simulated) and for a
 long one (1 + S s); steps/s = the extra steps / the extra wall time of the plant process,
 so start-up and connection cancel. Shipped config (config/plant.yaml, config/controller.yaml).
+``--recorder`` also runs a recorder (``time:=sim``, the plant with ``sim.wait_for_recorder``)
+as ``tmd-run`` does, and prints how many of the steps each bag holds (a lockstep bag must
+hold every one).
 Set ROS_DOMAIN_ID to keep other ROS processes out. The trajectory's equality with the
 offline run is test_nodes_processes.py::test_lockstep_run_equals_offline_simulation.
 """
@@ -15,9 +18,11 @@ import argparse
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -25,6 +30,7 @@ ROOT = os.path.dirname(os.path.dirname(HERE))
 BASE = "fbda540"
 TARGET = 2500
 PHASES: dict[str, dict] = {}  #: the plant's own lockstep summary of its last run, by tree
+RECORDED: dict[str, list[str]] = {}  #: per tree, "recorded/steps" of /ground_truth for each run (--recorder)
 
 
 def load() -> str:
@@ -41,12 +47,35 @@ def checkout(commit: str) -> str:
     return path
 
 
-def plant_wall_time(root: str, seconds: float) -> float:
-    """Wall time of one lockstep plant process for ``seconds`` simulated, the controller already up."""
+def stop(p: subprocess.Popen) -> str:
+    """SIGINT a node's process group, wait for it (SIGKILL after 10 s); its output."""
+    os.killpg(p.pid, signal.SIGINT)
+    try:
+        out, _ = p.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGKILL)
+        out, _ = p.communicate()
+    return out or ""
+
+
+def plant_wall_time(root: str, seconds: float, recorder: bool = False) -> float:
+    """Wall time of one lockstep plant process for ``seconds`` simulated, the controller (and
+    the recorder) already up."""
     env = {**os.environ, "PYTHONPATH": root}
     py = [sys.executable, "-c"]
     ctrl_cmd = "from tmd_control.ros.controller_node import main; main()"
     plant_cmd = "from tmd_plant_sim.node import main; main()"
+    rec = None
+    plant_extra = []
+    if recorder:
+        bag = tempfile.mkdtemp(prefix="tmd_bench_bag_")
+        rec = subprocess.Popen(py + ["from tmd_control.ros.recorder_node import main; main()", "--ros-args",
+                                     "-p", f"out:={bag}/bag", "-p", "time:=sim"], cwd=root, env=env,
+                               start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        for line in rec.stdout:
+            if "ready" in line:
+                break
+        plant_extra = ["-p", "sim.wait_for_recorder:=true"]
     ctrl = subprocess.Popen(py + [ctrl_cmd, "--ros-args", "--params-file", f"{root}/config/controller.yaml",
                                   "-p", "control.mode:=lockstep"], cwd=root, env=env, start_new_session=True,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -57,7 +86,7 @@ def plant_wall_time(root: str, seconds: float) -> float:
         time.sleep(0.5)
         t = time.perf_counter()
         p = subprocess.run(py + [plant_cmd, "--ros-args", "--params-file", f"{root}/config/plant.yaml",
-                                 "-p", "sim.mode:=lockstep", "-p", f"sim.duration:={seconds}"],
+                                 "-p", "sim.mode:=lockstep", "-p", f"sim.duration:={seconds}", *plant_extra],
                            cwd=root, env=env, capture_output=True, text=True, timeout=600)
         dt = time.perf_counter() - t
         found = re.findall(r"lockstep summary: (\{.*\})", p.stdout + p.stderr)
@@ -67,12 +96,12 @@ def plant_wall_time(root: str, seconds: float) -> float:
             raise SystemExit(f"lockstep plant in {root} failed or missed commands:\n{(p.stdout + p.stderr)[-2000:]}")
         return dt
     finally:
-        os.killpg(ctrl.pid, signal.SIGINT)
-        try:
-            ctrl.wait(10)
-        except subprocess.TimeoutExpired:
-            os.killpg(ctrl.pid, signal.SIGKILL)
-            ctrl.wait()
+        stop(ctrl)
+        if rec is not None:
+            counts = re.findall(r"finished: \d+ messages (\{.*\})", stop(rec))
+            truth = json.loads(counts[-1].replace("'", '"')).get("/ground_truth", 0) if counts else 0
+            RECORDED.setdefault(root, []).append(f"{truth}/{round(seconds * 1000)}")
+            shutil.rmtree(bag, ignore_errors=True)
 
 
 def main() -> int:
@@ -80,6 +109,7 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds of the long run (default 10)")
     ap.add_argument("--rounds", type=int, default=2, help="runs of each length; the fastest counts (default 2)")
     ap.add_argument("--quick", action="store_true", help="4 s, one round")
+    ap.add_argument("--recorder", action="store_true", help="also record each run (time:=sim), as tmd-run does")
     a = ap.parse_args()
     if a.quick:
         a.seconds, a.rounds = 4.0, 1
@@ -87,18 +117,23 @@ def main() -> int:
           f"{os.environ.get('ROS_DOMAIN_ID', 'unset')})")
     rows = []
     for label, root in (("this tree", ROOT), (BASE, checkout(BASE))):
-        short = min(plant_wall_time(root, 1.0) for _ in range(a.rounds))
-        long = min(plant_wall_time(root, 1.0 + a.seconds) for _ in range(a.rounds))
+        short = min(plant_wall_time(root, 1.0, a.recorder) for _ in range(a.rounds))
+        long = min(plant_wall_time(root, 1.0 + a.seconds, a.recorder) for _ in range(a.rounds))
         rate = a.seconds * 1000 / (long - short)
         rows.append((label, short, long, rate))
         print(f"  {label}: {short:.2f} s for 1 s, {long:.2f} s for {1 + a.seconds:g} s (load {load()})", flush=True)
-    print(f"\nLockstep through ROS, plant + controller, 1 kHz, {a.seconds:g} s simulated:\n")
+    what = "plant + controller + recorder" if a.recorder else "plant + controller"
+    print(f"\nLockstep through ROS, {what}, 1 kHz, {a.seconds:g} s simulated:\n")
     print("| tree | simulated steps/s | × real time | ×", BASE, "| target |")
     print("|---|---|---|---|---|")
     base = rows[-1][3]
     for label, _, _, rate in rows:
         print(f"| {label} | {rate:,.0f} | {rate / 1000:.2f} | {rate / base:.1f} | "
               f"{'≥ 2,500' if label == 'this tree' else ''} |")
+    if a.recorder:
+        print("\nSteps in each bag (/ground_truth recorded / steps run):")
+        for label, root in (("this tree", ROOT), (BASE, checkout(BASE))):
+            print(f"  {label}: {', '.join(RECORDED.get(root, []))}")
     ph = PHASES.get(ROOT)
     if ph:
         print(f"\nThis tree's plant, its last run: {ph['steps']} steps in {ph['wall_s']} s of stepping "
