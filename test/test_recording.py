@@ -1,6 +1,7 @@
 """The recorder as a process: nothing lost in lockstep, crash recovery, clear errors."""
 import json
 import os
+import re
 import signal
 import subprocess
 import time
@@ -135,3 +136,77 @@ def test_sigkilled_recorder_during_a_split_loses_at_most_the_last_chunk_of_the_l
     assert r.returncode == 0, r.stderr
     with AnyReader([Path(bag)]) as reader:
         assert {c.topic: c.msgcount for c in reader.connections}["/ground_truth"] == len(truth)
+
+
+def _step_stamps(data, topic: str) -> np.ndarray:
+    """Header stamps [ns] of a recorded topic, in recorded order."""
+    return np.array([cdr.decode_stamp(m[2]) for m in data.messages[topic]])
+
+
+def test_a_stalled_recorder_holds_the_lockstep_plant_and_the_bag_keeps_every_step(procs, tmp_path, hogs):
+    # the recorder stopped for 0.7 s: at the plant's speed (1000-3000 steps/s) that is 700-2000 steps,
+    # far more than the publishers' queues (100 deep) and the recorder's (1000) hold
+    bag = tmp_path / "stalled"
+    rec = procs("tmd-recorder", "-p", f"out:={bag}", "-p", "time:=sim")
+    assert wait_for(lambda: "ready" in rec.text(), 15)
+    ctrl = procs("tmd-controller", "--params-file", CTRL_YAML, "-p", "control.mode:=lockstep")
+    assert wait_for(lambda: "matched publisher of /actuator_force" in rec.text(), 20)
+    plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", "sim.mode:=lockstep", "-p", "sim.duration:=5.0",
+                  "-p", "sim.wait_for_recorder:=true")
+    assert wait_for(lambda: "matched publisher of /ground_truth" in rec.text(), 30), rec.text()
+    time.sleep(0.3)
+    os.killpg(rec.p.pid, signal.SIGSTOP)
+    time.sleep(0.7)
+    plant_ran_on = plant.p.poll() is None
+    os.killpg(rec.p.pid, signal.SIGCONT)
+    assert plant.wait(90) == 0, plant.text()
+    ctrl.interrupt()
+    assert ctrl.wait(5) == 0
+    rec.interrupt()
+    assert rec.wait(10) == 0, rec.text()
+    data = read_bag(str(bag))
+    assert plant_ran_on  # the stall happened while the plant stepped
+    # lockstep: step k is stamped k ms; 5 s at 1 kHz is steps 0..4999 on every plant topic, none missing
+    for topic in ("/ground_truth", "/disturbance_force", "/relative_displacement", "/relative_velocity", "/clock"):
+        stamps = _step_stamps(data, topic)
+        assert len(stamps) == 5000 and (stamps == np.arange(5000) * 1_000_000).all(), (topic, len(stamps))
+    # the controller's force for each step, plus its final zero
+    assert len(data.messages["/actuator_force"]) == 5001
+    assert "lost messages: 0 {}" in rec.text()
+    held = re.search(r"(\d+) steps held for the recorder", plant.text())
+    print(f"plant held {held.group(1) if held else 0} steps for the recorder")
+    assert held and int(held.group(1)) > 0, plant.text()  # the plant did wait for it
+
+
+def test_a_stalled_recorder_in_realtime_counts_what_it_lost_and_the_plant_never_waits(procs, tmp_path):
+    # realtime: a physical plant does not wait; a recorder stopped for 2 s (2000 steps, more than its
+    # queue of 1000 and the publishers' 100) loses messages, and must say how many
+    bag = tmp_path / "realtime"
+    rec = procs("tmd-recorder", "-p", f"out:={bag}")
+    assert wait_for(lambda: "ready" in rec.text(), 15)
+    ctrl = procs("tmd-controller", "--params-file", CTRL_YAML)
+    assert wait_for(lambda: "matched publisher of /actuator_force" in rec.text(), 20)
+    plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", "sim.duration:=4.0",
+                  "-p", "sim.wait_for_recorder:=true")
+    assert wait_for(lambda: "matched publisher of /ground_truth" in rec.text(), 30), rec.text()
+    time.sleep(0.5)
+    os.killpg(rec.p.pid, signal.SIGSTOP)
+    time.sleep(2.0)
+    os.killpg(rec.p.pid, signal.SIGCONT)
+    assert plant.wait(60) == 0, plant.text()
+    ctrl.interrupt()
+    assert ctrl.wait(5) == 0
+    rec.interrupt()
+    assert rec.wait(10) == 0, rec.text()
+    meta = yaml.safe_load(open(bag / "metadata.yaml"))["rosbag2_bagfile_information"]
+    reported = json.loads(meta["custom_data"]["lost_messages"])
+    data = read_bag(str(bag))
+    for topic in ("/ground_truth", "/disturbance_force"):  # one message per plant step, stamped t0 + k·1 ms
+        steps = np.round(np.diff(_step_stamps(data, topic)) / 1_000_000).astype(int)
+        assert (steps >= 1).all()
+        missing = int((steps - 1).sum())  # the steps between two recorded ones that are not in the bag
+        assert missing > 0, topic  # the stall did lose messages ...
+        assert reported[topic] == missing, (topic, reported)  # ... and every one is counted
+    print(f"lost (reported by the recorder): {reported}")
+    assert f"lost messages: {sum(reported.values())}" in rec.text()
+    assert "held for the recorder" not in plant.text()

@@ -7,7 +7,8 @@ the newest step, takes the newest force and integrates one period; more than
 ``sim.max_lag`` behind, it stops with an error. The simulated drive has a command
 watchdog (``actuator.command_timeout``). lockstep: publishes /clock and the sensors for step k, waits for the force
 stamped for step k (or ``sim.command_timeout``, then counts a miss and holds the last
-force), integrates one period. ``sim.duration`` ends the run by itself; divergence
+force), integrates one period; with a recorder (its ``recorder_progress``) step k waits
+until the recorder has written step k - ``sim.recorder_lag``, so the bag holds every step. ``sim.duration`` ends the run by itself; divergence
 stops it with an error instead of publishing garbage. No physics lives here.
 """
 from __future__ import annotations
@@ -34,7 +35,7 @@ from tmd_control.ros import params as rp
 from tmd_control.core.params import ParameterError
 from tmd_control.runtime.rate_loop import FixedRateLoop, PhaseTimes, Ring
 from tmd_control.ros.diagnostics import diagnostic_array
-from tmd_control.ros.polling import SENSOR_QOS, PolledSubscription, Waiter, io_node
+from tmd_control.ros.polling import PROGRESS_QOS, SENSOR_QOS, PolledSubscription, Waiter, io_node
 from tmd_control.ros.process import run_node
 
 from tmd_plant_sim.plant import TABLE_STEPS, DivergenceError
@@ -79,6 +80,11 @@ class PlantNode(Node):
         self.wait_connect = float(values["sim.wait_for_controller"])
         self.wait_recorder = bool(values["sim.wait_for_recorder"])
         self.max_lag = float(values["sim.max_lag"])
+        self.recorder_lag = int(values["sim.recorder_lag"])
+        self._recorded_k = -1  # the newest step the recorder has written on all plant topics (lockstep)
+        self._no_recorder_until = 0  # no recorder seen: look again at this step (lockstep)
+        self.recorder_waits = 0  # lockstep steps held until the recorder caught up
+        self.recorder_wait_s = 0.0  # wall time they were held [s]
         self._k0 = None  # the loop's tick index of step 0 (realtime)
         self._origin_ns = 0  # wall-clock time of step 0 [ns] (realtime)
         self.lag = Ring(120_000)  # how late each step's sensors went out [ns] (realtime)
@@ -89,7 +95,7 @@ class PlantNode(Node):
         self.missed = 0
         self.commands = 0
         self.latency = Ring(120_000)  # two minutes at 1 kHz [ns]
-        self.phases = PhaseTimes(("publish", "wait", "advance"), window=120_000)  # lockstep steps [s]
+        self.phases = PhaseTimes(("recorder", "publish", "wait", "advance"), window=120_000)  # lockstep steps [s]
         self._cv = threading.Condition()
         self._force = 0.0
         self._force_stamp = -1
@@ -101,13 +107,18 @@ class PlantNode(Node):
         self.pub_vel = self.create_publisher(JointState, "relative_velocity", SENSOR_QOS)
         self.pub_truth = self.create_publisher(JointState, "ground_truth", SENSOR_QOS)
         self.pub_dist = self.create_publisher(WrenchStamped, "disturbance_force", SENSOR_QOS)
-        self.pub_clock = self.create_publisher(Clock, "/clock", 10) if self.mode == "lockstep" else None
+        # as deep as the others: a recorder sim.recorder_lag steps behind must not lose /clock either
+        self.pub_clock = self.create_publisher(Clock, "/clock", SENSOR_QOS) if self.mode == "lockstep" else None
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         # polled, never by an executor: the realtime loop takes the newest force at each tick, the
         # lockstep thread waits for each one (see tmd_control.ros.polling)
         self.io = io_node(self)
         self.poll_force = PolledSubscription(self.io, WrenchStamped, "actuator_force", SENSOR_QOS)
         self.waiter = Waiter(self.context, [self.poll_force]) if self.mode == "lockstep" else None
+        self.poll_progress = self.progress_waiter = None
+        if self.mode == "lockstep" and self.recorder_lag > 0:  # realtime never waits for a recorder
+            self.poll_progress = PolledSubscription(self.io, Clock, "recorder_progress", PROGRESS_QOS)
+            self.progress_waiter = Waiter(self.context, [self.poll_progress])
 
     # --- process life (run_node) ------------------------------------------------------------
     def interrupt(self) -> None:
@@ -141,8 +152,9 @@ class PlantNode(Node):
         self._stop.set()
         with self._cv:
             self._cv.notify_all()
-        if self.waiter is not None:
-            self.waiter.wake()
+        for w in (self.waiter, self.progress_waiter):
+            if w is not None:
+                w.wake()
         if self.loop is not None:
             if not self.loop.stop(1.0):
                 self.get_logger().error("plant loop thread did not stop within 1 s; waiting for it")
@@ -155,14 +167,16 @@ class PlantNode(Node):
             if self.thread.is_alive():
                 self.get_logger().error("lockstep thread did not stop within 1.5 s; waiting for it")
                 self.thread.join(5.0)
-        if self.waiter is not None:
-            self.waiter.destroy()
-            self.waiter = None
+        for w in (self.waiter, self.progress_waiter):
+            if w is not None:
+                w.destroy()
+        self.waiter = self.progress_waiter = None
         if self.io is not None:
             self.io.destroy_node()
             self.io = None
         self.get_logger().info(f"stopped at t = {self.rig.t:.3f} s after {self.rig.k} steps, "
-                               f"{self.missed} missed commands")
+                               f"{self.missed} missed commands"
+                               + (f", {self.recorder_waits} steps held for the recorder" if self.poll_progress else ""))
 
     def _latency_summary(self, last: int | None = None) -> dict[str, float]:
         """Sensor-stamp-to-force latency p50/p99 [µs] of the newest ``last`` commands (realtime)."""
@@ -291,9 +305,23 @@ class PlantNode(Node):
                 return
         if self._connected():
             time.sleep(0.1)  # let the other direction and other listeners match too
+            if self.wait_recorder and self.poll_progress is not None:
+                self._wait_for_progress_publisher()
         else:
             self.get_logger().warning(f"no controller connected within {self.wait_connect:g} s; starting "
                                       f"anyway ({'forces will be missed' if self.mode == 'lockstep' else 'passive'})")
+
+    def _wait_for_progress_publisher(self, timeout: float = 2.0) -> None:
+        """lockstep with a recorder: its recorder_progress must be matched before step 0, or the
+        first steps would not be held for it."""
+        t_end = time.monotonic() + timeout
+        while self.poll_progress.sub.get_publisher_count() == 0 and time.monotonic() < t_end:
+            if self._stop.wait(0.01):
+                return
+        if self.poll_progress.sub.get_publisher_count() == 0:
+            self.get_logger().warning(f"a recorder listens but publishes no recorder_progress within {timeout:g} s "
+                                      f"(not a tmd_recorder?): steps are not held for it, so under load its bag "
+                                      f"may miss some")
 
     def _lockstep_run(self) -> None:
         clock = time.perf_counter  # where a step's wall time goes: publish, wait for the force, advance
@@ -305,7 +333,12 @@ class PlantNode(Node):
                     self.finished = True
                     return
                 stamp = k * self.period_ns
+                t_rec = clock()
+                self._wait_for_recorder(k)
+                if self._stop.is_set():
+                    return
                 t0 = clock()
+                self.recorder_wait_s += t0 - t_rec
                 self._publish_step(stamp)
                 t1 = clock()
                 got = self._wait_for_force(k, stamp)
@@ -313,14 +346,49 @@ class PlantNode(Node):
                     return
                 t2 = clock()
                 self._advance(got)
-                self.phases.add(t1 - t0, t2 - t1, clock() - t2)
+                self.phases.add(t0 - t_rec, t1 - t0, t2 - t1, clock() - t2)
         except Exception as e:  # divergence or any other failure: reported, never a silent death
             self._failed(e)
         finally:
             wall = clock() - t_start
             self.get_logger().info("lockstep summary: " + json.dumps(
                 {"steps": self.rig.k, "wall_s": round(wall, 3), "steps_per_s": round(self.rig.k / wall, 1),
+                 "recorder_waits": self.recorder_waits, "recorder_wait_s": round(self.recorder_wait_s, 3),
                  **{k: round(v, 1) for k, v in self.phases.summary().items()}}))
+
+    def _wait_for_recorder(self, k: int) -> None:
+        """lockstep flow control: hold step k until the recorder has written step k - sim.recorder_lag
+        on every plant topic (its ``recorder_progress``), so no queue (100 deep) can wrap and the bag
+        holds every step whatever the load. Costs a take every ``recorder_lag`` steps; without a
+        recorder it looks again every 1000 steps; a recorder that goes away is warned of, not
+        waited for."""
+        lag = self.recorder_lag
+        if self.poll_progress is None or k - self._recorded_k <= lag or k < self._no_recorder_until:
+            return
+        self._take_progress()
+        held = False
+        while k - self._recorded_k > lag and not self._stop.is_set():
+            if self.poll_progress.sub.get_publisher_count() == 0:
+                if self._recorded_k >= 0:
+                    self.get_logger().warning(f"the recorder went away at step {k} (no recorder_progress "
+                                              f"publisher): stepping on without it")
+                self._recorded_k = -1
+                self._no_recorder_until = k + 1000
+                return
+            held = True
+            self.progress_waiter.wait(0.1)
+            self._take_progress()
+        self.recorder_waits += held
+
+    def _take_progress(self) -> None:
+        """The newest recorder_progress (stamp of the newest step the recorder has written) → its step."""
+        got = self.poll_progress.drain_with_time()
+        if got is None:
+            return
+        try:
+            self._recorded_k = cdr.decode_stamp(got[0]) // self.period_ns
+        except cdr.CdrError as e:
+            self.get_logger().error(f"undecodable recorder_progress ignored: {e}")
 
     def _wait_for_force(self, k: int, stamp: int) -> bool:
         """Wait for the force stamped for step k (it becomes ``_force``): True when it came, False
@@ -363,6 +431,8 @@ class PlantNode(Node):
         values = {"mode": self.mode, "sim_time_s": rig.t, "steps": rig.k,
                   "commands": self.commands, "missed_commands": self.missed,
                   "watchdog_faults": rig.watchdog_faults, "watchdog_active": rig.watchdog_tripped}
+        if self.poll_progress is not None:
+            values["recorder_waits"] = self.recorder_waits
         if self.loop is not None:
             values.update(self.loop.stats.summary(last=2000))
         values.update(self._latency_summary(last=2000))

@@ -221,6 +221,10 @@ SIM = [
       "step 0 (then start anyway, with a warning); 0 = start at once", (0.0, 600.0), read_only=True),
     P("sim.wait_for_recorder", False, "also wait for a recorder (a second subscriber of the sensors and "
       "one of ground_truth) before step 0, so a bag holds the run from its start", read_only=True),
+    P("sim.recorder_lag", 50, "lockstep: publish step k only once a recorder has written step k - this "
+      "(its recorder_progress), so no queue (100 deep) wraps and the bag holds every step; 0 = never "
+      "wait for a recorder. Without a recorder it costs nothing; realtime never waits", (0, 90),
+      read_only=True),
     P("sim.integrator", "rk4", "rk4 | exact (linear plant only)", read_only=True),
     P("sim.substeps", 0, "integration sub-steps per period, 0 = automatic from the stiffness", (0, 100000),
       read_only=True),

@@ -138,9 +138,14 @@ def main() -> int:
     if ph:
         print(f"\nThis tree's plant, its last run: {ph['steps']} steps in {ph['wall_s']} s of stepping "
               f"({ph['steps_per_s']:,.0f} steps/s); per step p50 / p99 [µs]:")
-        for p in ("publish", "wait", "advance"):
+        if "recorder_waits" in ph:
+            print(f"  held for the recorder: {ph['recorder_waits']} steps, {ph['recorder_wait_s']} s in all")
+        for p in ("recorder", "publish", "wait", "advance"):
+            if p + "_p50_us" not in ph:
+                continue
             print(f"  {p:8s} {ph.get(p + '_p50_us', 0):8.1f} / {ph.get(p + '_p99_us', 0):8.1f}"
-                  + ("   (five messages: clock, sensors, truth, F)" if p == "publish" else
+                  + ("   (held until the recorder caught up: sim.recorder_lag)" if p == "recorder" else
+                     "   (five messages: clock, sensors, truth, F)" if p == "publish" else
                      "   (controller: wake, take, decode, law, publish; plant: wake, take)" if p == "wait" else ""))
     print(f"\nload average at end: {load()}")
     return 0

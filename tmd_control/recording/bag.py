@@ -189,8 +189,9 @@ def _span(first: int | None, last: int | None) -> tuple[dict, dict]:
     return {"nanoseconds_since_epoch": start}, {"nanoseconds": 0 if first is None else last - first}
 
 
-def bag_metadata(topics: list[BagTopic], files: list[BagFile]) -> dict:
-    """rosbag2_bagfile_information, version 9, every key (rosbag2_storage/yaml.hpp, BagMetadata)."""
+def bag_metadata(topics: list[BagTopic], files: list[BagFile], custom_data: dict[str, str] | None = None) -> dict:
+    """rosbag2_bagfile_information, version 9, every key (rosbag2_storage/yaml.hpp, BagMetadata);
+    ``custom_data``: rosbag2's string → string map (the recorder's ``lost_messages``), or none."""
     firsts = [f.first for f in files if f.first is not None]
     lasts = [f.last for f in files if f.last is not None]
     start, duration = _span(min(firsts) if firsts else None, max(lasts) if lasts else None)
@@ -210,7 +211,7 @@ def bag_metadata(topics: list[BagTopic], files: list[BagFile]) -> dict:
         "compression_format": "", "compression_mode": "",
         "relative_file_paths": [f.path for f in files],
         "files": file_info,
-        "custom_data": None, "ros_distro": "jazzy"}}
+        "custom_data": dict(custom_data) if custom_data else None, "ros_distro": "jazzy"}}
 
 
 def write_metadata_yaml(directory: str, metadata: dict) -> None:
@@ -267,6 +268,7 @@ class BagWriter:
         self.schemas: dict[str, bytes] = {}  #: type → ros2msg definition
         self.topics: dict[str, BagTopic] = {}
         self.files: list[BagFile] = []
+        self.custom_data: dict[str, str] = {}  #: metadata.yaml's custom_data (string → string)
         self.finished = False
         self._file_open = False
         self._open_file()
@@ -371,7 +373,7 @@ class BagWriter:
 
     def metadata(self) -> dict:
         """rosbag2_bagfile_information of everything written so far."""
-        return bag_metadata(list(self.topics.values()), self.files)
+        return bag_metadata(list(self.topics.values()), self.files, self.custom_data)
 
     def __enter__(self):
         return self

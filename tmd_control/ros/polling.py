@@ -14,6 +14,9 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 #: the rig's data topics: reliable, with room for a slow reader (a recorder, a test) to catch up
 SENSOR_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+#: ``recorder_progress`` (lockstep flow control, ``sim.recorder_lag``, which must stay below
+#: SENSOR_QOS's depth): only the newest matters, and it must arrive (a waiting plant needs it)
+PROGRESS_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
 #: latched topics (``design``): a late subscriber still gets the newest message
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -24,6 +27,26 @@ class PolledSubscription:
     def __init__(self, node: Node, msg_type, topic: str, qos):
         self.sub = node.create_subscription(msg_type, topic, lambda _: None, qos, raw=True)
         self.count = 0  #: messages taken so far
+        self.lost = 0  #: messages missing between the publisher's sequence numbers (``take_all``)
+        self.sequenced = False  #: the middleware reports publication sequence numbers
+        self._seq: int | None = None
+
+    def count_lost(self, info: dict) -> None:
+        """Count the messages missing before this one: the gap in the publisher's sequence numbers
+        (every message a writer sends gets the next one, so a gap is a message that never reached
+        us, whether a queue wrapped or the transport dropped it). One publisher per topic: a
+        sequence number that goes back (a new publisher) restarts the count."""
+        seq = info.get("publication_sequence_number")
+        if seq is None:
+            return
+        self.sequenced = True
+        if self._seq is not None and seq > self._seq + 1:
+            self.lost += seq - self._seq - 1
+        self._seq = seq
+
+    def forget_sequence(self) -> None:
+        """Stop a gap being counted across a change of publishers (the next message starts afresh)."""
+        self._seq = None
 
     def drain_with_time(self) -> tuple[bytes, int] | None:
         """Take all waiting messages; the newest one's (bytes, DDS receive time [ns, system clock]),

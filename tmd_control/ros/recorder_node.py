@@ -9,6 +9,15 @@ the source timestamp the middleware reports. A topic enters the bag when its fir
 publisher is seen, with the publishers' offered QoS. ``max_bag_size`` / ``max_bag_duration``
 split the bag into files. SIGINT/SIGTERM finish the file and metadata.yaml; a disk error
 stops the recording with an error, never silently.
+
+Nothing is lost without being counted: a gap in a publisher's sequence numbers is a message
+that never reached the bag (a queue wrapped, the transport dropped it); it is warned, logged
+per topic at the end and written in metadata.yaml's ``custom_data`` (``lost_messages``). In
+lockstep nothing is lost at all: after each poll the recorder publishes
+``recorder_progress`` (the newest step it has written on every plant topic it records), and
+the plant holds step k until the recorder has written step k - ``sim.recorder_lag``. A
+realtime plant never waits (a physical plant does not): there a slow recorder loses
+messages, counted.
 """
 from __future__ import annotations
 
@@ -16,6 +25,7 @@ from tmd_control.ros.quiet_start import quiet_until_running
 
 quiet_until_running(__name__)  # first: a Ctrl-C during the heavy imports below exits quietly
 
+import json
 import os
 import sys
 import threading
@@ -33,7 +43,7 @@ from tmd_control.recording import cdr
 from tmd_control.ros import params as rp
 from tmd_control.recording.bag import BagError, BagWriter, message_definition, qos_profile, type_description_hash
 from tmd_control.runtime.rate_loop import FixedRateLoop
-from tmd_control.ros.polling import PolledSubscription, io_node
+from tmd_control.ros.polling import PROGRESS_QOS, PolledSubscription, io_node
 from tmd_control.ros.process import run_node
 
 NODE_NAME = "tmd_recorder"
@@ -49,6 +59,11 @@ KNOWN = {
     "/diagnostics": (DiagnosticArray, True, False),
 }
 LATCHED = {"design"}
+#: the plant's topics, one message per step: ``recorder_progress`` is the newest step written on
+#: all of them (the controller's force for step k follows the plant's step k, so it is bounded too)
+PLANT_STEP = ("relative_displacement", "relative_velocity", "ground_truth", "disturbance_force", "/clock")
+#: topics with one publisher each, whose sequence numbers are counted for gaps (lost messages)
+SEQUENCED = set(PLANT_STEP) | {"actuator_force"}
 SCHEMA = [
     rp.P("topics", list(KNOWN), "topics to record (of: " + ", ".join(KNOWN) + ")", read_only=True),
     rp.P("out", "", "bag directory; empty = bags/run_YYYYmmdd_HHMMSS", read_only=True),
@@ -101,6 +116,11 @@ class RecorderNode(Node):
             raise ValueError(str(e)) from None
         self.io = io_node(self)
         self.subs = []
+        self.sequenced: dict[str, PolledSubscription] = {}  #: topic → its subscription, counted for gaps
+        self.shared: set[str] = set()  #: sequenced topics seen with more than one publisher: not counted
+        self.newest: dict[str, int | None] = {}  #: plant topic → stamp of the newest message written [ns]
+        self.lost: dict[str, int] = {}  #: topic → messages lost so far (reported)
+        self._lost_warned = 0.0
         self.types: dict[str, str] = {}  #: topic → type, entered in the bag once a publisher is seen
         self.latched: set[str] = set()
         for topic in values["topics"]:
@@ -111,6 +131,10 @@ class RecorderNode(Node):
             sub = PolledSubscription(self.io, cls, topic, qos)
             name = sub.sub.topic_name
             self.subs.append((name, sub, has_header, sim_stamped, cls is Clock))
+            if topic in SEQUENCED:
+                self.sequenced[name] = sub
+            if topic in PLANT_STEP:
+                self.newest[name] = None
             self.types[name] = _type_name(cls)
             if latched:
                 self.latched.add(name)
@@ -118,6 +142,10 @@ class RecorderNode(Node):
                 message_definition(self.types[name]), type_description_hash(self.types[name])
             except BagError as e:
                 raise ValueError(str(e)) from None
+        # lockstep flow control: the plant waits on it (only when someone listens, so realtime pays nothing)
+        self.pub_progress = self.create_publisher(Clock, "recorder_progress", PROGRESS_QOS) if self.newest else None
+        self._progress_listened = False
+        self._progress_sent: int | None = None
         self.clock_ns = 0
         self._matched: set[str] = set()
         self.fatal: str | None = None
@@ -142,16 +170,58 @@ class RecorderNode(Node):
             if k % 50 == 0:
                 self._report_matches()
             for name, sub, has_header, sim_stamped, is_clock in self.subs:
+                counted = name in self.sequenced and name not in self.shared
                 for data, info in sub.take_all():
+                    if counted:
+                        sub.count_lost(info)
                     self._write(name, data, info, has_header, sim_stamped, is_clock)
+            self._publish_progress()
+            self._report_lost()
+
+    def _publish_progress(self) -> None:
+        """recorder_progress: the stamp of the newest step written on every plant topic that has
+        sent one (the lockstep plant holds its next steps on it)."""
+        if not self._progress_listened:
+            return
+        written = [t for t in self.newest.values() if t is not None]
+        if not written:
+            return
+        progress = min(written)
+        if progress != self._progress_sent:
+            self.pub_progress.publish(cdr.encode_clock(progress))
+            self._progress_sent = progress
+
+    def _report_lost(self) -> None:
+        """Warn of messages lost since the last warning (at most once a second); ``lost`` keeps the totals."""
+        lost = {name: sub.lost for name, sub in self.sequenced.items() if sub.lost}
+        if lost == self.lost:
+            return
+        now = time.monotonic()
+        if now - self._lost_warned >= 1.0:
+            new = {n: c - self.lost.get(n, 0) for n, c in lost.items() if c != self.lost.get(n, 0)}
+            self.get_logger().warning(f"lost messages (gaps in the publishers' sequence numbers: a queue wrapped "
+                                      f"or the transport dropped them): {new} more, {lost} in all")
+            self._lost_warned = now
+            self.lost = lost
+            self.bag.custom_data["lost_messages"] = json.dumps(lost)
 
     def _report_matches(self) -> None:
-        """Log each topic once when its first publisher is matched (tmd-run and tests wait on it)."""
+        """Log each topic once when its first publisher is matched (tmd-run and tests wait on it);
+        count gaps only on topics with one publisher (two interleave their sequence numbers)."""
         for name, sub, *_ in self.subs:
-            if name not in self._matched and sub.sub.get_publisher_count() > 0:
+            publishers = sub.sub.get_publisher_count() if name in self.sequenced or name not in self._matched else 0
+            if name not in self._matched and publishers > 0:
                 self._matched.add(name)
                 self._add_topic(name)
                 self.get_logger().info(f"matched publisher of {name}")
+            if name in self.sequenced:
+                if publishers > 1:
+                    self.shared.add(name)
+                elif name in self.shared:  # one publisher again: count afresh from its next message
+                    self.shared.discard(name)
+                    sub.forget_sequence()
+        if self.pub_progress is not None:
+            self._progress_listened = self.pub_progress.get_subscription_count() > 0
 
     def _add_topic(self, name: str) -> None:
         """Enter a topic in the bag with its publishers' offered QoS (rosbag2: at discovery)."""
@@ -168,7 +238,7 @@ class RecorderNode(Node):
     def _write(self, name, data, info, has_header, sim_stamped, is_clock) -> None:
         self._add_topic(name)
         stamp = None
-        if self.sim_time and (has_header or is_clock):
+        if (self.sim_time or name in self.newest) and (has_header or is_clock):
             try:
                 stamp = cdr.decode_stamp(data)
             except cdr.CdrError:
@@ -180,6 +250,8 @@ class RecorderNode(Node):
         else:
             log_time = int(info["received_timestamp"])
         self.bag.write(name, data, log_time, int(info["source_timestamp"]))
+        if stamp is not None and name in self.newest:
+            self.newest[name] = stamp
 
     def stop(self) -> None:
         self.loop.stop(2.0)
@@ -188,6 +260,8 @@ class RecorderNode(Node):
                 self._poll(0, 0.0)  # what arrived since the last poll
             except BagError as e:
                 self._failed(e)
+        self._lost_warned = 0.0
+        self._report_lost()  # the totals, in the log and in metadata.yaml
         try:
             self.bag.finish()
         except BagError as e:
@@ -195,6 +269,11 @@ class RecorderNode(Node):
             self.fatal = self.fatal or str(e)
         counts = {name: t.count for name, t in self.bag.topics.items()}
         self.get_logger().info(f"bag {self.out} finished: {sum(counts.values())} messages {counts}")
+        unsequenced = [n for n, sub in self.sequenced.items() if sub.count and not sub.sequenced]
+        if unsequenced:
+            self.get_logger().warning(f"the middleware reports no sequence numbers on {unsequenced}: "
+                                      f"messages lost there could not be counted")
+        self.get_logger().info(f"lost messages: {sum(self.lost.values())} {self.lost}")
         self.io.destroy_node()
 
 
