@@ -145,6 +145,22 @@ def test_metadata_yaml_and_the_rosbag2_record_match_the_file(tmp_path):
     assert yaml.safe_load(records[0].metadata["serialized_metadata"])["message_count"] == 0
 
 
+def test_lost_messages_are_custom_data_that_rosbags_reads(tmp_path):
+    from pathlib import Path
+
+    from rosbags.highlevel import AnyReader
+
+    bag = tmp_path / "lossy"
+    with BagWriter(str(bag)) as w:
+        w.add_topic("/ground_truth", "sensor_msgs/msg/JointState")
+        w.write("/ground_truth", cdr.encode_joint_state(0, ["floor"], [0.0]), 0, 0)
+        w.custom_data["lost_messages"] = json.dumps({"/ground_truth": 7})
+    meta = yaml.safe_load(open(bag / "metadata.yaml"))["rosbag2_bagfile_information"]
+    assert meta["custom_data"] == {"lost_messages": '{"/ground_truth": 7}'}  # rosbag2's string → string map
+    with AnyReader([Path(bag)]) as r:  # an independent reader still opens it
+        assert {c.topic: c.msgcount for c in r.connections} == {"/ground_truth": 1}
+
+
 def test_rosbags_converts_the_bag_to_sqlite3_and_back_with_identical_messages(tmp_path):
     bag = tmp_path / "sample"
     _write_sample_bag(bag, n=200)
