@@ -41,6 +41,9 @@ from tmd_control.ros.process import exit_process, run_node
 from tmd_plant_sim.plant import TABLE_STEPS, DivergenceError
 from tmd_plant_sim.rig import PLANT_SIM, rig_from_params
 
+#: lockstep: a recorder whose progress stands still this long [s, wall] is taken for gone
+#: (a SIGKILLed one is seen by DDS only when its lease ends, up to 20 s)
+RECORDER_STALL_S = 3.0
 NODE_NAME = "tmd_plant_sim"
 SCHEMA = PLANT_SIM
 STATE_NAMES = ("main_mass", "tmd")
@@ -83,6 +86,7 @@ class PlantNode(Node):
         self.recorder_lag = int(values["sim.recorder_lag"])
         self._recorded_k = -1  # the newest step the recorder has written on all plant topics (lockstep)
         self._no_recorder_until = 0  # no recorder seen: look again at this step (lockstep)
+        self._recorder_stalled = False  # its progress stood still RECORDER_STALL_S: not waited for
         self.recorder_waits = 0  # lockstep steps held until the recorder caught up
         self.recorder_wait_s = 0.0  # wall time they were held [s]
         self._k0 = None  # the loop's tick index of step 0 (realtime)
@@ -134,6 +138,7 @@ class PlantNode(Node):
         self._wait_for_controller()
         if self._stop.is_set():
             return 0
+        self.get_logger().info("stepping from t = 0")
         if self.mode == "realtime":
             self.loop = FixedRateLoop(
                 self.rate, self._realtime_tick, name="tmd_plant_loop", on_error=self._failed,
@@ -366,18 +371,30 @@ class PlantNode(Node):
         if self.poll_progress is None or k - self._recorded_k <= lag or k < self._no_recorder_until:
             return
         self._take_progress()
+        if self._recorder_stalled:  # taken for gone: not waited for again until it makes progress
+            if self._recorded_k < 0:
+                self._no_recorder_until = k + 1000
+                return
+            self._recorder_stalled = False
         held = False
+        since, seen = time.monotonic(), self._recorded_k
         while k - self._recorded_k > lag and not self._stop.is_set():
-            if self.poll_progress.sub.get_publisher_count() == 0:
+            gone = self.poll_progress.sub.get_publisher_count() == 0
+            stalled = time.monotonic() - since > RECORDER_STALL_S  # killed: DDS may take its lease (20 s) to see it
+            if gone or stalled:
                 if self._recorded_k >= 0:
-                    self.get_logger().warning(f"the recorder went away at step {k} (no recorder_progress "
-                                              f"publisher): stepping on without it")
+                    why = "no recorder_progress publisher" if gone else \
+                        f"no progress for {RECORDER_STALL_S:g} s; its bag will miss steps"
+                    self.get_logger().warning(f"the recorder went away at step {k} ({why}): stepping on without it")
                 self._recorded_k = -1
                 self._no_recorder_until = k + 1000
+                self._recorder_stalled = stalled and not gone
                 return
             held = True
             self.progress_waiter.wait(0.1)
             self._take_progress()
+            if self._recorded_k != seen:
+                since, seen = time.monotonic(), self._recorded_k
         self.recorder_waits += held
 
     def _take_progress(self) -> None:
