@@ -23,4 +23,7 @@ tmd_controller:
     # brings p99 to 106 µs but doubles the controller's CPU (23 → 43 % of a core), so it is off.
     # Without permission (no CAP_SYS_NICE / rtprio limit, no CAP_IPC_LOCK) the node warns and
     # runs on the normal scheduler; priority 0 chooses that explicitly.
-    realtime: {priority: 80, cpu: 1, lock_memory: true}
+    # helper_nice -10: the executor, diagnostics and report threads and Fast DDS's threads of this
+    # process, so that other load does not preempt them while the loop waits for the GIL they hold
+    # or the samples they deliver (test/bench/tuning_storm.py).
+    realtime: {priority: 80, cpu: 1, lock_memory: true, helper_nice: -10}

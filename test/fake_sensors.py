@@ -1,9 +1,12 @@
 """A stand-in plant for tests: constant sensor readings at 1 kHz, stamped with the wall clock.
 
-    python test/fake_sensors.py X1 X2 V1 V2 --ros-args ...
+    python test/fake_sensors.py X1 X2 V1 V2 [--fifo PRIORITY] --ros-args ...
 
 Its own process, so the readings keep coming at rate whatever the test process does.
-Exits quietly on SIGINT/SIGTERM.
+``--fifo``: its publishing thread runs SCHED_FIFO at that priority on CPU 0 (as the real
+plant's loop does, config/plant.yaml), where permitted: a test that measures the controller
+on a loaded machine then does not measure a starved stand-in plant. Exits quietly on
+SIGINT/SIGTERM.
 """
 import signal
 import sys
@@ -23,6 +26,11 @@ def main():
     from tmd_control.ros.polling import SENSOR_QOS
 
     x1, x2, v1, v2 = (float(a) for a in sys.argv[1:5])
+    if "--fifo" in sys.argv[:sys.argv.index("--ros-args") if "--ros-args" in sys.argv else None]:
+        from tmd_control.runtime.rate_loop import apply_realtime
+
+        for w in apply_realtime(int(sys.argv[sys.argv.index("--fifo") + 1]), cpu=0):
+            print(f"fake_sensors: {w}", file=sys.stderr)
     rclpy.init(args=sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     node = Node("fake_sensors")
     pd = node.create_publisher(JointState, "relative_displacement", SENSOR_QOS)

@@ -176,6 +176,8 @@ def test_live_tuning_rejects_invalid_and_applies_valid(ros):
     # c_delta (v2 - v1) + c_x1 v1 = 2002*(-0.05) + (10 - 60)*0.05 = -102.6 N, inside the limit
     assert rig.forces[-1][1] == pytest.approx(hand_force(0.0, 0.0, 0.05, 0.0, c1a=60.0), rel=1e-12)
     assert rig.forces[-1][1] == pytest.approx(-102.6)
+    # the latched design topic follows, from the report worker (after the answer, not before it)
+    assert wait_for(lambda: latched_design(ros)["design"]["c1a"] == 60.0, 30)
 
 
 def test_runtime_tuning_can_be_frozen(ros):

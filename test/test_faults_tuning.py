@@ -1,16 +1,19 @@
 """A storm of live parameter changes against the real tmd-controller process.
 
 Valid, invalid, non-finite, wrong-type, sampled-data-unstable, read-only (rate) and
-safety-loosening requests, sent as fast as the parameter service answers. Constant
-readings come from a separate stand-in plant, with a velocity so that every design
-gives its own force: every force published must be the force of a valid design that was
-sent (hand formula (28)), so no invalid design ever ran. The loop's own tick count
-(from /diagnostics) gives its rate before and during the storm: at least RATE_KEPT of it,
-and no zero-force ticks beyond about those the stand-in plant's own gaps explain (it is a
-process on a loaded machine too). A busy machine gets five tries at the pair of windows.
+safety-loosening requests, each sent as soon as the previous one is answered. Constant
+readings come from a separate stand-in plant, with a velocity so that every design gives
+its own force: every force published must be the force of a valid design that was sent
+(hand formula (28)), so no invalid design ever ran, and the latched ``design`` topic ends
+with the last design accepted. The loop's own tick count (from /diagnostics) gives its
+rate in an undisturbed window and then during the storm, in the same run: the storm must
+keep RATE_KEPT of the undisturbed rate and add no zero-force ticks to those of the
+undisturbed window (a few: the stand-in plant runs SCHED_FIFO where permitted, as the real
+plant does, but its messages still cross a loaded machine). Windows end on conditions (diagnostics time and answered requests), not on the wall clock; a busy
+machine gets three tries at the pair of windows.
 """
+import json
 import math
-import subprocess
 import sys
 import threading
 import time
@@ -21,10 +24,10 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile
+from std_msgs.msg import String
 
 from ros_helpers import ROOT, Proc, Ros, force_of, wait_for
-from sensor_msgs.msg import JointState
-from tmd_control.recording import cdr
 from test_controller_node import hand_force
 
 pytestmark = pytest.mark.timeout(120)
@@ -32,10 +35,13 @@ CTRL_YAML = f"{ROOT}/config/controller.yaml"
 X, V = (0.01, 0.0), (0.05, 0.0)  # δ = -0.01 m, ẋ1 = 0.05 m/s
 VALID_C1A = (60.0, 80.0, 100.0, 120.0, 150.0)  # config/controller.yaml has c1a = 100
 ZERO_KEYS = ("stale_input", "bad_input", "missing_input", "stamp_skew")
-#: the loop keeps this share of its rate during the storm. The issue asks 0.99; on this shared
-#: 2-core machine the storm's own CPU (worker, parameter service, client) costs the loop 3-8 %
-#: (README, "What the rig guarantees"); the old in-process derivation cost it 30 %.
-RATE_KEPT = 0.9
+#: the loop keeps this share of its undisturbed rate during the storm. The issue's target is
+#: 0.99 on an idle machine (test/bench/tuning_storm.py measures it); this bound must also hold
+#: with two CPU hogs and other jobs on this shared 2-core machine, where the storm's own CPU
+#: (worker, parameter service, this test's client) competes with everything else.
+RATE_KEPT = 0.97
+WINDOW_S = 3.0  #: each window spans at least this much /diagnostics time
+MIN_ANSWERS = 20  #: requests answered during each storm window, at least
 
 
 def requests():
@@ -73,7 +79,9 @@ class Diag:
 def test_tuning_storm_never_runs_an_invalid_design_and_does_not_disturb_the_loop(procs, tmp_path):
     from rclpy.node import Node
 
-    sensors = Proc([sys.executable, f"{ROOT}/test/fake_sensors.py", *map(str, X + V)], str(tmp_path / "sensors.log"))
+    # SCHED_FIFO where permitted, as the real plant: the controller is measured, not a starved stand-in
+    sensors = Proc([sys.executable, f"{ROOT}/test/fake_sensors.py", *map(str, X + V), "--fifo", "70"],
+                   str(tmp_path / "sensors.log"))
     ros = Ros()
     try:
         ctrl = procs("tmd-controller", "--params-file", CTRL_YAML)
@@ -82,52 +90,50 @@ def test_tuning_storm_never_runs_an_invalid_design_and_does_not_disturb_the_loop
         node.create_subscription(WrenchStamped, "actuator_force", lambda b: forces.append(force_of(b)[1]), 1000,
                                  raw=True)
         diag = Diag(node)
-        stamps = []  # header stamps of the stand-in plant's displacement messages [ns]
-        node.create_subscription(JointState, "relative_displacement",
-                                 lambda b: stamps.append(cdr.decode_stamp(b)), 1000, raw=True)
+        designs = []
+        node.create_subscription(String, "design", lambda m: designs.append(m.data),
+                                 QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
         cli = node.create_client(SetParameters, "/tmd_controller/set_parameters")
         assert cli.wait_for_service(20)
         want = {c: hand_force(*X, *V, c1a=c) for c in VALID_C1A}
         assert wait_for(lambda: forces and abs(forces[-1] - want[100.0]) < 1e-9, 20), forces[-3:]
+        answers = []
+        _storm(cli, threading.Event(), answers, once=1)  # the worker has started: it answered one
+        assert answers == [("design.c1a", 60.0, True, True)]
 
-        def window(seconds, storm):
-            """Loop rate, zero-force ticks and the zero ticks the sensors' own gaps explain, over ``seconds``."""
+        def window(storm):
+            """Loop rate, zero-force ticks, forces and answers, over at least WINDOW_S of diagnostics
+            time (and MIN_ANSWERS answers in a storm)."""
             n = len(diag.rows)
             assert wait_for(lambda: len(diag.rows) > n, 5)
             t0, k0, z0 = diag.ticks_and_zeros()
-            s0, f0 = len(stamps), len(forces)
+            f0, a0 = len(forces), len(answers)
             stop = threading.Event()
             th = threading.Thread(target=_storm, args=(cli, stop, answers)) if storm else None
             if th:
                 th.start()
-            assert wait_for(lambda: diag.rows[-1][0] >= t0 + seconds, seconds + 10)
+            assert wait_for(lambda: diag.rows[-1][0] >= t0 + WINDOW_S and (not storm or len(answers) - a0 >= MIN_ANSWERS),
+                            90), f"{len(answers) - a0} requests answered in {diag.rows[-1][0] - t0:.1f} s"
             t1, k1, z1 = diag.ticks_and_zeros()
             stop.set()
             if th:
-                th.join(10)
-            # the stand-in plant is a process on a loaded machine too: a gap of g ms in its stamps
-            # makes up to g - 20 ticks stale (sensor_timeout 20 ms), whatever the controller does
-            gaps = np.diff(np.array(stamps[s0:], dtype=np.int64)) / 1e6
-            explained = int(np.sum(np.maximum(0.0, np.ceil(gaps - 20.0) + 1)))
-            return (k1 - k0) / (t1 - t0), z1 - z0, explained, forces[f0:]
+                th.join(15)
+            return (k1 - k0) / (t1 - t0), z1 - z0, forces[f0:], answers[a0:]
 
-        answers = []
         problems = {}
-        for attempt in range(5):  # a busy machine may disturb a pair of windows; five tries
-            base_rate, base_zero, base_explained, _ = window(3.0, storm=False)
-            rate, zero, explained, storm_forces = window(3.0, storm=True)
+        for attempt in range(3):  # a busy machine may disturb a pair of windows; three tries
+            base_rate, base_zero, _, _ = window(storm=False)
+            rate, zero, storm_forces, storm_answers = window(storm=True)
             problems = {}
-            if zero > 1.25 * explained + 10:
-                problems["zero-force ticks not explained by sensor gaps (before, during)"] = (
-                    (base_zero, base_explained), (zero, explained))
+            if zero > base_zero + 10:  # the storm adds no zero-force ticks (a few: delivery is late now and then)
+                problems["zero-force ticks (undisturbed, storm)"] = (base_zero, zero)
             if rate < RATE_KEPT * base_rate:
-                problems["loop rate (before, during) [Hz]"] = (round(base_rate, 1), round(rate, 1))
-            print(f"storm try {attempt + 1}: loop {base_rate:.1f} Hz before, {rate:.1f} Hz during "
-                  f"({len(answers)} requests so far); zero-force ticks {base_zero} / {zero} "
-                  f"(sensor gaps explain {base_explained} / {explained})")
+                problems["loop rate (undisturbed, storm) [Hz]"] = (round(base_rate, 1), round(rate, 1))
+            print(f"storm try {attempt + 1}: loop {base_rate:.1f} Hz undisturbed, {rate:.1f} Hz during the storm "
+                  f"({rate / base_rate:.4f}; {len(storm_answers)} requests answered); zero-force ticks {base_zero} / "
+                  f"{zero}")
             if not problems:
                 break
-        assert len(answers) >= 10, len(answers)  # as fast as the service answers (the worker derives each)
         wrong = sorted({(name, str(value)) for name, value, ok, got in answers if ok != got})
         if wrong:  # each request accepted exactly when it is valid
             problems["wrongly answered"] = wrong
@@ -136,6 +142,9 @@ def test_tuning_storm_never_runs_an_invalid_design_and_does_not_disturb_the_loop
         if never:  # no force from a design that was refused
             problems["forces of no valid design"] = (len(never), never[:3])
         assert not problems, problems
+        last = [value for name, value, ok, got in answers if got][-1]  # the design topic follows the last accepted
+        assert wait_for(lambda: designs and json.loads(designs[-1])["design"]["c1a"] == last, 30), \
+            (last, designs and json.loads(designs[-1])["design"]["c1a"])
         assert ctrl.p.poll() is None and "Traceback" not in ctrl.text()
         ctrl.interrupt()
         assert ctrl.wait(5) == 0
@@ -144,10 +153,11 @@ def test_tuning_storm_never_runs_an_invalid_design_and_does_not_disturb_the_loop
         sensors.close()
 
 
-def _storm(cli, stop, answers):
+def _storm(cli, stop, answers, once=0):
+    """Send requests() cyclically, each as soon as the previous one is answered (``once``: that many)."""
     reqs = requests()
     i = 0
-    while not stop.is_set():
+    while not stop.is_set() and not (once and i >= once):
         name, value, ok = reqs[i % len(reqs)]
         i += 1
         msg = Parameter(name, value=value).to_parameter_msg()

@@ -89,3 +89,45 @@ def test_phase_times_give_percentiles_per_phase():
     assert s["law_p50_us"] == pytest.approx(1.0) and set(s) == {"take_p50_us", "take_p99_us", "law_p50_us",
                                                                  "law_p99_us"}
     assert ph.summary(last=10)["take_p50_us"] == pytest.approx(195.5)
+
+
+def test_gil_switch_interval_is_a_tenth_of_the_period_while_a_loop_runs(monkeypatch):
+    import sys
+
+    monkeypatch.delenv("TMD_GIL_SWITCH_US", raising=False)
+    before = sys.getswitchinterval()  # CPython's default: 5 ms
+    loop = FixedRateLoop(1000.0, lambda k, d: None)
+    loop.start()
+    try:
+        assert sys.getswitchinterval() == pytest.approx(min(before, 1e-4))  # 1 ms / 10
+    finally:
+        assert loop.stop(2.0)
+    assert sys.getswitchinterval() == pytest.approx(before)
+
+
+def test_renice_threads_sets_only_the_named_threads():
+    import os
+    import threading
+
+    from tmd_control.runtime.rate_loop import renice_threads
+
+    ready, done = threading.Event(), threading.Event()
+    seen = {}
+
+    def body():
+        seen["tid"] = threading.get_native_id()
+        ready.set()
+        done.wait(10)
+    named = threading.Thread(target=body, name="renice_me")
+    named.start()
+    try:
+        assert ready.wait(5)
+        mine = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+        assert renice_threads(0, ("renice_me",)) == [] and os.getpriority(os.PRIO_PROCESS, seen["tid"]) == mine
+        # a higher niceness (lower priority) needs no privilege
+        assert renice_threads(mine + 3, ("renice_me",)) == []
+        assert os.getpriority(os.PRIO_PROCESS, seen["tid"]) == mine + 3
+        assert os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) == mine  # this thread untouched
+    finally:
+        done.set()
+        named.join(5)

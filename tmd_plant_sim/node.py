@@ -32,7 +32,7 @@ from sensor_msgs.msg import JointState
 from tmd_control.recording import cdr
 from tmd_control.ros import params as rp
 from tmd_control.core.params import ParameterError
-from tmd_control.runtime.rate_loop import FixedRateLoop, PhaseTimes, Ring
+from tmd_control.runtime.rate_loop import FixedRateLoop, PhaseTimes, Ring, renice_threads
 from tmd_control.ros.diagnostics import diagnostic_array
 from tmd_control.ros.polling import SENSOR_QOS, PolledSubscription, Waiter, io_node
 from tmd_control.ros.process import run_node
@@ -131,6 +131,8 @@ class PlantNode(Node):
                 lock_memory=bool(self.get_parameter("realtime.lock_memory").value))
             for w in self.loop.start():
                 self.get_logger().warning(w)
+            for w in renice_threads(int(self.get_parameter("realtime.helper_nice").value), ("ros_spin",), ("dds.",)):
+                self.get_logger().warning(w)  # the executor and the middleware (see the function)
         else:
             self.rig.sim.table_steps = TABLE_STEPS  # no deadline per step: tabulate disturbances in blocks
             self.thread = threading.Thread(target=self._lockstep_run, name="tmd_plant_lockstep", daemon=True)

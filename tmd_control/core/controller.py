@@ -125,15 +125,22 @@ def active_from_params(values: Mapping[str, Any]) -> Active:
 
 
 def derive_for_tuning(values: Mapping[str, Any]) -> tuple:
-    """Live tuning's work, done by the design worker process: (Design, InputPolicy, design JSON).
+    """Live tuning's answer, computed by the design worker process: (Design, InputPolicy).
 
-    :func:`active_from_params` plus the ``design`` topic's report (its frequency responses
-    over a log grid): 6-9 ms of numpy/scipy and JSON that, in the loop's process, held the
-    executor thread's GIL. The node rebuilds the Active from the Design (its law, ~1 µs).
-    Raises ParameterError (sent back as the refusal) like active_from_params.
+    :func:`active_from_params` only (about 8 ms of CPU): the request is answered as soon as
+    the design is derived and validated; the ``design`` topic's report
+    (:func:`design_topic_text`, 30-100 ms more) follows from another worker, for the newest
+    design only. The node rebuilds the Active from the Design (its law, ~1 µs). Raises
+    ParameterError (sent back as the refusal) like active_from_params.
     """
     active = active_from_params(values)
-    return active.design, active.policy, json.dumps(design_json(active.design, log_grid(points=100)))
+    return active.design, active.policy
+
+
+def design_topic_text(design: Design) -> str:
+    """The ``design`` topic's JSON: the design, its certificates and margins (coarser robustness
+    grids: ``quick``), its frequency responses over a 100-point log grid."""
+    return json.dumps(design_json(design, log_grid(points=100), quick=True))
 
 
 @dataclass

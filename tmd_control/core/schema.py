@@ -79,6 +79,9 @@ REALTIME = [
     P("realtime.cpu", -1, "pin the loop thread to this CPU, -1 = any", (-1, 1023), read_only=True,
       tunable=False),
     P("realtime.lock_memory", False, "mlockall the process", read_only=True, tunable=False),
+    P("realtime.helper_nice", 0, "niceness of the process's executor, helper and middleware threads while "
+      "the loop runs (negative: other load cannot hold them off while they hold the GIL or the loop's "
+      "samples), 0 = leave them", (-20, 19), read_only=True, tunable=False),
 ]
 
 

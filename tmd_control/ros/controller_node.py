@@ -6,7 +6,8 @@ sensor pair (lockstep). Every tick publishes ``actuator_force`` stamped with the
 stamp; bad, stale or missing input gives zero force (the time base and the input checks
 are the core's: tmd_control.core.controller). Live parameter changes are derived and
 validated in a worker process (the loop never waits on them) and applied only when the
-whole new design validates; safety limits are read-only unless ``safety.allow_runtime``.
+whole new design validates; the ``design`` topic's report of the newest one follows from
+a second worker; safety limits are read-only unless ``safety.allow_runtime``.
 The final zero force when stopping is the last command this node publishes. No control
 math lives here.
 """
@@ -32,20 +33,21 @@ from std_msgs.msg import String
 from tmd_control.ros import params as rp
 from tmd_control.recording import cdr
 from tmd_control.core.controller import (MAX_MESSAGE_BYTES, Active, ControllerCore, Sample, active_from_params,
-                                         derive_for_tuning, parse_joints)
-from tmd_control.core.report import design_json
+                                         derive_for_tuning, design_topic_text, parse_joints)
 from tmd_control.core.schema import CONTROLLER
-from tmd_control.core.frequency import log_grid
 from tmd_control.core.law import make_law
 from tmd_control.core.params import ParameterError
 from tmd_control.runtime.design_worker import DesignWorker, WorkerError
-from tmd_control.runtime.rate_loop import FixedRateLoop, PhaseTimes
+from tmd_control.runtime.rate_loop import FixedRateLoop, PhaseTimes, renice_threads
 from tmd_control.ros.diagnostics import controller_health, diagnostic_array
 from tmd_control.ros.polling import LATCHED_QOS, SENSOR_QOS, PolledSubscription, Waiter, io_node
 from tmd_control.ros.process import run_node
 
 SCHEMA = CONTROLLER
 NODE_NAME = "tmd_controller"
+#: the threads the loop waits for when they hold the GIL: the executor (tmd_control.ros.process),
+#: diagnostics, design reports (realtime.helper_nice)
+HELPER_THREADS = ("ros_spin", "tmd_control_diag", "tmd_control_report")
 
 
 def sample_from_cdr(raw: bytes, received_ns: int, field: str, reader: cdr.JointStateReader | None = None) -> Sample:
@@ -79,6 +81,11 @@ class ControllerNode(LifecycleNode):
         rp.declare(self, SCHEMA, frozen=not self.allow_runtime, safety_frozen=not self.allow_safety)
         rp.refuse_undeclared(self)
         self.worker: DesignWorker | None = None  # live tuning's derivation, in its own process
+        self.reporter: DesignWorker | None = None  # the design topic's report of a tuned design, in another
+        self._report_cond = threading.Condition()
+        self._report_next = None  # the newest tuned Design whose report is still to be published
+        self.report_thread = None
+        self._report_stop = False
         self.tuning = {"accepted": 0, "refused": 0, "worker_errors": 0}
         self.mode = self.get_parameter("control.mode").value
         self.core: ControllerCore | None = None
@@ -103,6 +110,7 @@ class ControllerNode(LifecycleNode):
         #: (the core's tick), encode (the force's CDR), publish; p50/p99 in /diagnostics
         self.phases = PhaseTimes(("take", "decode", "law", "encode", "publish"))
         self._read_disp, self._read_vel = cdr.JointStateReader(), cdr.JointStateReader()
+        self.add_pre_set_parameters_callback(self._rate_limit)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
     # --- lifecycle -------------------------------------------------------------------------
@@ -119,7 +127,7 @@ class ControllerNode(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         self.core = ControllerCore(active)
         if self.allow_runtime and self.worker is None:
-            self.worker = DesignWorker(derive_for_tuning)
+            self.worker = DesignWorker(derive_for_tuning)  # the reporter starts with the first tuned design
         self._create_interfaces()
         self._log_design(active)
         return TransitionCallbackReturn.SUCCESS
@@ -147,6 +155,9 @@ class ControllerNode(LifecycleNode):
         self._diag_stop = threading.Event()
         self.diag_timer = threading.Thread(target=self._diagnostics_thread, name="tmd_control_diag", daemon=True)
         self.diag_timer.start()
+        self._report_stop = False
+        self.report_thread = threading.Thread(target=self._report_thread, name="tmd_control_report", daemon=True)
+        self.report_thread.start()
 
     def _log_design(self, active: Active) -> None:
         d = active.design
@@ -165,6 +176,8 @@ class ControllerNode(LifecycleNode):
                 lock_memory=bool(self.get_parameter("realtime.lock_memory").value),
                 name="tmd_control_loop", on_error=self._loop_failed)
             for w in self.loop.start():
+                self.get_logger().warning(w)
+            for w in renice_threads(int(self.get_parameter("realtime.helper_nice").value), HELPER_THREADS, ("dds.",)):
                 self.get_logger().warning(w)
         self._closed = False
         self.active_flag = True
@@ -201,16 +214,24 @@ class ControllerNode(LifecycleNode):
         return super().destroy_node()
 
     def _stop_diagnostics(self) -> None:
+        """Stop the diagnostics and design-report threads (before their publishers go)."""
         if self.diag_timer is not None:
             self._diag_stop.set()
             self.diag_timer.join(2.0)
             self.diag_timer = None
+        if self.report_thread is not None:
+            with self._report_cond:
+                self._report_stop = True
+                self._report_cond.notify()
+            self.report_thread.join(2.0)
+            self.report_thread = None
 
     def close_worker(self) -> None:
-        """Stop the design worker process (closing its pipe ends it)."""
-        if self.worker is not None:
-            self.worker.close()
-            self.worker = None
+        """Stop the design and report worker processes (closing a pipe ends its worker)."""
+        for name in ("worker", "reporter"):
+            if getattr(self, name) is not None:
+                getattr(self, name).close()
+                setattr(self, name, None)
 
     def _destroy_interfaces(self) -> None:
         self._stop_lockstep_inputs()
@@ -364,6 +385,17 @@ class ControllerNode(LifecycleNode):
             self._warn_zero(status)
 
     # --- live tuning -------------------------------------------------------------------------
+    def _rate_limit(self, params):
+        """Every set-parameters request, before rclpy checks it: at most one per tuning.min_interval
+        (refused ones too: each costs the executor's Python, which the loop may wait for). Sleeping
+        releases the GIL; the loop runs on. The request goes on unchanged."""
+        if self.core is not None:  # running: at configure nothing competes
+            wait = self._last_change + self.min_interval - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+            self._last_change = time.monotonic()
+        return params
+
     def _on_set_parameters(self, params) -> SetParametersResult:
         names = {p.name for p in params}
         tunable = {p.name for p in SCHEMA if p.tunable}
@@ -375,12 +407,10 @@ class ControllerNode(LifecycleNode):
         if self.worker is None:
             return SetParametersResult(successful=False, reason="live tuning is off")
         values = {**self._values, **{p.name: p.value for p in params if p.name in self._values}}
-        wait = self._last_change + self.min_interval - time.monotonic()
-        if wait > 0:  # rate limit: sleeping releases the GIL; the loop runs on
-            time.sleep(wait)
-        self._last_change = time.monotonic()
-        try:  # derived and validated in the worker process: this thread waits in recv, without the GIL
-            design, policy, text = self.worker.call(values)
+        # derived and validated in the worker process: this thread waits in recv, without the GIL;
+        # answered as soon as it validates (the topic's report comes later, from the report thread)
+        try:
+            design, policy = self.worker.call(values)
         except ValueError as e:
             self.tuning["refused"] += 1
             self._log_tuning(f"parameter change rejected, old gains kept: {e}", warn=True)
@@ -394,8 +424,9 @@ class ControllerNode(LifecycleNode):
         self._values = values
         self.tuning["accepted"] += 1
         self._log_tuning(f"parameter change accepted: {sorted(names)}")
-        if self.pub_design is not None:
-            self.pub_design.publish(String(data=text))
+        with self._report_cond:  # its report follows (the report thread), unless a newer design overtakes it
+            self._report_next = design
+            self._report_cond.notify()
         return SetParametersResult(successful=True)
 
     def _log_tuning(self, text: str, warn: bool = False) -> None:
@@ -412,12 +443,38 @@ class ControllerNode(LifecycleNode):
         else:
             self.get_logger().info(text + more)
 
-    def _publish_design(self, active: Active | None = None) -> None:
-        active = active or self.core.active
+    def _publish_design(self) -> None:
+        """The configured design's report, from this process (once, at configure: ~30 ms)."""
         if self.pub_design is not None:
-            # quick: coarser mismatch grids (robustness ~25 ms instead of ~110 ms; whole call ~0.1 s)
-            self.pub_design.publish(String(data=json.dumps(design_json(active.design, log_grid(points=100),
-                                                                       quick=True))))
+            self.pub_design.publish(String(data=design_topic_text(self.core.active.design)))
+
+    def _report_thread(self) -> None:
+        """Publish the report of the newest tuned design, computed by the report worker (this
+        thread waits in recv, without the GIL); a design overtaken while queued is skipped."""
+        while True:
+            with self._report_cond:
+                while self._report_next is None and not self._report_stop:
+                    self._report_cond.wait()
+                if self._report_stop:
+                    return
+                design, self._report_next = self._report_next, None
+            try:
+                if self.reporter is None:  # started on first use: a node never tuned spawns one process, not two
+                    self.reporter = DesignWorker(design_topic_text)
+                text = self.reporter.call(design)
+            except (ValueError, WorkerError) as e:
+                if not self._report_stop:
+                    self.get_logger().error(f"design report not published: {e}")
+                continue
+            with self._report_cond:
+                if self._report_next is not None or self._report_stop:
+                    continue  # a newer design is waiting: its report replaces this one
+            try:
+                self.pub_design.publish(String(data=text))
+            except Exception as e:  # a publisher destroyed under us at shutdown: end quietly
+                if not self._report_stop:
+                    self.get_logger().error(f"design report not published: {type(e).__name__}: {e}")
+                return
 
     # --- diagnostics -------------------------------------------------------------------------
     def _diagnostics_thread(self) -> None:

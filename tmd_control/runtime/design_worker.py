@@ -11,6 +11,11 @@ storm of requests must not take the loops' CPU either); the caller blocks in
 ``Connection.recv``, which releases the GIL, and gets back a small picklable result
 (unpickling a Design takes ~20 µs).
 
+Its numpy runs single-threaded (OPENBLAS_NUM_THREADS=1 and the like in the environment the
+child starts with, unless already set): OpenBLAS's helper threads busy-wait between the
+small matrix operations of a derivation, which took a third more CPU for nothing (113 vs
+150 ms of CPU per derivation with its report, measured on this 2-core machine).
+
 The worker never sees SIGINT/SIGTERM (blocked from its start; its parent stops it by
 closing the pipe) and ends when the pipe closes, also when the parent is killed.
 """
@@ -21,6 +26,10 @@ import os
 import signal
 import threading
 from typing import Any, Callable
+
+
+#: the BLAS/OpenMP thread pools of the child: one thread (it runs one small derivation at a time)
+SINGLE_THREADED = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 class WorkerError(RuntimeError):
@@ -71,6 +80,8 @@ class DesignWorker:
         # the child inherits this thread's signal mask across exec: with SIGINT/SIGTERM blocked,
         # a Ctrl-C to the process group while it is still starting up cannot interrupt it
         old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        for name in SINGLE_THREADED:  # the spawned child reads them when it imports numpy
+            os.environ.setdefault(name, "1")
         try:
             self._proc.start()
         finally:

@@ -6,11 +6,19 @@ the rest holds the rate. A tick that starts more than one period late is an over
 it is counted and the missed ticks are skipped, never replayed in a burst.
 Optional real-time settings: SCHED_FIFO priority, CPU affinity, memory locking; each
 falls back with a warning where the OS refuses it.
+
+The loop's Python needs the GIL at every tick. CPython lets a thread that holds it run on
+for the switch interval (5 ms by default) before it must hand it over, so any other
+thread of the process with a few milliseconds of Python to run (an executor answering a
+parameter request) delayed ticks by up to 5 ms. While a loop runs, the process's switch
+interval is at most a tenth of its period (``TMD_GIL_SWITCH_US`` overrides it, for
+measuring); the old value comes back when the last such loop stops.
 """
 from __future__ import annotations
 
 import ctypes
 import os
+import sys
 import threading
 import time
 from typing import Callable
@@ -40,6 +48,57 @@ def apply_realtime(priority: int = 0, cpu: int = -1, lock_memory: bool = False) 
         except OSError as e:
             warnings.append(f"realtime.lock_memory: mlockall refused ({e}); memory may page")
     return warnings
+
+
+_switch_lock = threading.Lock()
+_switch_users: list[float] = []  # the switch interval each running loop asked for
+_switch_saved: list[float] = []  # the process's own value, while any loop runs
+
+
+def _claim_switch_interval(seconds: float) -> None:
+    """Lower the GIL switch interval to ``seconds`` (never raise it) while the caller's loop runs."""
+    with _switch_lock:
+        if not _switch_users:
+            _switch_saved[:] = [sys.getswitchinterval()]
+        _switch_users.append(seconds)
+        sys.setswitchinterval(min([_switch_saved[0], *_switch_users]))
+
+
+def _release_switch_interval(seconds: float) -> None:
+    with _switch_lock:
+        _switch_users.remove(seconds)
+        sys.setswitchinterval(min([_switch_saved[0], *_switch_users]))
+
+
+def renice_threads(nice: int, names: tuple[str, ...] = (), os_prefixes: tuple[str, ...] = ()) -> list[str]:
+    """Give this process's Python threads called ``names``, and its OS threads whose name starts
+    with one of ``os_prefixes`` (the middleware's: 'dds.'), the CFS niceness ``nice``; warnings
+    for those refused (no CAP_SYS_NICE / RLIMIT_NICE).
+
+    A SCHED_FIFO loop still waits for the GIL when another thread of its process holds it,
+    and the middleware's threads deliver the samples it reads: when other load preempts them
+    (a normal-priority thread on a busy machine), the loop waits or reads stale samples
+    (priority inversion). A negative niceness keeps them running without making them
+    real-time: a busy one still shares the CPU, so it cannot starve the machine. Only the
+    named threads, never the whole process: it may run other code (a test suite).
+    """
+    if nice == 0:
+        return []
+    tids = {t.native_id for t in threading.enumerate() if t.name in names and t.native_id is not None}
+    if os_prefixes:
+        try:
+            for tid in os.listdir("/proc/self/task"):
+                with open(f"/proc/self/task/{tid}/comm") as f:
+                    if f.read().strip().startswith(os_prefixes):
+                        tids.add(int(tid))
+        except OSError:
+            pass
+    for tid in sorted(tids):
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, nice)  # Linux: a thread id sets that thread only
+        except OSError as e:
+            return [f"realtime.helper_nice = {nice}: refused ({e}); the helper threads keep their priority"]
+    return []
 
 
 class Ring:
@@ -134,6 +193,8 @@ class FixedRateLoop:
         # wakes on time anyway (test/bench/rig_timing.py: fifo vs fifo_spin), and spinning takes
         # a third of a core on a 2-core rig
         self.spin_s = spin_s if spin_s is not None else float(os.environ.get("TMD_LOOP_SPIN_US", "0")) * 1e-6
+        switch_us = os.environ.get("TMD_GIL_SWITCH_US")
+        self.switch_s = float(switch_us) * 1e-6 if switch_us else self.period / 10  # see the module docstring
         self.rt = (priority, cpu, lock_memory)
         self.stats = LoopStats(self.period, window=max(5000, int(rate_hz * 60)))  # a minute
         self.warnings: list[str] = []
@@ -161,7 +222,14 @@ class FixedRateLoop:
 
     def _run(self) -> None:
         self.warnings = apply_realtime(*self.rt)
+        _claim_switch_interval(self.switch_s)
         self._ready.set()
+        try:
+            self._ticks()
+        finally:
+            _release_switch_interval(self.switch_s)
+
+    def _ticks(self) -> None:
         clock = time.perf_counter
         period = self.period
         t0 = clock() + period
