@@ -113,11 +113,11 @@ def executable(name: str) -> str:
 class Proc:
     """A child process in its own process group, killed at close whatever happens."""
 
-    def __init__(self, args: list[str], log_path: str):
+    def __init__(self, args: list[str], log_path: str, env: dict | None = None):
         self.log_path = log_path
         self.log = open(log_path, "w")
         self.p = subprocess.Popen(args, stdout=self.log, stderr=subprocess.STDOUT, cwd=ROOT,
-                                  start_new_session=True)
+                                  start_new_session=True, env=env)
 
     def wait(self, timeout: float) -> int:
         return self.p.wait(timeout)

@@ -100,6 +100,8 @@ def test_tuning_storm_never_runs_an_invalid_design_and_does_not_disturb_the_loop
         answers = []
         _storm(cli, threading.Event(), answers, once=1)  # the worker has started: it answered one
         assert answers == [("design.c1a", 60.0, True, True)]
+        # and the report worker (started by the first accepted change): its start-up is not in the baseline
+        assert wait_for(lambda: designs and json.loads(designs[-1])["design"]["c1a"] == 60.0, 30)
 
         def window(storm):
             """Loop rate, zero-force ticks, forces and answers, over at least WINDOW_S of diagnostics

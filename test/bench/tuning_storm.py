@@ -6,7 +6,7 @@ Starts tmd-controller (config/controller.yaml: realtime, SCHED_FIFO when permitt
 stand-in plant (test/fake_sensors.py, constant readings at 1 kHz), then measures, from the
 controller's own /diagnostics (its tick count, overruns and zero-force counters):
 
-  - (after one request answered and 2 s: the worker processes have started up)
+  - (after one request answered, its design reported and 2 s: the worker processes have started up)
   - an undisturbed window of S s (no requests), then N times (``--storms``):
   - a storm window of S s: SetParameters requests, valid and invalid mixed (the fault test's
     list, test/test_faults_tuning.py), each sent as soon as the previous one is answered
@@ -19,6 +19,9 @@ overruns (ticks that started more than one period late: a gap > 2 ms between two
 1 kHz), the largest period error, and the requests answered
 accepted / refused. ``--hogs N`` runs N busy processes (``while True: pass``) throughout.
 ``-p`` passes a parameter to the controller (e.g. ``-p tuning.min_interval:=0.0``).
+``--controller-root DIR``: run the controller from another checkout of the project (its
+tmd_control package and config/controller.yaml), e.g. ``git archive`` of an older commit,
+to compare before and after with the same benchmark.
 ``--profile FILE``: py-spy (``--py-spy``, default /tmp/tools/bin/py-spy) records the controller's
 threads during the storm, GIL holders only (``--gil``), as raw folded stacks; a summary of the
 heaviest frames per thread is printed. Set ROS_DOMAIN_ID.
@@ -27,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import json
 import os
 import subprocess
 import sys
@@ -48,6 +52,7 @@ def main() -> int:
     ap.add_argument("--storms", type=int, default=3, help="storm windows, each between two undisturbed ones")
     ap.add_argument("--hogs", type=int, default=0, help="busy processes running throughout")
     ap.add_argument("--rate", type=float, default=0.0, help="requests per second at most (0: as fast as answered)")
+    ap.add_argument("--controller-root", metavar="DIR", help="the controller from this checkout (before/after)")
     ap.add_argument("--profile", metavar="FILE", help="py-spy record --gil of the controller during the storm")
     ap.add_argument("--py-spy", default="/tmp/tools/bin/py-spy", help="the py-spy executable")
     ap.add_argument("-p", action="append", default=[], metavar="NAME:=VALUE", help="a controller parameter")
@@ -64,6 +69,8 @@ def main() -> int:
     from rcl_interfaces.srv import SetParameters
     from rclpy.node import Node
     from rclpy.parameter import Parameter
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    from std_msgs.msg import String
 
     from ros_helpers import CpuHogs, Proc, Ros, executable, wait_for
     from test_faults_tuning import X, V, requests
@@ -74,8 +81,10 @@ def main() -> int:
     with CpuHogs(a.hogs):
         sensors = Proc([sys.executable, f"{ROOT}/test/fake_sensors.py", *map(str, X + V), "--fifo", "70"],
                        f"{tmp}/sensors.log")  # SCHED_FIFO where permitted, as the real plant
-        ctrl = Proc([executable("tmd-controller"), "--ros-args", "--params-file", f"{ROOT}/config/controller.yaml",
-                     *extra], f"{tmp}/controller.log")
+        croot = os.path.abspath(a.controller_root or ROOT)
+        env = {**os.environ, "PYTHONPATH": croot} if a.controller_root else None
+        ctrl = Proc([executable("tmd-controller"), "--ros-args", "--params-file", f"{croot}/config/controller.yaml",
+                     *extra], f"{tmp}/controller.log", env=env)
         ros = Ros()
         try:
             node = ros.add(Node("tuning_storm_bench", context=ros.context))
@@ -86,6 +95,9 @@ def main() -> int:
                         rows.append((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9,
                                      {kv.key: kv.value for kv in st.values}))
             node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+            designs = []  # the latched design topic: its report worker starts with the first accepted change
+            node.create_subscription(String, "design", lambda m: designs.append(m.data),
+                                     QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
             cli = node.create_client(SetParameters, "/tmd_controller/set_parameters")
             if not cli.wait_for_service(30):
                 print(f"no parameter service; controller log: {tmp}/controller.log", file=sys.stderr)
@@ -95,6 +107,7 @@ def main() -> int:
                 return 1
             warm = []
             _storm(cli, threading.Event(), warm, requests()[:1], 0.0, SetParameters, Parameter, once=True)
+            wait_for(lambda: designs and json.loads(designs[-1])["design"]["c1a"] == warm[0][1], 30)
             n = len(rows)
             wait_for(lambda: len(rows) >= n + 2, 10)
             print(f"load {' '.join(f'{v:.2f}' for v in os.getloadavg())}, {a.hogs} hogs, "

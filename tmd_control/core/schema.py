@@ -97,7 +97,7 @@ EXCITATION = [  # law 'excitation' (identification run, tmd_control/core/excitat
 NODE = [
     P("autostart", True, "configure and activate at start", read_only=True),
     P("tuning.allow_runtime", True, "false freezes design and limit parameters at run time", read_only=True),
-    P("tuning.min_interval", 0.05, "live tuning answers at most one change per this many seconds (a storm "
+    P("tuning.min_interval", 0.1, "live tuning answers at most one change per this many seconds (a storm "
       "of requests then costs the loop's process a bounded share of the GIL); 0 = no limit",
       (0.0, 10.0), read_only=True),
     P("safety.allow_runtime", False, "true lets the safety limits (force limit, sensor timeout, stamp and "
