@@ -26,4 +26,8 @@ tmd_controller:
     # several rigs with these settings pin all their loops to the same two CPUs under SCHED_FIFO
     # (three plants took CPU 0 whole and starved every normal thread); give each rig its own
     # CPUs, or priority 0.
-    realtime: {priority: 80, cpu: 1, lock_memory: true}
+    # helper_nice -10: the executor, diagnostics and report threads and Fast DDS's threads of this
+    # process, so that other load does not preempt them while the loop waits for the GIL they hold
+    # or the samples they deliver (test/bench/tuning_storm.py; no benefit measurable in this
+    # machine's noise).
+    realtime: {priority: 80, cpu: 1, lock_memory: true, helper_nice: -10}

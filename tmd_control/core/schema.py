@@ -79,6 +79,9 @@ REALTIME = [
     P("realtime.cpu", -1, "pin the loop thread to this CPU, -1 = any", (-1, 1023), read_only=True,
       tunable=False),
     P("realtime.lock_memory", False, "mlockall the process", read_only=True, tunable=False),
+    P("realtime.helper_nice", 0, "niceness of the process's executor, helper and middleware threads while "
+      "the loop runs (negative: other load cannot hold them off while they hold the GIL or the loop's "
+      "samples), 0 = leave them", (-20, 19), read_only=True, tunable=False),
 ]
 
 
@@ -94,7 +97,7 @@ EXCITATION = [  # law 'excitation' (identification run, tmd_control/core/excitat
 NODE = [
     P("autostart", True, "configure and activate at start", read_only=True),
     P("tuning.allow_runtime", True, "false freezes design and limit parameters at run time", read_only=True),
-    P("tuning.min_interval", 0.05, "live tuning answers at most one change per this many seconds (a storm "
+    P("tuning.min_interval", 0.1, "live tuning answers at most one change per this many seconds (a storm "
       "of requests then costs the loop's process a bounded share of the GIL); 0 = no limit",
       (0.0, 10.0), read_only=True),
     P("safety.allow_runtime", False, "true lets the safety limits (force limit, sensor timeout, stamp and "
