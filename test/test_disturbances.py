@@ -219,3 +219,112 @@ def test_default_table_calls_a_scalar_only_profile_per_time():
 
     value, rate = Scalar().table(np.array([0.0, 0.5]))
     assert value.tolist() == [0.0, np.sin(0.5)] and rate.tolist() == [1.0, np.cos(0.5)]
+
+
+# --- the sum of cosines by piecewise Chebyshev interpolation (disturbances/chebyshev.py) ---
+
+def _cosines(n=400, f_max=5.0, seed=11):
+    """n cosines of the test's own amplitudes, frequencies up to f_max and phases."""
+    rng = np.random.default_rng(seed)
+    return rng.uniform(-1, 1, n) * 0.01, rng.uniform(0.05, f_max, n), rng.uniform(0, 2 * np.pi, n)
+
+
+def _defining_sum(amps, freqs, phases, tau):
+    """Σ a cos(2π f τ + φ) and its derivative, summed here in extended precision (longdouble)."""
+    w = 2 * np.pi * freqs.astype(np.longdouble)
+    arg = np.multiply.outer(np.asarray(tau, dtype=np.longdouble), w) + phases
+    return (np.cos(arg) @ amps.astype(np.longdouble)).astype(float), (-(np.sin(arg) @ (amps * w))).astype(float)
+
+
+def _test_times(p, span):
+    """Times over ``span`` seconds after t0: random ones, and each block edge and its neighbours."""
+    T = p.blocks.T
+    edges = p.t0 + np.arange(0, int(span / T) + 1) * T
+    near = np.concatenate([edges, np.nextafter(edges, -np.inf), np.nextafter(edges, np.inf), edges + 1e-9,
+                           edges - 1e-9])
+    rng = np.random.default_rng(0)
+    return np.sort(np.concatenate([p.t0 + rng.uniform(0, span, 6000), near[near >= p.t0]]))
+
+
+def test_interpolated_sum_agrees_with_the_defining_formula():
+    amps, freqs, phases = _cosines()
+    t0 = 0.7
+    p = dist.SumOfCosines(amps, freqs, phases, t0)
+    assert p.blocks is not None and p.blocks.n >= 20  # the fast path is the one under test
+    t = _test_times(p, 120.0)  # 235 blocks: more than the cache holds, so blocks are also recomputed
+    s, ds = _defining_sum(amps, freqs, phases, t - t0)
+    v, r = p.table(t)
+    assert np.max(np.abs(v - s)) <= 1e-12 * np.sum(np.abs(amps))
+    assert np.max(np.abs(r - ds)) <= 1e-12 * np.sum(np.abs(amps * 2 * np.pi * freqs))
+    # scalar calls give the same floats as the table, block edges included
+    assert v.tolist() == [float(p.value(ti)) for ti in t.tolist()]
+    assert r.tolist() == [float(p.rate(ti)) for ti in t.tolist()]
+    # and the same floats whatever the other times of an array, in any order or shape
+    again = p.value(t[::-1].reshape(-1, 1))
+    assert again.ravel().tolist() == v[::-1].tolist()
+    assert p.value(t0 - 1e-9) == 0.0 and p.rate(t0 - 1e-9) == 0.0 and p.value(-5.0) == 0.0  # zero before t0
+
+
+def test_interpolated_sum_keeps_the_fade_envelopes_exact():
+    amps, freqs, phases = _cosines(seed=5)
+    t0, fi, te, fo = 0.3, 1.0, 6.0, 1.5  # fade_in, duration, fade_out
+    p = dist.SumOfCosines(amps, freqs, phases, t0, fi, te, fo)
+    assert p.blocks is not None
+    t = np.concatenate([_test_times(p, te + 1.0), [t0 - 0.1, t0 + te, t0 + te + 0.2, 1e3]])
+    tau = t - t0
+    s, ds = _defining_sum(amps, freqs, phases, tau)
+    u_in = np.clip(tau / fi, 0, 1)
+    e_in, de_in = (1 - np.cos(np.pi * u_in)) / 2, np.where((u_in > 0) & (u_in < 1), np.pi / (2 * fi) * np.sin(np.pi * u_in), 0)
+    u_out = np.clip((tau - (te - fo)) / fo, 0, 1)
+    off, doff = (1 - np.cos(np.pi * u_out)) / 2, np.where((u_out > 0) & (u_out < 1),
+                                                          np.pi / (2 * fo) * np.sin(np.pi * u_out), 0)
+    env, denv = e_in * (1 - off), de_in * (1 - off) - e_in * doff
+    v, r = p.table(t)
+    A, AW = np.sum(np.abs(amps)), np.sum(np.abs(amps * 2 * np.pi * freqs))
+    assert np.max(np.abs(v - s * env)) <= 1e-12 * A
+    assert np.max(np.abs(r - (ds * env + s * denv))) <= 1e-12 * (AW + A * np.pi / (2 * min(fi, fo)))
+    outside = (tau < 0) | (tau >= te)
+    assert outside.sum() > 10 and np.all(v[outside] == 0.0) and np.all(r[outside] == 0.0)  # exactly zero
+    assert v.tolist() == [float(p.value(ti)) for ti in t.tolist()]
+
+
+def test_block_coefficients_of_one_cosine_are_bessel_functions():
+    # cos(ω(c + L x) + φ) = cos ψ cos(a x) - sin ψ sin(a x), a = ω L, ψ = ω c + φ:
+    # c_0 = J0(a) cos ψ, c_k = 2 (-1)^(k/2) J_k(a) cos ψ (k even), -2 (-1)^((k-1)/2) J_k(a) sin ψ (k odd)
+    from scipy.special import jv
+
+    from tmd_plant_sim.disturbances.chebyshev import BlockChebyshev
+
+    w, phi = 2 * np.pi * 3.0, 0.4
+    b = BlockChebyshev(lambda tau: (np.cos(w * tau + phi), -w * np.sin(w * tau + phi)), w)
+    a, m = w * b.L, 3
+    psi = w * (m + 0.5) * b.T + phi
+    k = np.arange(b.n + 1)
+    J = jv(k, a)
+    want = np.where(k % 2 == 0, 2 * (-1.0) ** (k // 2) * J * np.cos(psi), -2 * (-1.0) ** ((k - 1) // 2) * J * np.sin(psi))
+    want[0] /= 2
+    cf, cg = b.coefficients(m)
+    assert np.max(np.abs(np.array(cf) - want)) <= 1e-14
+    assert a == pytest.approx(8.0) and b.bound <= 2 ** -53  # the block and degree the module chooses
+
+
+def test_tail_bound_and_the_direct_sum_fallback():
+    from scipy.special import jv
+
+    from tmd_plant_sim.disturbances.chebyshev import degree_for, tail_bound
+
+    for a in (0.5, 2.0, 8.0, 16.0):
+        n = degree_for(a)
+        tail = 4 * np.sum(np.abs(jv(np.arange(n + 1, n + 60), a)))  # the quantity it bounds
+        assert tail <= tail_bound(a, n) <= 2 ** -53 < tail_bound(a, n - 1)
+    floor = dist.make_floor({"type": "noise", "rms": 0.005, "f_min": 0.2, "f_max": 5.0, "duration": 12.0,
+                             "fade_out": 1.0, "seed": 7})  # config/run_default.yaml's floor
+    assert floor.blocks is not None and floor.blocks.T == pytest.approx(16 / (2 * np.pi * 5.0), rel=1e-3)
+    assert floor.direct().blocks is None
+    assert dist.make_profile({"type": "sine", "amplitude": 1.0, "frequency": 2.0}).blocks is None  # one cosine
+    fast = dist.make_profile({"type": "noise", "rms": 0.1, "f_max": 200.0})  # blocks of 13 ms: not worth it
+    assert fast.blocks is None
+    t = np.linspace(0, 1, 101)
+    s, _ = _defining_sum(fast.a, fast.w / (2 * np.pi), fast.phi, t)
+    env = (1 - np.cos(np.pi * np.clip(t, 0, 1))) / 2  # its default fade_in of 1 s
+    assert np.max(np.abs(fast.table(t)[0] - s * env)) <= 1e-12 * np.sum(np.abs(fast.a))

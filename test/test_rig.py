@@ -78,3 +78,45 @@ def test_command_watchdog_goes_through_the_actuator_lag_and_can_be_disabled():
     assert ActuatorModel.from_dict({}).command_timeout == 0.05
     with pytest.raises(ParameterError, match="actuator.command_timeout = -1"):
         ActuatorModel.from_dict({"command_timeout": -1.0})
+
+
+DEFAULT_FLOOR = {"type": "noise", "rms": 0.005, "f_min": 0.2, "f_max": 5.0, "duration": 12.0, "fade_out": 1.0,
+                 "seed": 7}  # config/run_default.yaml's floor: 400 cosines, evaluated by Chebyshev blocks
+FORCE = {"type": "pulse", "amplitude": 20.0, "width": 0.1, "t0": 0.2, "period": 0.5, "count": 3}
+
+
+def _law(t, x1, x2, v1, v2, z1dot):
+    return -30.0 * v1 - 5.0 * (x2 - x1)
+
+
+def test_lockstep_run_does_not_depend_on_how_the_disturbances_are_tabulated():
+    # run_lockstep tabulates 256 steps at a time (offline and the ROS lockstep plant); the
+    # real-time plant 8; one step at a time must give the same floats, Chebyshev block edges included
+    from tmd_plant_sim.disturbances import make_floor, make_profile
+    from tmd_plant_sim.rig import run_lockstep
+
+    steps = 1600  # 3 floor-noise blocks of 0.51 s and 6 tables of 256 steps
+    rig = Rig(cfg().plant, 1000.0, make_floor(DEFAULT_FLOOR), make_profile(FORCE), seed=7)
+    assert rig.sim.floor.blocks is not None
+    off = run_lockstep(rig, _law, steps, 50.0)
+    for table_steps in (1, 37):
+        again = Rig(cfg().plant, 1000.0, make_floor(DEFAULT_FLOOR), make_profile(FORCE), seed=7)
+        again.sim.table_steps = table_steps
+        state = []
+        for _ in range(steps):
+            state.append(again.sim.state)
+            s = again.sample()
+            again.advance(min(max(_law(again.t, *s[:4], math.nan), -50.0), 50.0))
+        assert np.array_equal(np.array(state), off.state), table_steps
+
+
+def test_chebyshev_floor_trajectory_equals_the_direct_sums_to_rounding():
+    from tmd_plant_sim.disturbances import make_floor, make_profile
+    from tmd_plant_sim.rig import run_lockstep
+
+    floor = make_floor(DEFAULT_FLOOR)
+    runs = [run_lockstep(Rig(cfg().plant, 1000.0, fl, make_profile(FORCE), seed=7), _law, 3000, 50.0)
+            for fl in (floor, floor.direct())]
+    z1, z1_direct = runs[0].z1, runs[1].z1
+    assert np.max(np.abs(z1_direct)) > 1e-3  # the floor and the pulses move it
+    assert 0 < np.max(np.abs(z1 - z1_direct)) <= 1e-12 * np.max(np.abs(z1_direct))  # not the same code, same motion

@@ -1,14 +1,19 @@
-"""Offline closed loop (rig.run_lockstep) speed, against the loop of earlier commits, same run.
+"""Offline closed loop (rig.run_lockstep) speed: the floor noise by its direct sum (before) and
+by piecewise Chebyshev interpolation (after), in the same process; and against earlier commits.
 
     python test/bench/offline_loop.py [--seconds S] [--quick] [--rounds N]
 
 Each scenario (tmd-run's default disturbance with the linear plant, and with cubic springs; each
-also with the force pulses only, the loop without the 400-cosine floor noise)
-runs S simulated seconds at 1 kHz in this tree and in checkouts of the baseline commits
-(4b0cd3f, the issue's baseline, and the branch point, whose trajectory must be equal bit for
-bit), each in its own process, interleaved over N rounds so all see the same machine load.
-Prints steps/s (best round), the ratio to the baseline, the SHA-256 of the trajectory
-arrays and whether it equals the branch point's. Exit 1 when a trajectory differs.
+also with the force pulses only, the loop without the 400-cosine floor noise) runs S simulated
+seconds at 1 kHz. In this tree each noise scenario runs twice in one process: with the noise
+evaluated by its defining sum at every time (``SumOfCosines.direct()``, the code of the branch
+point: its trajectory must equal fbda540's bit for bit) and by the Chebyshev blocks (the
+default; its trajectory is compared with the direct one: max |Δz1| / max |z1|). The baseline
+commits (4b0cd3f, the issue's baseline, and fbda540, the trajectory reference) run in their own
+processes, interleaved over N rounds so all see the same machine load. Prints steps/s (best
+round; wall clock, and per CPU second of the process, which a loaded machine disturbs less), the
+ratios, the SHA-256 of the trajectory arrays. Exit 1 when the direct sum's trajectory differs
+from fbda540's or the Chebyshev one departs from it by more than 1e-12 relative.
 """
 from __future__ import annotations
 
@@ -50,7 +55,11 @@ def load() -> str:
 
 
 def worker(seconds: float) -> None:
-    """Run each scenario in the tree on sys.path; print JSON {scenario: {steps_per_s, sha256}}."""
+    """Run each scenario in the tree on sys.path; print JSON {row: {steps_per_s, sha256, ...}}.
+
+    In a tree with ``SumOfCosines.direct`` each noise scenario also runs with the direct sum
+    (row "<scenario> / direct sum") just before the default evaluation, in this process.
+    """
     import numpy as np
 
     from tmd_control.core.design import make_design
@@ -72,23 +81,33 @@ def worker(seconds: float) -> None:
             spent[0] += time.perf_counter() - t
         table.__init__ = timed
     out = {}
+    z1_direct = {}
     for name, sc in SCENARIOS.items():
-        spent[0] = 0.0
-        cfg = config_from_dict({"plant": sc["plant"], "design": sc["design"], "control": CONTROL})
-        design = make_design(cfg)
-        law = make_law(cfg.control, design.gains)
-        steps = int(seconds * 1000)
-        rig = Rig(cfg.plant, 1000.0, None if sc.get("no_floor") else make_floor(FLOOR), make_profile(FORCE),
-                  actuator=ActuatorModel(force_limit=50.0), seed=7)
-        t0 = time.perf_counter()
-        r = run_lockstep(rig, law, steps, cfg.control.force_limit)
-        dt = time.perf_counter() - t0
-        h = hashlib.sha256()
-        for a in (r.t, r.x1, r.x2, r.z1, r.u, r.u_applied):
-            h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
-        out[name] = {"steps_per_s": steps / dt, "sha256": h.hexdigest()[:16],
-                     "table_us": spent[0] / steps * 1e6 if table else None, "total_us": dt / steps * 1e6,
-                     "z1_rms": float(math.sqrt(np.mean(np.asarray(r.z1) ** 2)))}
+        floor = None if sc.get("no_floor") else make_floor(FLOOR)
+        runs = [(name, floor)]
+        if floor is not None and hasattr(floor, "direct"):
+            runs.insert(0, (f"{name} / direct sum", floor.direct()))
+        for row, fl in runs:
+            spent[0] = 0.0
+            cfg = config_from_dict({"plant": sc["plant"], "design": sc["design"], "control": CONTROL})
+            design = make_design(cfg)
+            law = make_law(cfg.control, design.gains)
+            steps = int(seconds * 1000)
+            rig = Rig(cfg.plant, 1000.0, fl, make_profile(FORCE), actuator=ActuatorModel(force_limit=50.0), seed=7)
+            t0, c0 = time.perf_counter(), time.process_time()
+            r = run_lockstep(rig, law, steps, cfg.control.force_limit)
+            dt, dc = time.perf_counter() - t0, time.process_time() - c0
+            h = hashlib.sha256()
+            for a in (r.t, r.x1, r.x2, r.z1, r.u, r.u_applied):
+                h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+            z1 = np.asarray(r.z1)
+            if row.endswith("direct sum"):
+                z1_direct[name] = z1
+            dev = (float(np.max(np.abs(z1 - z1_direct[name])) / np.max(np.abs(z1_direct[name])))
+                   if name in z1_direct and row == name else None)
+            out[row] = {"steps_per_s": steps / dt, "steps_per_cpu_s": steps / dc, "sha256": h.hexdigest()[:16],
+                        "table_us": spent[0] / steps * 1e6 if table else None, "total_us": dt / steps * 1e6,
+                        "z1_rms": float(math.sqrt(np.mean(z1 ** 2))), "dev_z1": dev}
     print(json.dumps(out))
 
 
@@ -137,28 +156,43 @@ def main() -> int:
         print(f"  round {r + 1}/{a.rounds} done (load {load()})", flush=True)
     ok = True
     print(f"\nOffline closed loop, {a.seconds:g} s simulated at 1 kHz per scenario, best of {a.rounds}:\n")
-    print("| scenario | tree | steps/s | × 4b0cd3f | target | µs/step: disturbance tables + loop "
-          "| trajectory sha256 | = fbda540 |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| scenario | tree / floor evaluation | steps/s (wall) | steps/CPU s | × direct sum | × 4b0cd3f | target "
+          "| µs/step: disturbance tables + loop | trajectory sha256 | = fbda540 | max abs Δz1 / max abs z1 |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for sc in SCENARIOS:
         base = best["4b0cd3f"][sc]["steps_per_s"]
         ref = best["fbda540"][sc]["sha256"]
-        for label in trees:
-            v = best[label][sc]
+        rows = [("this tree, direct sum", best["this tree"].get(f"{sc} / direct sum")),
+                ("this tree, Chebyshev" if not SCENARIOS[sc].get("no_floor") else "this tree", best["this tree"][sc]),
+                *((c, best[c][sc]) for c in BASELINES)]
+        direct = rows[0][1]
+        for label, v in rows:
+            if v is None:
+                continue
             same = v["sha256"] == ref
-            if label == "this tree" and not same:
-                ok = False
-            tgt = f"≥ {TARGETS[sc]:,}" if label == "this tree" else ""
+            if label == "this tree, direct sum" or (label == "this tree" and direct is None):
+                ok &= same  # the direct sum is the branch point's code: the same floats
+            dev = v.get("dev_z1")
+            if dev is not None:
+                ok &= dev <= 1e-12
+            tgt = f"≥ {TARGETS[sc]:,}" if label.startswith("this tree") and not label.endswith("direct sum") else ""
             split = (f"{v['table_us']:.1f} + {v['total_us'] - v['table_us']:.1f}" if v.get("table_us") is not None
                      else f"{v['total_us']:.1f} (not split)")
-            print(f"| {sc} | {label} | {v['steps_per_s']:,.0f} | {v['steps_per_s'] / base:.1f} | {tgt} | {split} | "
-                  f"{v['sha256']} | {'yes' if same else 'NO'} |")
-    print("\nThe disturbance tables are the floor noise's 400 cosines (and sines) at each distinct RK4 stage"
-          "\ntime, about 2 per step, evaluated by numpy's cos/sin exactly as the scalar formula does (so the"
-          "\ntrajectory stays bit-identical); the loop is sample, law, actuator and the written-out RK4.")
+            cpu = f"{v['steps_per_cpu_s']:,.0f}" if "steps_per_cpu_s" in v else ""
+            vs_direct = f"{v['steps_per_s'] / direct['steps_per_s']:.2f}" if direct and label.startswith("this") else ""
+            print(f"| {sc} | {label} | {v['steps_per_s']:,.0f} | {cpu} | {vs_direct} | {v['steps_per_s'] / base:.1f} "
+                  f"| {tgt} | {split} | {v['sha256']} | {'yes' if same else 'no'} | "
+                  f"{'' if dev is None else f'{dev:.1e}'} |")
+    print("\nDirect sum: the floor noise's 400 cosines (and sines) at each distinct RK4 stage time, about 2"
+          "\nper step, by numpy's cos/sin, as the branch point does. Chebyshev: the sum and its rate from"
+          "\ndegree-32 interpolants on blocks of 0.51 s (33 exact sums per block; error bound 4e-17 of"
+          "\nsum |a_i|), a function of t alone, so the ROS lockstep plant computes the same floats; its"
+          "\ntrajectory differs from the direct sum's only by rounding. The loop is sample, law,"
+          "\nactuator and the written-out RK4.")
     print(f"\nload average at end: {load()}")
     if not ok:
-        print("FAIL: this tree's trajectory differs from the branch point's")
+        print("FAIL: the direct sum's trajectory differs from the branch point's, or the Chebyshev one "
+              "departs from it by more than 1e-12")
     return 0 if ok else 1
 
 

@@ -12,6 +12,8 @@ import numpy as np
 
 from tmd_control.core.params import ParameterError
 
+from tmd_plant_sim.disturbances.chebyshev import BlockChebyshev
+
 
 class Profile:
     """A signal s(t) with its derivative; subclasses implement both, vectorised over t."""
@@ -161,16 +163,36 @@ class Pulse(Profile):
 
 
 class SumOfCosines(Profile):
-    """Σ a_i cos(2π f_i (t - t0) + φ_i) for t ≥ t0 (0 before): sine, multisine, noise, road."""
+    """Σ a_i cos(2π f_i (t - t0) + φ_i) for t ≥ t0 (0 before): sine, multisine, noise, road.
+
+    A sum of many cosines that is band-limited enough is evaluated from piecewise Chebyshev
+    interpolants of the sum and its rate (:mod:`.chebyshev`: blocks of fixed absolute time,
+    error ≤ :attr:`BlockChebyshev.bound` · Σ|a_i|, about 2^-53); others, and ``interpolate=False``,
+    by the defining formula at every time. Either way the value at t depends on t only.
+    """
+
+    CHEB_MIN_COMPONENTS = 16  #: fewer cosines are summed directly (as cheap as the interpolant)
+    CHEB_MIN_BLOCK = 0.05  #: [s] shorter blocks (ω_max > 2·8/0.05 rad/s, 51 Hz) are not worth their exact sums
 
     def __init__(self, amps, freqs, phases, t0: float = 0.0, fade_in: float = 0.0,
-                 t_end: float = math.inf, fade_out: float = 0.0):
+                 t_end: float = math.inf, fade_out: float = 0.0, interpolate: bool = True):
         self.t_end, self.fade_out = t_end, fade_out  # relative to t0; a half-cosine fade to 0
         self.a = np.asarray(amps, dtype=float)
         self.w = 2 * np.pi * np.asarray(freqs, dtype=float)
         self.phi = np.asarray(phases, dtype=float)
         self.t0, self.fade = t0, fade_in
         self._cache: dict[float, tuple[float, float]] = {}
+        #: the piecewise Chebyshev evaluation, or None: the direct sum at every time
+        self.blocks: BlockChebyshev | None = None
+        if interpolate and len(self.a) >= self.CHEB_MIN_COMPONENTS:
+            blocks = BlockChebyshev(self._direct, float(np.max(np.abs(self.w))))
+            if blocks.T >= self.CHEB_MIN_BLOCK:
+                self.blocks = blocks
+
+    def direct(self) -> "SumOfCosines":
+        """The same sum evaluated by its defining formula at every time (a benchmark's baseline)."""
+        return SumOfCosines(self.a, self.w / (2 * np.pi), self.phi, self.t0, self.fade, self.t_end,
+                            self.fade_out, interpolate=False)
 
     def jumps(self) -> list[str]:
         """A sum nonzero at its start (no fade_in) or at its end (no fade_out) jumps there."""
@@ -192,13 +214,42 @@ class SumOfCosines(Profile):
         arg = np.multiply.outer(tau, self.w) + self.phi
         return np.cos(arg) @ self.a, -(np.sin(arg) @ (self.a * self.w)), tau
 
+    def _direct(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(Σ a_i cos(ω_i τ + φ_i), -Σ a_i ω_i sin(ω_i τ + φ_i)) at each τ of a 1-D array, one dot product per time."""
+        v, dv = np.empty(len(tau)), np.empty(len(tau))
+        aw = self.a * self.w
+        for start in range(0, len(tau), self.TABLE_ROWS):
+            arg = np.multiply.outer(tau[start:start + self.TABLE_ROWS], self.w) + self.phi
+            c, s = np.cos(arg), np.sin(arg)
+            a = self.a
+            for i in range(len(arg)):
+                v[start + i] = c[i] @ a
+                dv[start + i] = -(s[i] @ aw)
+        return v, dv
+
+    def _support(self, tau):
+        """True where the envelope can be nonzero: 0 ≤ τ < t_end."""
+        return (tau >= 0) & (tau < self.t_end)
+
+    def _interpolated(self, t):
+        """(s, ṡ, τ) from the Chebyshev blocks: exactly 0 outside 0 ≤ τ < t_end (the envelope's support)."""
+        if np.ndim(t) == 0:
+            tau = t - self.t0
+            v, dv = self.blocks.scalar(tau) if self._support(tau) else (0.0, 0.0)
+            return v, dv, tau
+        tau = np.asarray(t, dtype=float) - self.t0
+        v, dv = np.zeros(tau.shape), np.zeros(tau.shape)
+        on = self._support(tau)
+        v[on], dv[on] = self.blocks.array(tau[on])
+        return v, dv, tau
+
     def _both(self, t):
         """(value, rate) at t; scalar times are cached (RK4 asks for each time several times)."""
         if np.ndim(t) == 0:
             hit = self._cache.get(t)
             if hit is not None:
                 return hit
-        v, dv, tau = self._raw(t)
+        v, dv, tau = self._raw(t) if self.blocks is None else self._interpolated(t)
         env, denv = self._envelope(tau)
         out = (_out(v * env, t), _out(dv * env + v * denv, t))
         if np.ndim(t) == 0:
@@ -216,17 +267,13 @@ class SumOfCosines(Profile):
     TABLE_ROWS = 1024  #: times per cosine matrix in :meth:`table` (bounds its memory)
 
     def table(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """As the scalar formula: one dot product per time (a matrix product would sum in another order)."""
+        """As the scalar formula: the interpolants element-wise, or one dot product per time (a
+        matrix product would sum in another order)."""
         t = np.asarray(t, dtype=float)
-        v, dv = np.empty(len(t)), np.empty(len(t))
-        aw = self.a * self.w
-        for start in range(0, len(t), self.TABLE_ROWS):
-            arg = np.multiply.outer(t[start:start + self.TABLE_ROWS] - self.t0, self.w) + self.phi
-            c, s = np.cos(arg), np.sin(arg)
-            a = self.a
-            for i in range(len(arg)):
-                v[start + i] = c[i] @ a
-                dv[start + i] = -(s[i] @ aw)
+        if self.blocks is None:
+            v, dv = self._direct(t - self.t0)
+        else:
+            v, dv, _ = self._interpolated(t)
         env, denv = self._envelope(t - self.t0)
         return v * env, dv * env + v * denv
 
