@@ -151,12 +151,14 @@ def main() -> int:
             res = run_tree(root, a.seconds)
             for sc, v in res.items():
                 b = best.setdefault(label, {}).setdefault(sc, v)
+                cpu = max(b["steps_per_cpu_s"], v["steps_per_cpu_s"])  # the best of each measure
                 if v["steps_per_s"] > b["steps_per_s"]:
                     best[label][sc] = v
+                best[label][sc]["steps_per_cpu_s"] = cpu
         print(f"  round {r + 1}/{a.rounds} done (load {load()})", flush=True)
     ok = True
     print(f"\nOffline closed loop, {a.seconds:g} s simulated at 1 kHz per scenario, best of {a.rounds}:\n")
-    print("| scenario | tree / floor evaluation | steps/s (wall) | steps/CPU s | × direct sum | × 4b0cd3f | target "
+    print("| scenario | tree / floor evaluation | steps/s (wall) | steps/CPU s | × direct sum (wall, CPU) | × 4b0cd3f | target "
           "| µs/step: disturbance tables + loop | trajectory sha256 | = fbda540 | max abs Δz1 / max abs z1 |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for sc in SCENARIOS:
@@ -178,8 +180,9 @@ def main() -> int:
             tgt = f"≥ {TARGETS[sc]:,}" if label.startswith("this tree") and not label.endswith("direct sum") else ""
             split = (f"{v['table_us']:.1f} + {v['total_us'] - v['table_us']:.1f}" if v.get("table_us") is not None
                      else f"{v['total_us']:.1f} (not split)")
-            cpu = f"{v['steps_per_cpu_s']:,.0f}" if "steps_per_cpu_s" in v else ""
-            vs_direct = f"{v['steps_per_s'] / direct['steps_per_s']:.2f}" if direct and label.startswith("this") else ""
+            cpu = f"{v['steps_per_cpu_s']:,.0f}"
+            vs_direct = (f"{v['steps_per_s'] / direct['steps_per_s']:.2f}, "
+                         f"{v['steps_per_cpu_s'] / direct['steps_per_cpu_s']:.2f}" if direct and label.startswith("this") else "")
             print(f"| {sc} | {label} | {v['steps_per_s']:,.0f} | {cpu} | {vs_direct} | {v['steps_per_s'] / base:.1f} "
                   f"| {tgt} | {split} | {v['sha256']} | {'yes' if same else 'no'} | "
                   f"{'' if dev is None else f'{dev:.1e}'} |")

@@ -56,6 +56,8 @@ class BlockChebyshev:
 
     ``exact`` takes a 1-D array of times and returns (s, ṡ) there (the direct sum); it is
     called for the n+1 points of a block the first time a time in that block is asked for.
+    ``w_max`` is the highest angular frequency of s [rad/s]; ``block`` the block length T_b [s]
+    (default: ω_max T_b / 2 = :data:`A_BLOCK`, at most :data:`BLOCK_MAX`); the degree follows.
     """
 
     def __init__(self, exact: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], w_max: float,
