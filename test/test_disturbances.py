@@ -293,10 +293,10 @@ def test_block_coefficients_of_one_cosine_are_bessel_functions():
     # c_0 = J0(a) cos ψ, c_k = 2 (-1)^(k/2) J_k(a) cos ψ (k even), -2 (-1)^((k-1)/2) J_k(a) sin ψ (k odd)
     from scipy.special import jv
 
-    from tmd_plant_sim.disturbances.chebyshev import BlockChebyshev
+    from tmd_plant_sim.disturbances.chebyshev import CosineSumBlocks
 
     w, phi = 2 * np.pi * 3.0, 0.4
-    b = BlockChebyshev(lambda tau: (np.cos(w * tau + phi), -w * np.sin(w * tau + phi)), w)
+    b = CosineSumBlocks([1.0], [w], [phi])
     a, m = w * b.L, 3
     psi = w * (m + 0.5) * b.T + phi
     k = np.arange(b.n + 1)

@@ -1,16 +1,16 @@
-"""A band-limited signal and its rate as piecewise Chebyshev interpolants on fixed blocks of time (no ROS).
+"""A sum of cosines and its rate as piecewise Chebyshev interpolants on fixed blocks of time (no ROS).
 
 For Σ a_i cos(ω_i τ + φ_i) with |ω_i| ≤ ω_max, block m is τ ∈ [m T_b, (m+1) T_b), of centre
 c_m = (m + ½) T_b and half-length L = T_b / 2. On it, with x = (τ - c_m) / L ∈ [-1, 1], each
 cosine is cos(ω_i L x + ψ_i), whose Chebyshev coefficients are bounded by 2 |J_k(ω_i L)|
-≤ 2 (ω_max L / 2)^k / k!. The interpolant p_n of degree n through the n+1 Chebyshev points
-x_j = cos(π j / n) is within twice the dropped tail of the series (Trefethen, Approximation
-Theory and Approximation Practice, Thm 4.2 and 8.2), so
+(Jacobi-Anger) ≤ 2 (ω_max L / 2)^k / k!. The interpolant p_n of degree n through the n+1
+Chebyshev points x_j = cos(π j / n) is within twice the dropped tail of the series (aliasing:
+Trefethen, Approximation Theory and Approximation Practice, ch. 4), so
 
     |s(τ) - p_n(x)| ≤ Σ|a_i| · 4 Σ_{k>n} (ω_max L / 2)^k / k!      (:func:`tail_bound`)
 
 and the same for the rate with Σ|a_i ω_i| (the rate is itself a sum of sines of the same
-frequencies, interpolated from its exact values at the same points). The degree is the
+frequencies, interpolated from its values at the same points). The degree is the
 smallest that makes the bound ≤ 2^-53 (below the rounding of the direct sum itself).
 
 The value at τ depends only on τ: the block index, x and Clenshaw's recurrence are the
@@ -22,11 +22,9 @@ give the same floats, bit for bit.
 from __future__ import annotations
 
 import math
-from typing import Callable
-
 import numpy as np
 
-A_BLOCK = 8.0  #: ω_max L of a block: degree 32 for 2^-53, 33 exact sums per block of 16/ω_max s
+A_BLOCK = 8.0  #: ω_max L of a block: degree 32 for 2^-53, 33 points per block of 16/ω_max s
 BLOCK_MAX = 1.0  #: [s] longest block (a sum of slow cosines gets a lower degree instead)
 EPS = 2.0 ** -53  #: the bound the degree is chosen for, relative to Σ|a_i| (Σ|a_i ω_i| for the rate)
 CACHE_BLOCKS = 64  #: blocks of coefficients kept (a run moves forward in time; older ones are dropped)
@@ -51,24 +49,24 @@ def degree_for(a: float, eps: float = EPS) -> int:
     return n
 
 
-class BlockChebyshev:
-    """s(τ) and ṡ(τ) from blocks of Chebyshev coefficients; ``exact(tau)`` gives both exactly at times τ.
+class CosineSumBlocks:
+    """s(τ) = Σ a_i cos(ω_i τ + φ_i) and ṡ(τ) from blocks of Chebyshev coefficients (module docstring).
 
-    ``exact`` takes a 1-D array of times and returns (s, ṡ) there (the direct sum); it is
-    called for the n+1 points of a block the first time a time in that block is asked for.
-    ``w_max`` is the highest angular frequency of s [rad/s]; ``block`` the block length T_b [s]
-    (default: ω_max T_b / 2 = :data:`A_BLOCK`, at most :data:`BLOCK_MAX`); the degree follows.
+    ``block`` is the block length T_b [s] (default: ω_max T_b / 2 = :data:`A_BLOCK`, at most
+    :data:`BLOCK_MAX`); the degree follows from it. A block's coefficients come from the sum at
+    its n+1 points, by angle addition: cos(ψ_i + θ_ij) with ψ_i = ω_i c_m + φ_i (400 cosines and
+    sines per block) and θ_ij = ω_i L x_j the same for every block (computed once).
     """
 
-    def __init__(self, exact: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], w_max: float,
-                 block: float | None = None):
-        self.exact = exact
+    def __init__(self, amps, w, phases, block: float | None = None):
+        self.a, self.w, self.phi = (np.asarray(v, dtype=float) for v in (amps, w, phases))
+        w_max = float(np.max(np.abs(self.w)))
         self.T = float(block) if block is not None else (
             BLOCK_MAX if w_max * BLOCK_MAX / 2 <= A_BLOCK else 2 * A_BLOCK / w_max)
         self.L = self.T / 2  #: half-length of a block [s]
-        self.a = w_max * self.L  #: ω_max L
-        self.n = max(1, degree_for(self.a))  #: degree of each block's interpolant
-        self.bound = tail_bound(self.a, self.n)  #: interpolation error bound / Σ|a_i|
+        self.a_block = w_max * self.L  #: ω_max L
+        self.n = max(1, degree_for(self.a_block))  #: degree of each block's interpolant
+        self.bound = tail_bound(self.a_block, self.n)  #: interpolation error bound / Σ|a_i| (rate: / Σ|a_i ω_i|)
         j = np.arange(self.n + 1)
         self.x_nodes = np.cos(np.pi * j / self.n)  #: Chebyshev points of the second kind, 1 down to -1
         # c_k = (2/n) Σ''_j f_j cos(π j k / n), the end terms (j = 0, n) halved, then c_0 and c_n halved
@@ -78,19 +76,27 @@ class BlockChebyshev:
         M[0] *= 0.5
         M[-1] *= 0.5
         self._M = M
+        theta = np.multiply.outer(self.L * self.x_nodes, self.w)  # (n+1, N)
+        self._C, self._S = np.cos(theta), np.sin(theta)
+        self._aw = self.a * self.w
         self._blocks: dict[int, tuple[list[float], list[float]]] = {}
+
+    def node_sums(self, centre: float) -> tuple[np.ndarray, np.ndarray]:
+        """(s, ṡ) at the points centre + L x_j: Σ a_i (cos ψ_i cos θ_ij - sin ψ_i sin θ_ij) and its rate."""
+        psi = self.w * centre + self.phi
+        cp, sp = np.cos(psi), np.sin(psi)
+        C, S = self._C, self._S  # row sums by numpy's pairwise summation: no BLAS, one fixed order
+        f = (C * (self.a * cp)).sum(axis=1) - (S * (self.a * sp)).sum(axis=1)
+        g = -((C * (self._aw * sp)).sum(axis=1) + (S * (self._aw * cp)).sum(axis=1))
+        return f, g
 
     def coefficients(self, m: int) -> tuple[list[float], list[float]]:
         """Block m's Chebyshev coefficients c_0..c_n of s and of ṡ (Python floats), computed once per block."""
         hit = self._blocks.get(m)
         if hit is not None:
             return hit
-        centre = (m + 0.5) * self.T
-        f, g = self.exact(centre + self.L * self.x_nodes)
-        f, g = np.asarray(f, dtype=float), np.asarray(g, dtype=float)
-        cf = np.array([row @ f for row in self._M])  # one dot product per coefficient (fixed order)
-        cg = np.array([row @ g for row in self._M])
-        out = (cf.tolist(), cg.tolist())
+        f, g = self.node_sums((m + 0.5) * self.T)
+        out = ((self._M * f).sum(axis=1).tolist(), (self._M * g).sum(axis=1).tolist())
         if len(self._blocks) >= CACHE_BLOCKS:
             self._blocks.clear()
         self._blocks[m] = out

@@ -12,7 +12,7 @@ import numpy as np
 
 from tmd_control.core.params import ParameterError
 
-from tmd_plant_sim.disturbances.chebyshev import BlockChebyshev
+from tmd_plant_sim.disturbances.chebyshev import CosineSumBlocks
 
 
 class Profile:
@@ -167,12 +167,12 @@ class SumOfCosines(Profile):
 
     A sum of many cosines that is band-limited enough is evaluated from piecewise Chebyshev
     interpolants of the sum and its rate (:mod:`.chebyshev`: blocks of fixed absolute time,
-    error ≤ :attr:`BlockChebyshev.bound` · Σ|a_i|, about 2^-53); others, and ``interpolate=False``,
+    error ≤ :attr:`CosineSumBlocks.bound` · Σ|a_i|, about 2^-53); others, and ``interpolate=False``,
     by the defining formula at every time. Either way the value at t depends on t only.
     """
 
     CHEB_MIN_COMPONENTS = 16  #: fewer cosines are summed directly (as cheap as the interpolant)
-    CHEB_MIN_BLOCK = 0.05  #: [s] shorter blocks (ω_max > 2·8/0.05 rad/s, 51 Hz) are not worth their exact sums
+    CHEB_MIN_BLOCK = 0.05  #: [s] shorter blocks (ω_max > 2·8/0.05 rad/s, 51 Hz) are not worth their point sums
 
     def __init__(self, amps, freqs, phases, t0: float = 0.0, fade_in: float = 0.0,
                  t_end: float = math.inf, fade_out: float = 0.0, interpolate: bool = True):
@@ -183,9 +183,9 @@ class SumOfCosines(Profile):
         self.t0, self.fade = t0, fade_in
         self._cache: dict[float, tuple[float, float]] = {}
         #: the piecewise Chebyshev evaluation, or None: the direct sum at every time
-        self.blocks: BlockChebyshev | None = None
+        self.blocks: CosineSumBlocks | None = None
         if interpolate and len(self.a) >= self.CHEB_MIN_COMPONENTS:
-            blocks = BlockChebyshev(self._direct, float(np.max(np.abs(self.w))))
+            blocks = CosineSumBlocks(self.a, self.w, self.phi)
             if blocks.T >= self.CHEB_MIN_BLOCK:
                 self.blocks = blocks
 
