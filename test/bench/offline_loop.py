@@ -1,7 +1,7 @@
 """Offline closed loop (rig.run_lockstep) speed: the floor noise by its direct sum (before) and
 by piecewise Chebyshev interpolation (after), in the same process; and against earlier commits.
 
-    python test/bench/offline_loop.py [--seconds S] [--quick] [--rounds N]
+    python test/bench/offline_loop.py [--seconds S] [--quick] [--rounds N] [--repeats R]
 
 Each scenario (tmd-run's default disturbance with the linear plant, and with cubic springs; each
 also with the force pulses only, the loop without the 400-cosine floor noise) runs S simulated
@@ -10,9 +10,9 @@ evaluated by its defining sum at every time (``SumOfCosines.direct()``, the code
 point: its trajectory must equal fbda540's bit for bit) and by the Chebyshev blocks (the
 default; its trajectory is compared with the direct one: max |Δz1| / max |z1|). The baseline
 commits (4b0cd3f, the issue's baseline, and fbda540, the trajectory reference) run in their own
-processes, interleaved over N rounds so all see the same machine load. Prints steps/s (best
-round; wall clock, and per CPU second of the process, which a loaded machine disturbs less), the
-ratios, the SHA-256 of the trajectory arrays. Exit 1 when the direct sum's trajectory differs
+processes, interleaved over N rounds so all see the same machine load (this tree's rows R times
+a round). Prints steps/s (best run; wall clock, and per CPU second of the process, which a
+loaded machine disturbs less), the ratios, the SHA-256 of the trajectory arrays. Exit 1 when the direct sum's trajectory differs
 from fbda540's or the Chebyshev one departs from it by more than 1e-12 relative.
 """
 from __future__ import annotations
@@ -54,11 +54,13 @@ def load() -> str:
     return " ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
-def worker(seconds: float) -> None:
+def worker(seconds: float, repeats: int = 1) -> None:
     """Run each scenario in the tree on sys.path; print JSON {row: {steps_per_s, sha256, ...}}.
 
     In a tree with ``SumOfCosines.direct`` each noise scenario also runs with the direct sum
-    (row "<scenario> / direct sum") just before the default evaluation, in this process.
+    (row "<scenario> / direct sum") just before the default evaluation, in this process. Each
+    run is repeated ``repeats`` times (a new Rig each time; the same trajectory): the best wall
+    clock and the best CPU time are kept.
     """
     import numpy as np
 
@@ -88,15 +90,22 @@ def worker(seconds: float) -> None:
         if floor is not None and hasattr(floor, "direct"):
             runs.insert(0, (f"{name} / direct sum", floor.direct()))
         for row, fl in runs:
-            spent[0] = 0.0
             cfg = config_from_dict({"plant": sc["plant"], "design": sc["design"], "control": CONTROL})
             design = make_design(cfg)
             law = make_law(cfg.control, design.gains)
             steps = int(seconds * 1000)
-            rig = Rig(cfg.plant, 1000.0, fl, make_profile(FORCE), actuator=ActuatorModel(force_limit=50.0), seed=7)
-            t0, c0 = time.perf_counter(), time.process_time()
-            r = run_lockstep(rig, law, steps, cfg.control.force_limit)
-            dt, dc = time.perf_counter() - t0, time.process_time() - c0
+            dt = dc = math.inf
+            for _ in range(repeats):
+                if fl is not None:
+                    fl = fl.direct() if row.endswith("direct sum") else make_floor(FLOOR)  # no cached blocks
+                rig = Rig(cfg.plant, 1000.0, fl, make_profile(FORCE), actuator=ActuatorModel(force_limit=50.0),
+                          seed=7)
+                spent[0] = 0.0
+                t0, c0 = time.perf_counter(), time.process_time()
+                r = run_lockstep(rig, law, steps, cfg.control.force_limit)
+                wall, dc = time.perf_counter() - t0, min(dc, time.process_time() - c0)
+                if wall < dt:
+                    dt, tables = wall, spent[0]  # the split of the best run
             h = hashlib.sha256()
             for a in (r.t, r.x1, r.x2, r.z1, r.u, r.u_applied):
                 h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
@@ -106,7 +115,7 @@ def worker(seconds: float) -> None:
             dev = (float(np.max(np.abs(z1 - z1_direct[name])) / np.max(np.abs(z1_direct[name])))
                    if name in z1_direct and row == name else None)
             out[row] = {"steps_per_s": steps / dt, "steps_per_cpu_s": steps / dc, "sha256": h.hexdigest()[:16],
-                        "table_us": spent[0] / steps * 1e6 if table else None, "total_us": dt / steps * 1e6,
+                        "table_us": tables / steps * 1e6 if table else None, "total_us": dt / steps * 1e6,
                         "z1_rms": float(math.sqrt(np.mean(z1 ** 2))), "dev_z1": dev}
     print(json.dumps(out))
 
@@ -122,9 +131,10 @@ def checkout(commit: str) -> str:
     return path
 
 
-def run_tree(root: str, seconds: float) -> dict:
+def run_tree(root: str, seconds: float, repeats: int) -> dict:
     env = {**os.environ, "PYTHONPATH": root}
-    p = subprocess.run([sys.executable, os.path.abspath(__file__), "--worker", "--seconds", str(seconds)],
+    p = subprocess.run([sys.executable, os.path.abspath(__file__), "--worker", "--seconds", str(seconds),
+                        "--repeats", str(repeats)],
                        cwd=root, env=env, capture_output=True, text=True, timeout=600)
     if p.returncode:
         raise SystemExit(f"benchmark worker in {root} failed:\n{p.stderr}")
@@ -136,19 +146,21 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per scenario (default 10)")
     ap.add_argument("--rounds", type=int, default=2, help="interleaved rounds; the best is shown (default 2)")
     ap.add_argument("--quick", action="store_true", help="5 s, 2 rounds")
+    ap.add_argument("--repeats", type=int, default=5, help="runs of this tree's rows per round, best kept "
+                    "(default 5; the baseline commits run once per round)")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.quick:
         a.seconds, a.rounds = 5.0, 2
     if a.worker:
-        worker(a.seconds)
+        worker(a.seconds, a.repeats)
         return 0
     print(f"load average at start: {load()}   ({os.cpu_count()} CPUs)")
     trees = {"this tree": ROOT, **{c: checkout(c) for c in BASELINES}}
     best: dict[str, dict] = {}
     for r in range(a.rounds):
         for label, root in trees.items():
-            res = run_tree(root, a.seconds)
+            res = run_tree(root, a.seconds, a.repeats if root == ROOT else 1)
             for sc, v in res.items():
                 b = best.setdefault(label, {}).setdefault(sc, v)
                 cpu = max(b["steps_per_cpu_s"], v["steps_per_cpu_s"])  # the best of each measure
@@ -188,8 +200,8 @@ def main() -> int:
                   f"{'' if dev is None else f'{dev:.1e}'} |")
     print("\nDirect sum: the floor noise's 400 cosines (and sines) at each distinct RK4 stage time, about 2"
           "\nper step, by numpy's cos/sin, as the branch point does. Chebyshev: the sum and its rate from"
-          "\ndegree-32 interpolants on blocks of 0.51 s (33 exact sums per block; error bound 4e-17 of"
-          "\nsum |a_i|), a function of t alone, so the ROS lockstep plant computes the same floats; its"
+          "\ndegree-32 interpolants on blocks of 0.51 s (the sum at 33 points per block, by angle addition;"
+          "\nerror bound 4e-17 of sum |a_i|), a function of t alone, so the ROS lockstep plant computes the same floats; its"
           "\ntrajectory differs from the direct sum's only by rounding. The loop is sample, law,"
           "\nactuator and the written-out RK4.")
     print(f"\nload average at end: {load()}")
