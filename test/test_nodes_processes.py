@@ -99,43 +99,41 @@ def test_sigint_publishes_zero_force_and_exits_quickly(procs, ros):
     assert "terminate called" not in p.text() and "Traceback" not in p.text()
 
 
-def test_lockstep_run_equals_offline_simulation(procs, ros, hogs):
-    from rclpy.node import Node
-
+def test_lockstep_run_equals_offline_simulation(procs, tmp_path, hogs):
     from tmd_control.core.controller import active_from_params
+    from tmd_control.recording import cdr
+    from tmd_control.recording.bag import read_bag
     from tmd_plant_sim.rig import rig_from_params, run_lockstep
 
     duration, rate = 3.0, 1000
-    from rclpy.serialization import deserialize_message
-
-    node = ros.add(Node("truth_listener", context=ros.context))
-    raw = []  # serialized; decoded after the run so the listener never falls behind
-    sub = node.create_subscription(JointState, "ground_truth", raw.append,
-                                   QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE), raw=True)
-    # the plant waits for a controller before step 0; start the controller only once this
-    # listener is matched too, so it sees step 0
-    plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", "sim.mode:=lockstep",
-                  "-p", f"sim.duration:={duration}")
-    assert wait_for(lambda: sub.get_publisher_count() > 0, 15)
+    # the ground truth as tmd-run records it: the recorder holds the lockstep plant within
+    # sim.recorder_lag steps, so no step is lost however loaded the machine (a listener of the
+    # test's own lost 14 of 3000 steps under load: the publishers' history wrapped)
+    bag = tmp_path / "lockstep"
+    rec = procs("tmd-recorder", "-p", f"out:={bag}", "-p", "time:=sim")
+    assert wait_for(lambda: "ready" in rec.text(), 15)
     ctrl = procs("tmd-controller", "--params-file", CTRL_YAML, "-p", "control.mode:=lockstep")
+    assert wait_for(lambda: "matched publisher of /actuator_force" in rec.text(), 20)
+    plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", "sim.mode:=lockstep",
+                  "-p", f"sim.duration:={duration}", "-p", "sim.wait_for_recorder:=true")
     assert plant.wait(60) == 0, plant.text()
     ctrl.interrupt()
     assert ctrl.wait(5) == 0
-    assert wait_for(lambda: len(raw) >= duration * rate, 5), len(raw)
-    truth = [(m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec, m.position[1], m.effort[1])
-             for m in (deserialize_message(b, JointState) for b in raw)]
+    rec.interrupt()
+    assert rec.wait(10) == 0, rec.text()
     assert re.search(r"(?<!\d)0 missed commands", plant.text()), plant.text()
-    stamps = np.array([t[0] for t in truth])
+    truth = [cdr.decode_joint_state(raw) for _, _, raw in read_bag(str(bag)).messages["/ground_truth"]]
+    stamps = np.array([m.stamp_ns for m in truth])
     assert np.array_equal(stamps, np.arange(int(duration * rate)) * 1_000_000)
-    z1 = np.array([t[1] for t in truth])
-    # offline: the same Rig and the same law, no ROS
+    z1 = np.array([m.position[1] for m in truth])
+    u = np.array([m.effort[1] for m in truth])
+    # offline: the same Rig and the same law, no ROS: the same floats, bit for bit
     pv = {**yaml_params(PLANT_YAML, "tmd_plant_sim"), "sim.mode": "lockstep", "sim.duration": duration}
     active = active_from_params(yaml_params(CTRL_YAML, "tmd_controller"))
     off = run_lockstep(rig_from_params(pv), active.law, int(duration * rate), active.force_limit)
     assert np.max(np.abs(off.z1)) > 1e-3  # something happened
-    assert np.max(np.abs(z1 - off.z1)) <= 1e-12 * np.max(np.abs(off.z1))
-    u = np.array([t[2] for t in truth])
-    assert np.max(np.abs(u[1:] - off.u_applied[:-1])) <= 1e-12 * np.max(np.abs(off.u_applied))
+    assert np.array_equal(z1, off.z1)
+    assert np.array_equal(u[1:], off.u_applied[:-1])
 
 
 def _realtime_rms(procs, ros, law, seconds=6.0):
