@@ -41,7 +41,7 @@ from tmd_control.runtime.design_worker import DesignWorker, WorkerError
 from tmd_control.runtime.rate_loop import FixedRateLoop, PhaseTimes, renice_threads
 from tmd_control.ros.diagnostics import controller_health, diagnostic_array
 from tmd_control.ros.polling import LATCHED_QOS, SENSOR_QOS, PolledSubscription, Waiter, io_node
-from tmd_control.ros.process import Interrupted, exit_process, run_node
+from tmd_control.ros.process import Interrupted, exit_process, run_node, stop_mark
 
 SCHEMA = CONTROLLER
 NODE_NAME = "tmd_controller"
@@ -538,9 +538,12 @@ class _Controller(ControllerNode):
 
     def stop(self) -> None:
         self.stop_and_zero()
+        stop_mark("loop stopped, zero published")
         self._stop_lockstep_inputs()  # before rclpy tears the wait set's entities down
         self._stop_diagnostics()
+        stop_mark("threads stopped")
         self.close_worker()
+        stop_mark("workers stopped")
 
 
 def main(argv=None) -> None:

@@ -7,6 +7,7 @@ import os
 import signal
 import sys
 import threading
+import time
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -35,6 +36,8 @@ def run_node(node_factory, argv=None) -> int:
     created = []  # the node, once built: the signal handler forwards the interrupt to it
 
     def on_signal(*_):
+        if not stop.is_set():
+            _marks.append(("signal", time.monotonic()))
         stop.set()
         if created and hasattr(created[0], "interrupt"):
             created[0].interrupt()
@@ -55,7 +58,7 @@ def run_node(node_factory, argv=None) -> int:
               f"-p 'disturbance.floor:=\"{{type: sine, amplitude: 0.01, frequency: 1.0}}\"'",
               file=sys.stderr)
         return 1
-    node = executor = spin = None
+    node = executor = spin = wake = None
     spinning = threading.Event()
     spinning.set()  # cleared by the stop: the spin thread leaves rclpy before executor.shutdown
     code = 0
@@ -71,6 +74,9 @@ def run_node(node_factory, argv=None) -> int:
         created.append(node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
+        # triggered by the stop: its (empty) callback is work, so the spin thread's spin_once
+        # returns at once (executor.wake() only re-arms the wait, which then ran to its timeout)
+        wake = node.create_guard_condition(lambda: None)
         spin = threading.Thread(target=_spin, args=(executor, spinning), name="ros_spin", daemon=True)
         spin.start()
         try:
@@ -84,7 +90,7 @@ def run_node(node_factory, argv=None) -> int:
             code = 0
         return code
     finally:
-        _stop_in_order(node, executor, spin, spinning, code)
+        _stop_in_order(node, executor, spin, spinning, wake, code)
 
 
 def exit_process(code: int) -> None:
@@ -104,7 +110,7 @@ def exit_process(code: int) -> None:
     os._exit(code)
 
 
-def _stop_in_order(node, executor, spin, spinning: threading.Event, code: int) -> None:
+def _stop_in_order(node, executor, spin, spinning: threading.Event, wake, code: int) -> None:
     """node.stop() → spin thread out of rclpy, joined → executor.shutdown → destroy_node → rclpy.try_shutdown.
 
     The spin thread leaves before executor.shutdown(): shutting an executor down while
@@ -114,22 +120,46 @@ def _stop_in_order(node, executor, spin, spinning: threading.Event, code: int) -
     # the last resort, needing no GIL: a stop stuck for 8 s (a deadlock) prints every thread's
     # stack and ends the process with status 1; the normal stop takes milliseconds
     faulthandler.dump_traceback_later(8.0, exit=True)
+    mark = stop_mark
+    mark("stop")
     try:
         if node is not None and hasattr(node, "stop"):
             node.stop()  # our threads stopped, zero force published: the safe state is reached
     finally:
+        mark("node.stop")
         _exit_watchdog(code, 1.5)
         spinning.clear()
-        if executor is not None:
-            executor.wake()
+        if wake is not None:
+            wake.trigger()
         if spin is not None:
             spin.join(1.0)
+        mark("spin joined")
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)
         if node is not None:
             node.destroy_node()
+        mark("destroyed")
         rclpy.try_shutdown()
         faulthandler.cancel_dump_traceback_later()
+        mark("rclpy down")
+        _report_slow_stop()
+
+
+_marks: list[tuple[str, float]] = []  # (what was done, when): the stop's phases, for a slow stop's report
+
+
+def stop_mark(label: str) -> None:
+    """Note that a phase of the stop is done (a node's stop() may add its own): a slow stop reports them."""
+    _marks.append((label, time.monotonic()))
+
+
+def _report_slow_stop(limit: float = 1.0) -> None:
+    """A stop that took over ``limit`` seconds from the signal says where the time went (stderr)."""
+    if len(_marks) < 2 or _marks[-1][1] - _marks[0][1] <= limit:
+        return
+    parts = ", ".join(f"{label} +{(t - prev) * 1e3:.0f} ms" for (_, prev), (label, t) in zip(_marks, _marks[1:]))
+    print(f"slow stop: {(_marks[-1][1] - _marks[0][1]):.2f} s from {_marks[0][0]}: {parts}", file=sys.stderr,
+          flush=True)
 
 
 def _exit_watchdog(code: int, seconds: float) -> None:
