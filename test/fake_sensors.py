@@ -37,16 +37,22 @@ def main():
     pv = node.create_publisher(JointState, "relative_velocity", SENSOR_QOS)
     names = ("main_mass", "tmd")
     t0, k = time.perf_counter(), 0
+    worst = (0.0, 0.0)  # the longest publish [s] and when (for a test that sees stale input)
     while not stop:
         k += 1
         s = time.time_ns()
+        c = time.perf_counter()
         pd.publish(cdr.encode_joint_state(s, names, (x1, x2)))
         pv.publish(cdr.encode_joint_state(s, names, (), (v1, v2)))
+        took = time.perf_counter() - c
+        if took > worst[0]:
+            worst = (took, s * 1e-9)
         wait = t0 + k * 1e-3 - time.perf_counter()
         if wait > 0:
             time.sleep(wait)
         elif wait < -0.1:  # far behind: start the schedule again rather than burst
             t0, k = time.perf_counter(), 0
+    print(f"fake_sensors: longest publish {worst[0] * 1e3:.1f} ms at {worst[1]:.3f}", file=sys.stderr)
     node.destroy_node()
     rclpy.try_shutdown()
 
