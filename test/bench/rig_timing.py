@@ -34,6 +34,7 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, ROOT)
+sys.path.insert(0, HERE)  # lockstep_rate.checkout: the baseline's tree
 
 PLAIN = {node: ["-p", "realtime.priority:=0", "-p", "realtime.cpu:=-1", "-p", "realtime.lock_memory:=false"]
          for node in ("controller", "plant")}
@@ -52,16 +53,21 @@ def load() -> str:
     return " ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
-def _children(pid: int) -> list[int]:
-    out = []
+def _descendants(pid: int) -> list[int]:
+    """Every process below ``pid`` (the baseline's nodes are grandchildren: its driver starts them)."""
+    parent = {}
     for d in os.listdir("/proc"):
         if d.isdigit():
             try:
                 with open(f"/proc/{d}/stat") as f:
-                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
-                        out.append(int(d))
+                    parent[int(d)] = int(f.read().rsplit(")", 1)[1].split()[1])
             except (OSError, IndexError, ValueError):
                 pass
+    out, frontier = [], [pid]
+    while frontier:
+        kids = [c for c, p in parent.items() if p in frontier]
+        out += kids
+        frontier = kids
     return out
 
 
@@ -97,7 +103,7 @@ class CpuSampler(threading.Thread):
 
     def run(self):
         while not self.stop.wait(0.25):
-            pids = {_role(p): p for p in _children(os.getpid())}
+            pids = {_role(p): p for p in _descendants(os.getpid())}
             if "plant" not in pids:
                 continue
             now = time.monotonic()
@@ -181,6 +187,42 @@ def run_variant(name: str, seconds: float, hog: bool) -> dict:
             "plant": _summary(os.path.join(out, "logs", "run_plant.log")), "out": out}
 
 
+#: the branch point of the performance issue: its tmd-run, measured the same way in the same run
+BASE = "fbda540"
+_BASE_DRIVER = (
+    "import sys, yaml\n"
+    "from tmd_control.core.scenario import default_scenario\n"
+    "from tmd_control.tools.run import run_once\n"
+    "doc = default_scenario()\n"
+    "doc['tmd_plant_sim']['ros__parameters']['sim']['duration'] = float(sys.argv[1])\n"
+    "path = sys.argv[2] + '/scenario.yaml'\n"
+    "yaml.safe_dump(doc, open(path, 'w'))\n"
+    "run_once(path, sys.argv[2], 'run', float(sys.argv[1]), {}, lambda: False)\n")
+
+
+def run_baseline(seconds: float, hog: bool) -> dict:
+    """The branch point's tmd-run (its own code and shipped config, from a checkout under /tmp)."""
+    from lockstep_rate import checkout
+
+    root = checkout(BASE)
+    out = tempfile.mkdtemp(prefix="tmd_rig_timing_baseline_")
+    hog_p = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if hog else None
+    sampler = CpuSampler()
+    sampler.start()
+    try:
+        subprocess.run([sys.executable, "-c", _BASE_DRIVER, str(seconds), out], cwd=root, check=True,
+                       env={**os.environ, "PYTHONPATH": root}, stdout=subprocess.DEVNULL)
+    finally:
+        sampler.stop.set()
+        if hog_p is not None:
+            hog_p.kill()
+            hog_p.wait()
+    ctrl = _summary(os.path.join(out, "logs", "run_controller.log"))
+    ctrl["stale_while_running"] = stale_while_running(os.path.join(out, "run"))
+    return {"cpu": sampler.percent(), "controller": ctrl,
+            "plant": _summary(os.path.join(out, "logs", "run_plant.log")), "out": out}
+
+
 def _f(d: dict, key: str, fmt: str = "{:,.0f}") -> str:
     v = d.get(key)
     return "–" if v is None else fmt.format(v)
@@ -191,7 +233,8 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=60.0, help="simulated = wall seconds per run (default 60)")
     ap.add_argument("--quick", action="store_true", help="15 s runs")
     ap.add_argument("--hog", action="store_true", help="one CPU hog during each run")
-    ap.add_argument("--variants", default="defaults,plain", help="comma-separated, of: " + ", ".join(VARIANTS))
+    ap.add_argument("--variants", default="defaults,plain,baseline",
+                    help="comma-separated, of: " + ", ".join(VARIANTS) + f", baseline (the branch point {BASE})")
     a = ap.parse_args()
     if a.quick:
         a.seconds = 15.0
@@ -201,7 +244,11 @@ def main() -> int:
     res = {}
     for n in names:
         t = time.monotonic()
-        res[n] = run_variant(n, a.seconds, a.hog)
+        try:
+            res[n] = run_baseline(a.seconds, a.hog) if n == "baseline" else run_variant(n, a.seconds, a.hog)
+        except (subprocess.CalledProcessError, OSError, RuntimeError) as e:  # its column shows "–"
+            print(f"  {n}: failed: {e}", flush=True)
+            res[n] = {"cpu": {}, "controller": {}, "plant": {}, "out": "-"}
         print(f"  {n}: {time.monotonic() - t:.0f} s, logs in {res[n]['out']} (load {load()})", flush=True)
     rows = [
         ("plant CPU of one core [%] (target ≤ 20)", lambda r: _f(r["cpu"], "plant", "{:.0f}")),
