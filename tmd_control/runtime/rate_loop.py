@@ -17,7 +17,6 @@ measuring); the old value comes back when the last such loop stops.
 from __future__ import annotations
 
 import ctypes
-import gc
 import os
 import sys
 import threading
@@ -206,15 +205,7 @@ class FixedRateLoop:
         self._ready = threading.Event()
 
     def start(self) -> list[str]:
-        """Start the thread; returns the real-time warnings once it applied its settings.
-
-        First the start-up's objects are collected and frozen (``gc.freeze``): a full collection
-        over a node's modules and objects took 14-15 ms here, a stall of every thread of the
-        process (measured in the plant and the controller with gc callbacks); afterwards the
-        collector scans only what the run creates.
-        """
-        gc.collect()
-        gc.freeze()
+        """Start the thread; returns the real-time warnings once it applied its settings."""
         self._thread.start()
         self._ready.wait(2.0)
         return self.warnings
