@@ -239,7 +239,7 @@ class ControllerNode(LifecycleNode):
             self.report_thread = None
 
     def close_worker(self) -> None:
-        """Stop the design and report worker processes (closing a pipe ends its worker)."""
+        """Stop the design and report worker processes (DesignWorker.close: pipe closed, process killed)."""
         for name in ("worker", "reporter"):
             if getattr(self, name) is not None:
                 getattr(self, name).close()
@@ -520,7 +520,6 @@ class _Controller(ControllerNode):
         if self._interruptible:
             self._interruptible = False
             raise Interrupted()
-
 
     def start(self) -> int:
         if not self.get_parameter("autostart").value:

@@ -13,6 +13,8 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
+from tmd_control.runtime.rate_loop import gil_switch_s
+
 
 class Interrupted(Exception):
     """Raised by a node's ``interrupt()`` into its own long computation in the main thread
@@ -46,9 +48,10 @@ def run_node(node_factory, argv=None) -> int:
     # `kill -USR1 <pid>`: every thread's Python stack on stderr, also when the process is stuck
     # (faulthandler writes from its C signal handler, without the GIL)
     faulthandler.register(signal.SIGUSR1, all_threads=True)
-    # the fixed-rate loop thread shares the GIL with the executor thread: with Python's default
-    # 5 ms switch interval a tick can wait milliseconds for it; 100 µs keeps waits short
-    sys.setswitchinterval(float(os.environ.get('TMD_SWITCH_INTERVAL', '1e-4')))
+    # a node's own threads share the GIL with the executor thread: with Python's default 5 ms
+    # switch interval one can wait milliseconds for it; 100 µs keeps waits short. The lockstep
+    # threads need it too (a realtime FixedRateLoop also claims a tenth of its period itself)
+    sys.setswitchinterval(gil_switch_s(1e-4))
     try:
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as e:  # rcl's argument parser: a malformed --ros-args / -p value
@@ -120,28 +123,27 @@ def _stop_in_order(node, executor, spin, spinning: threading.Event, wake, code: 
     # the last resort, needing no GIL: a stop stuck for 8 s (a deadlock) prints every thread's
     # stack and ends the process with status 1; the normal stop takes milliseconds
     faulthandler.dump_traceback_later(8.0, exit=True)
-    mark = stop_mark
-    mark("stop")
+    stop_mark("stop")
     try:
         if node is not None and hasattr(node, "stop"):
             node.stop()  # our threads stopped, zero force published: the safe state is reached
     finally:
-        mark("node.stop")
+        stop_mark("node.stop")
         _exit_watchdog(code, 1.5)
         spinning.clear()
         if wake is not None:
             wake.trigger()
         if spin is not None:
             spin.join(1.0)
-        mark("spin joined")
+        stop_mark("spin joined")
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)
         if node is not None:
             node.destroy_node()
-        mark("destroyed")
+        stop_mark("destroyed")
         rclpy.try_shutdown()
         faulthandler.cancel_dump_traceback_later()
-        mark("rclpy down")
+        stop_mark("rclpy down")
         _report_slow_stop()
 
 

@@ -80,11 +80,14 @@ class DesignWorker:
         # the child inherits this thread's signal mask across exec: with SIGINT/SIGTERM blocked,
         # a Ctrl-C to the process group while it is still starting up cannot interrupt it
         old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-        for name in SINGLE_THREADED:  # the spawned child reads them when it imports numpy
-            os.environ.setdefault(name, "1")
+        # the spawned child reads them when it imports numpy; this process's own are restored after
+        added = [name for name in SINGLE_THREADED if name not in os.environ]
+        os.environ.update({name: "1" for name in added})
         try:
             self._proc.start()
         finally:
+            for name in added:
+                os.environ.pop(name, None)
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
         child.close()
 
@@ -121,7 +124,7 @@ class DesignWorker:
             self._proc.join(2.0)
 
     def close(self) -> None:
-        """Stop the worker (closing the pipe ends it) and wait for it."""
+        """Stop the worker (pipe closed, process killed) and wait for it."""
         with self._lock:
             self._stop_process()
             self._proc = self._conn = None

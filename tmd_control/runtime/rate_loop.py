@@ -50,6 +50,12 @@ def apply_realtime(priority: int = 0, cpu: int = -1, lock_memory: bool = False) 
     return warnings
 
 
+def gil_switch_s(default: float) -> float:
+    """The GIL switch interval to use [s]: ``TMD_GIL_SWITCH_US`` when set (for measuring), else ``default``."""
+    us = os.environ.get("TMD_GIL_SWITCH_US")
+    return float(us) * 1e-6 if us else default
+
+
 _switch_lock = threading.Lock()
 _switch_users: list[float] = []  # the switch interval each running loop asked for
 _switch_saved: list[float] = []  # the process's own value, while any loop runs
@@ -194,8 +200,7 @@ class FixedRateLoop:
         # wakes on time anyway (test/bench/rig_timing.py: fifo vs fifo_spin), and spinning takes
         # a third of a core on a 2-core rig
         self.spin_s = spin_s if spin_s is not None else float(os.environ.get("TMD_LOOP_SPIN_US", "0")) * 1e-6
-        switch_us = os.environ.get("TMD_GIL_SWITCH_US")
-        self.switch_s = float(switch_us) * 1e-6 if switch_us else self.period / 10  # see the module docstring
+        self.switch_s = gil_switch_s(self.period / 10)  # see the module docstring
         self.rt = (priority, cpu, lock_memory)
         self.stats = LoopStats(self.period, window=max(5000, int(rate_hz * 60)))  # a minute
         self.warnings: list[str] = []
