@@ -28,6 +28,8 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, ROOT)
+
+from bench_trees import checkout  # noqa: E402 - this folder is on sys.path when run as a script
 BASE = "fbda540"
 
 
@@ -208,12 +210,7 @@ def main() -> int:
         print(f"| {name} | {t:.2f} | {t / n * 1e6:.2f} | {t_rb / t:.1f} |")
     print(f"\ntarget: load ≥ 5× faster than rosbags: {'met' if t_rb / t_load >= 5 else 'MISSED'} "
           f"({t_rb / t_load:.1f}×)\n")
-    base = f"/tmp/tmd_bench_{BASE}"
-    if not os.path.isdir(base):
-        os.makedirs(base + ".part", exist_ok=True)
-        arch = subprocess.run(["git", "-C", ROOT, "archive", BASE], check=True, capture_output=True).stdout
-        subprocess.run(["tar", "-x", "-C", base + ".part"], input=arch, check=True)
-        os.replace(base + ".part", base)
+    base = checkout(BASE)
     t_new = analyze_process(ROOT, bag, "/tmp/tmd_bench_analysis_new")
     t_base = analyze_process(base, bag, "/tmp/tmd_bench_analysis_base")
     print("| tmd-analyze BAG, end to end (fresh process) | s |")

@@ -27,6 +27,8 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
+
+from bench_trees import checkout  # noqa: E402 - this folder is on sys.path when run as a script
 BASE = "fbda540"
 TARGET = 2500
 PHASES: dict[str, dict] = {}  #: the plant's own lockstep summary of its last run, by tree
@@ -35,16 +37,6 @@ RECORDED: dict[str, list[str]] = {}  #: per tree, "recorded/steps" of /ground_tr
 
 def load() -> str:
     return " ".join(f"{v:.2f}" for v in os.getloadavg())
-
-
-def checkout(commit: str) -> str:
-    path = f"/tmp/tmd_bench_{commit}"
-    if not os.path.isdir(path):
-        os.makedirs(path + ".part", exist_ok=True)
-        arch = subprocess.run(["git", "-C", ROOT, "archive", commit], check=True, capture_output=True).stdout
-        subprocess.run(["tar", "-x", "-C", path + ".part"], input=arch, check=True)
-        os.replace(path + ".part", path)
-    return path
 
 
 def stop(p: subprocess.Popen) -> str:

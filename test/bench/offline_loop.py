@@ -28,6 +28,8 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
+
+from bench_trees import checkout  # noqa: E402 - this folder is on sys.path when run as a script
 BASELINES = {"4b0cd3f": "issue baseline", "fbda540": "branch point (trajectory reference)"}
 TARGETS = {"linear": 50_000, "cubic": 30_000, "linear, pulses only": 50_000, "cubic, pulses only": 30_000}
 
@@ -118,17 +120,6 @@ def worker(seconds: float, repeats: int = 1) -> None:
                         "table_us": tables / steps * 1e6 if table else None, "total_us": dt / steps * 1e6,
                         "z1_rms": float(math.sqrt(np.mean(z1 ** 2))), "dev_z1": dev}
     print(json.dumps(out))
-
-
-def checkout(commit: str) -> str:
-    """An unpacked tree of ``commit`` under /tmp (made once)."""
-    path = f"/tmp/tmd_bench_{commit}"
-    if not os.path.isdir(path):
-        os.makedirs(path + ".part", exist_ok=True)
-        archive = subprocess.run(["git", "-C", ROOT, "archive", commit], check=True, capture_output=True).stdout
-        subprocess.run(["tar", "-x", "-C", path + ".part"], input=archive, check=True)
-        os.replace(path + ".part", path)
-    return path
 
 
 def run_tree(root: str, seconds: float, repeats: int) -> dict:

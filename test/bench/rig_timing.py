@@ -34,7 +34,6 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, ROOT)
-sys.path.insert(0, HERE)  # lockstep_rate.checkout: the baseline's tree
 
 PLAIN = {node: ["-p", "realtime.priority:=0", "-p", "realtime.cpu:=-1", "-p", "realtime.lock_memory:=false"]
          for node in ("controller", "plant")}
@@ -202,7 +201,7 @@ _BASE_DRIVER = (
 
 def run_baseline(seconds: float, hog: bool) -> dict:
     """The branch point's tmd-run (its own code and shipped config, from a checkout under /tmp)."""
-    from lockstep_rate import checkout
+    from bench_trees import checkout
 
     root = checkout(BASE)
     out = tempfile.mkdtemp(prefix="tmd_rig_timing_baseline_")
