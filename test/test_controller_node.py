@@ -114,7 +114,9 @@ def test_force_equals_the_law_on_the_samples_sent(ros):
 
 
 def test_bad_input_gives_zero_force_and_recovers(ros):
-    node = make_controller(ros, **{"control.sensor_timeout": 0.05})
+    # the feeder is a thread of this test process: on a loaded machine it stalled past 50 ms
+    # (a real stale input, correctly given zero); 100 ms, the largest allowed, keeps "good" good
+    node = make_controller(ros, **{"control.sensor_timeout": 0.1})
     rig = Rig(ros)
     activate(node)
     assert wait_for(rig.connected)
@@ -143,7 +145,7 @@ def test_bad_input_gives_zero_force_and_recovers(ros):
     def last_force():
         return rig.forces[-1][1] if rig.forces else None
     problem = {"nan": "non-finite value", "names": "joint names ['a', 'b']", "length": "1 values for 2 names",
-               "stale": "ms old (> 50 ms)"}
+               "stale": "ms old (> 100 ms)"}
     try:
         for kind in ("good", "nan", "good", "names", "good", "length", "good", "stale", "good"):
             mode["kind"] = kind
