@@ -7,7 +7,9 @@
 - recorder dies: plant and controller run on; the bag is recovered up to its last chunk
   and tmd-analyze reads it.
 """
+import json
 import os
+import re
 import random
 import signal
 import subprocess
@@ -185,3 +187,8 @@ def test_a_stalled_plant_keeps_physical_time(procs, ros):
     assert np.max(np.abs(lhs - rhs)) < 0.02 * np.ptp(acc), np.max(np.abs(lhs - rhs)) / np.ptp(acc)
     summary = plant.text()
     assert '"catch_up_steps"' in summary and '"lag_max_us"' in summary, summary[-800:]
+    # the tick breakdown: each phase is part of the tick, so their medians add up to less than its longest
+    st = json.loads(re.findall(r"loop summary: (\{.*\})", summary)[-1])
+    phases = ("catch_up", "encode", "publish", "take", "integrate", "tabulate")
+    assert all(st[f"{p}_p50_us"] >= 0 for p in phases), st
+    assert sum(st[f"{p}_p50_us"] for p in phases) < st["compute_max_us"], st

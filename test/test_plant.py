@@ -143,5 +143,7 @@ def test_tabulated_step_equals_the_reference_rk4_bit_for_bit(case):
         ref.state = x
         ref.k += 1
         assert fast.advance(u) == x
+        fast.prepare()  # the real-time plant's: the next step's block is ready before it is used
+        assert fast._table.k0 <= fast.k < fast._table.k0 + fast._table.steps
         ns.add(n)
     assert len(ns) > 1 if case == "cubic_stiff" else ns == {3 if case == "substeps" else 1}

@@ -100,6 +100,11 @@ class PlantNode(Node):
         self.commands = 0
         self.latency = Ring(120_000)  # two minutes at 1 kHz [ns]
         self.phases = PhaseTimes(("recorder", "publish", "wait", "advance"), window=120_000)  # lockstep steps [s]
+        #: where a realtime tick's time goes: catch-up (late ticks' missed periods), encode (four CDR
+        #: messages), publish (four), take (the newest force), integrate (one RK4 period), tabulate
+        #: (the next block of disturbances, once every REALTIME_TABLE_STEPS ticks, after publishing)
+        self.rt_phases = PhaseTimes(("catch_up", "encode", "publish", "take", "integrate", "tabulate"),
+                                    window=120_000)
         self._cv = threading.Condition()
         self._force = 0.0
         self._force_stamp = -1
@@ -167,7 +172,7 @@ class PlantNode(Node):
                 self.get_logger().error("plant loop thread did not stop within 1 s; waiting for it")
                 self.loop.stop(5.0)
             st = {**self.loop.stats.summary(), **self._latency_summary(), **self._lag_summary(),
-                  "watchdog_faults": self.rig.watchdog_faults}
+                  **self.rt_phases.summary(), "watchdog_faults": self.rig.watchdog_faults}
             self.get_logger().info("loop summary: " + json.dumps({k: round(v, 3) for k, v in st.items()}))
         if self.thread is not None:
             self.thread.join(1.5)
@@ -208,23 +213,32 @@ class PlantNode(Node):
     # --- stepping ---------------------------------------------------------------------------
     def _publish_step(self, stamp_ns: int) -> None:
         """Publish /clock (lockstep), the sensors, ground truth and F for the current step."""
-        rig = self.rig
-        x1, x2, v1, v2, _ = rig.sample()
-        if self.pub_clock is not None:
-            self.pub_clock.publish(cdr.encode_clock(stamp_ns))
+        for pub, data in self._encode_step(stamp_ns):
+            pub.publish(data)
+
+    def _encode_step(self, stamp_ns: int) -> list[tuple]:
+        """(publisher, CDR bytes) of /clock (lockstep), the sensors, ground truth and F of the current step."""
+        x1, x2, v1, v2, _ = self.rig.sample()
         # pre-encoded CDR (tmd_control.cdr): a few µs each instead of rclpy's conversion
-        self.pub_disp.publish(cdr.encode_joint_state(stamp_ns, STATE_NAMES, (x1, x2)))
-        self.pub_vel.publish(cdr.encode_joint_state(stamp_ns, STATE_NAMES, (), (v1, v2)))
-        self._publish_truth(stamp_ns)
+        out = [(self.pub_disp, cdr.encode_joint_state(stamp_ns, STATE_NAMES, (x1, x2))),
+               (self.pub_vel, cdr.encode_joint_state(stamp_ns, STATE_NAMES, (), (v1, v2)))]
+        if self.pub_clock is not None:
+            out.insert(0, (self.pub_clock, cdr.encode_clock(stamp_ns)))
+        return out + self._encode_truth(stamp_ns)
+
+    def _encode_truth(self, stamp_ns: int) -> list[tuple]:
+        """(publisher, CDR bytes) of ground truth and F of the current step."""
+        rig = self.rig
+        g = rig.truth()
+        return [(self.pub_truth, cdr.encode_joint_state(
+                    stamp_ns, TRUTH_NAMES, (g["z0"], g["z1"], g["z2"]), (g["v0"], g["v1"], g["v2"]),
+                    (0.0, rig.u_applied, 0.0))),
+                (self.pub_dist, cdr.encode_wrench_stamped(stamp_ns, (g["F"], 0.0, 0.0), frame_id="main_mass"))]
 
     def _publish_truth(self, stamp_ns: int) -> None:
         """Ground truth and F of the current step (also for the steps a late realtime tick catches up)."""
-        rig = self.rig
-        g = rig.truth()
-        self.pub_truth.publish(cdr.encode_joint_state(
-            stamp_ns, TRUTH_NAMES, (g["z0"], g["z1"], g["z2"]), (g["v0"], g["v1"], g["v2"]),
-            (0.0, rig.u_applied, 0.0)))
-        self.pub_dist.publish(cdr.encode_wrench_stamped(stamp_ns, (g["F"], 0.0, 0.0), frame_id="main_mass"))
+        for pub, data in self._encode_truth(stamp_ns):
+            pub.publish(data)
 
     def _realtime_tick(self, k: int, deadline: float) -> bool:
         """Physical time: catch up the periods missed, publish the newest step, integrate one period.
@@ -239,6 +253,8 @@ class PlantNode(Node):
             raise LagError(f"the plant fell {behind} steps ({behind * self.rig.period:.3f} s) behind physical "
                            f"time, more than sim.max_lag = {self.max_lag:g} s: this machine cannot simulate "
                            f"the rig in real time now; stopping")
+        clock = time.perf_counter  # the phases of the tick, for the breakdown in /diagnostics
+        t0 = clock()
         pending = None  # the plant step at which the newest command arrived (the drive gets it then)
         if behind > 0:
             self.late_ticks += 1
@@ -253,11 +269,20 @@ class PlantNode(Node):
                 self.catch_up_steps += 1
         if self._finished():
             return False
+        t1 = clock()
         stamp = self._origin_ns + self.rig.k * self.period_ns  # the time of this step's own state
-        self._publish_step(stamp)
+        messages = self._encode_step(stamp)
+        t2 = clock()
+        for pub, data in messages:
+            pub.publish(data)
+        t3 = clock()
         self.lag.append(time.time_ns() - stamp)
         newest = self._take_newest_force()
+        t4 = clock()
         self._advance(newest is not None or pending is not None)
+        t5 = clock()
+        self.rig.sim.prepare()
+        self.rt_phases.add(t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, clock() - t5)
         return not self._finished()
 
     def _finished(self) -> bool:
@@ -454,6 +479,7 @@ class PlantNode(Node):
             values["recorder_waits"] = self.recorder_waits
         if self.loop is not None:
             values.update(self.loop.stats.summary(last=2000))
+            values.update(self.rt_phases.summary(last=2000))
         values.update(self._latency_summary(last=2000))
         values.update(self._lag_summary(last=2000))
         level = "error" if self.fatal else ("warn" if self.missed or rig.watchdog_tripped else "ok")

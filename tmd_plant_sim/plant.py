@@ -92,7 +92,9 @@ def rk4_step(f: Callable, t: float, x: tuple, h: float) -> tuple:
 
 
 TABLE_STEPS = 256  #: steps tabulated at once offline (about 12 ms of cosines per block for 400-cosine noise)
-REALTIME_TABLE_STEPS = 8  #: in real time: about 0.3 ms once every 8 steps (1 step: 130 µs/step, 8: 40)
+#: in real time, tabulated by :meth:`PlantIntegrator.prepare` after a tick has published:
+#: 360 µs once every 64 steps, 5.6 µs/step (8 steps: 200 µs, 25 µs/step; 1 step: 270 µs/step)
+REALTIME_TABLE_STEPS = 64
 
 
 class _StepTable:
@@ -224,6 +226,11 @@ class PlantIntegrator:
         if tab is None or not tab.k0 <= k < tab.k0 + tab.steps:
             tab = self._table = _StepTable(self, k, self.table_steps)
         return tab, k - tab.k0
+
+    def prepare(self) -> None:
+        """Tabulate the disturbances of the current step now if its block is not ready (a real-time
+        tick calls this after it published, so the next tick does not pay for a new block)."""
+        self._row(self.k)
 
     def measure(self) -> tuple[float, float, float, float]:
         """Relative (x1, x2, ẋ1, ẋ2) now, as the sensors see them."""

@@ -9,7 +9,10 @@ summaries (which /diagnostics carries too, over the newest 2 s):
   - CPU of one core per process over the run;
   - controller compute per tick p50/p99, period error p99/max, overruns, stale-input ticks;
   - the controller's tick breakdown (take, decode, law, encode, publish) p50/p99;
-  - the plant's compute and period error, and sensor → command latency at the plant;
+  - CPU by thread of each process: the node's loop, the executor's spin thread, Fast DDS's
+    threads (dds.*), the rest (main thread, diagnostics): where a CPU budget goes;
+  - the plant's compute and period error, its tick breakdown (catch-up, encode, publish,
+    take, integrate, tabulate) p50/p99, and sensor → command latency at the plant;
   - plant lag p99/max when the plant reports it (the physical-time plant).
 
 Variants: ``defaults`` (the shipped config: controller SCHED_FIFO 80 on CPU 1 with mlockall,
@@ -79,6 +82,35 @@ def _cpu_s(pid: int) -> float | None:
         return None
 
 
+def _thread_group(comm: str) -> str:
+    """loop (the node's fixed-rate thread, named tmd_* in the OS), spin (ros_spin: the executor),
+    dds (Fast DDS's threads: dds.*), other (the main thread and the rest)."""
+    if comm.startswith("tmd_"):
+        return "loop"
+    if comm == "ros_spin":
+        return "spin"
+    return "dds" if comm.startswith("dds.") else "other"
+
+
+def _threads_cpu_s(pid: int) -> dict[str, float]:
+    """CPU seconds of a process's live threads, summed by _thread_group."""
+    out: dict[str, float] = {}
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return out
+    for tid in tids:
+        try:
+            with open(f"/proc/{pid}/task/{tid}/stat") as f:
+                head, rest = f.read().rsplit(")", 1)
+            fields = rest.split()
+            g = _thread_group(head.split("(", 1)[1])
+            out[g] = out.get(g, 0.0) + (int(fields[11]) + int(fields[12])) / TICK
+        except (OSError, IndexError, ValueError):
+            pass
+    return out
+
+
 def _role(pid: int) -> str | None:
     try:
         cmd = open(f"/proc/{pid}/cmdline", "rb").read().decode(errors="replace")
@@ -98,6 +130,8 @@ class CpuSampler(threading.Thread):
         super().__init__(daemon=True)
         self.first: dict[str, tuple[float, float]] = {}
         self.last: dict[str, tuple[float, float]] = {}
+        self.threads_first: dict[str, dict[str, float]] = {}  # role -> thread group -> CPU s
+        self.threads_last: dict[str, dict[str, float]] = {}
         self.stop = threading.Event()
 
     def run(self):
@@ -113,6 +147,9 @@ class CpuSampler(threading.Thread):
                 if c is not None:
                     self.first.setdefault(role, (now, c))
                     self.last[role] = (now, c)
+                    th = _threads_cpu_s(pid)
+                    self.threads_first.setdefault(role, th)
+                    self.threads_last[role] = th
 
     def percent(self) -> dict[str, float]:
         out = {}
@@ -120,6 +157,17 @@ class CpuSampler(threading.Thread):
             t1, c1 = self.last[role]
             if t1 - t0 > 1.0:
                 out[role] = 100.0 * (c1 - c0) / (t1 - t0)
+        return out
+
+    def thread_percent(self) -> dict[str, float]:
+        """'<role> <group>' -> CPU of one core [%] over the run (where each process's CPU goes)."""
+        out = {}
+        for role, (t0, _) in self.first.items():
+            t1 = self.last[role][0]
+            if t1 - t0 > 1.0:
+                a, b = self.threads_first[role], self.threads_last[role]
+                for g in ("loop", "spin", "dds", "other"):
+                    out[f"{role} {g}"] = 100.0 * (b.get(g, 0.0) - a.get(g, 0.0)) / (t1 - t0)
         return out
 
 
@@ -182,7 +230,7 @@ def run_variant(name: str, seconds: float, hog: bool) -> dict:
             os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
     ctrl = _summary(os.path.join(out, "logs", "run_controller.log"))
     ctrl["stale_while_running"] = stale_while_running(os.path.join(out, "run"))
-    return {"cpu": sampler.percent(), "controller": ctrl,
+    return {"cpu": {**sampler.percent(), **sampler.thread_percent()}, "controller": ctrl,
             "plant": _summary(os.path.join(out, "logs", "run_plant.log")), "out": out}
 
 
@@ -218,7 +266,7 @@ def run_baseline(seconds: float, hog: bool) -> dict:
             hog_p.wait()
     ctrl = _summary(os.path.join(out, "logs", "run_controller.log"))
     ctrl["stale_while_running"] = stale_while_running(os.path.join(out, "run"))
-    return {"cpu": sampler.percent(), "controller": ctrl,
+    return {"cpu": {**sampler.percent(), **sampler.thread_percent()}, "controller": ctrl,
             "plant": _summary(os.path.join(out, "logs", "run_plant.log")), "out": out}
 
 
@@ -253,6 +301,10 @@ def main() -> int:
         ("plant CPU of one core [%] (target ≤ 20)", lambda r: _f(r["cpu"], "plant", "{:.0f}")),
         ("controller CPU [%] (≤ 10)", lambda r: _f(r["cpu"], "controller", "{:.0f}")),
         ("recorder CPU [%] (≤ 10)", lambda r: _f(r["cpu"], "recorder", "{:.0f}")),
+    ] + [(f"  {role} CPU by thread: loop / spin / dds / other [%]",
+          (lambda role: lambda r: " / ".join(_f(r["cpu"], f"{role} {g}", "{:.1f}")
+                                             for g in ("loop", "spin", "dds", "other")))(role))
+         for role in ("plant", "controller", "recorder")] + [
         ("controller compute per tick p50 / p99 [µs] (≤ 60 / 150)",
          lambda r: f"{_f(r['controller'], 'compute_p50_us')} / {_f(r['controller'], 'compute_p99_us')}"),
         ("controller period error p99 / max [µs] (≤ 100 / 2,000)",
@@ -271,6 +323,10 @@ def main() -> int:
          lambda r: f"{_f(r['plant'], 'period_err_p99_us')} / {_f(r['plant'], 'period_err_max_us')}"),
         ("plant rate [Hz] / overruns",
          lambda r: f"{_f(r['plant'], 'rate_hz', '{:.1f}')} / {_f(r['plant'], 'overruns')}"),
+    ] + [(f"  plant tick: {p} p50 / p99 [µs]",
+          (lambda p: lambda r: f"{_f(r['plant'], p + '_p50_us', '{:.1f}')} / "
+                               f"{_f(r['plant'], p + '_p99_us', '{:.1f}')}")(p))
+         for p in ("catch_up", "encode", "publish", "take", "integrate", "tabulate")] + [
         ("plant lag p99 / max [µs] (≤ 200 p99)",
          lambda r: f"{_f(r['plant'], 'lag_p99_us')} / {_f(r['plant'], 'lag_max_us')}"),
         ("sensor → command at the plant p50 / p99 [µs]",

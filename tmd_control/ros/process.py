@@ -13,7 +13,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
-from tmd_control.runtime.rate_loop import gil_switch_s
+from tmd_control.runtime.rate_loop import gil_switch_s, name_os_thread
 
 
 class Interrupted(Exception):
@@ -177,6 +177,7 @@ def _exit_watchdog(code: int, seconds: float) -> None:
 
 def _spin(executor, spinning: threading.Event) -> None:
     """Execute callbacks while ``spinning`` is set (run_node's stop clears it and wakes the executor)."""
+    name_os_thread("ros_spin")
     try:
         while spinning.is_set():
             executor.spin_once(timeout_sec=0.5)

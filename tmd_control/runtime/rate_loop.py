@@ -76,6 +76,15 @@ def _release_switch_interval(seconds: float) -> None:
         sys.setswitchinterval(min([_switch_saved[0], *_switch_users]))
 
 
+def name_os_thread(name: str) -> None:
+    """Give the calling thread ``name`` (first 15 bytes) in the OS too, so /proc, top -H and
+    the benchmarks can tell its CPU from the middleware's threads (prctl PR_SET_NAME)."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(15, name.encode()[:15], 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
 def renice_threads(nice: int, names: tuple[str, ...] = (), os_prefixes: tuple[str, ...] = ()) -> list[str]:
     """Give this process's Python threads called ``names``, and its OS threads whose name starts
     with one of ``os_prefixes`` (the middleware's: 'dds.'), the CFS niceness ``nice``; warnings
@@ -227,6 +236,7 @@ class FixedRateLoop:
         return self._thread.is_alive()
 
     def _run(self) -> None:
+        name_os_thread(self._thread.name)
         self.warnings = apply_realtime(*self.rt)
         _claim_switch_interval(self.switch_s)
         self._ready.set()
