@@ -220,10 +220,14 @@ class ControllerNode(LifecycleNode):
             self.waiter = None
 
     def destroy_node(self):
-        self._stop_lockstep_inputs()  # its wait set must not outlive the node's entities
-        self._stop_diagnostics()
+        """Destroy every entity now, not when the garbage collector frees this object: the hidden io
+        node's sensor subscriptions and rclpy's lifecycle state machine (its 5 services, the
+        transition_event publisher and the node itself) stayed on the ROS graph until then."""
+        self.stop_and_zero()  # the loop polls the io node: stopped first
+        self._destroy_interfaces()  # lockstep wait set, threads, io node, publishers
         self.close_worker()
-        return super().destroy_node()
+        super().destroy_node()
+        self._state_machine.destroy_when_not_in_use()  # rclpy's LifecycleNode.destroy_node leaves it
 
     def _stop_diagnostics(self) -> None:
         """Stop the diagnostics and design-report threads (before their publishers go)."""
