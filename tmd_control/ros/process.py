@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import ctypes
 import faulthandler
+import gc
 import os
 import signal
 import sys
@@ -80,6 +81,7 @@ def run_node(node_factory, argv=None) -> int:
         # triggered by the stop: its (empty) callback is work, so the spin thread's spin_once
         # returns at once (executor.wake() only re-arms the wait, which then ran to its timeout)
         wake = node.create_guard_condition(lambda: None)
+        _freeze_start_up()
         spin = threading.Thread(target=_spin, args=(executor, spinning), name="ros_spin", daemon=True)
         spin.start()
         try:
@@ -94,6 +96,18 @@ def run_node(node_factory, argv=None) -> int:
         return code
     finally:
         _stop_in_order(node, executor, spin, spinning, wake, code)
+
+
+def _freeze_start_up() -> None:
+    """Collect, then freeze what start-up built (the modules, the node: ~52,000 objects), before any loop runs.
+
+    A full collection scanned all of it: 14-30 ms during which no thread of the process ran
+    Python (gc callbacks, in the plant and the controller). Frozen objects are never scanned
+    again (nor freed: they live as long as the process anyway). Only here, in a node's own
+    process: a freeze inside FixedRateLoop.start() also froze a test process's earlier nodes.
+    """
+    gc.collect()
+    gc.freeze()
 
 
 def exit_process(code: int) -> None:
