@@ -285,3 +285,23 @@ def test_excitation_law_is_open_loop_in_sample_time_and_says_so(ros):
         assert stamp == k * 1_000_000
         assert u == pytest.approx(table[k % 2000], abs=1e-12)
     assert wait_for(lambda: any("OPEN LOOP" in m for m in diags), 5.0), diags
+
+
+def test_destroy_node_takes_every_entity_off_the_graph(ros):
+    """destroy_node removes the hidden io node (the sensor subscriptions) and the lifecycle node at
+    once, while the object still lives: they used to stay until the garbage collector freed it."""
+    from rclpy.node import Node
+
+    watcher = ros.add(Node("graph_watcher", context=ros.context))
+    node = make_controller(ros)
+    activate(node)
+
+    def on_graph():
+        return {n for n, _ in watcher.get_node_names_and_namespaces()} & {"tmd_controller", "_tmd_controller_io"}
+    assert wait_for(lambda: len(on_graph()) == 2, 10)
+    assert wait_for(lambda: watcher.count_subscribers("relative_displacement") == 1, 10)
+    ros.executor.remove_node(node)
+    ros.nodes.remove(node)
+    node.destroy_node()  # `node` is still referenced: nothing here is left to the garbage collector
+    assert wait_for(lambda: not on_graph(), 10), on_graph()
+    assert watcher.count_subscribers("relative_displacement") == 0
