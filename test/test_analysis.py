@@ -126,3 +126,34 @@ def test_plot_envelope_keeps_every_bins_extremes_in_time_order():
                for i, c in enumerate(chunks))
     short = np.arange(10.0)
     assert envelope(short, short)[1] is short
+
+
+def test_offline_open_loop_places_lost_messages_by_their_stamps():
+    """A recorder that lost messages (realtime) leaves gaps: the open-loop comparison must use
+    every force it has, each at its own stamp. Reference: the passive rig run offline (the
+    reference scenario without ROS or the bag); before, unequal counts silently set F = 0 and
+    the ground truth was placed by index (a ratio of 30.6 instead of 1 was seen)."""
+    from dataclasses import replace
+
+    from tmd_control.recording.rundata import Series, load
+    from tmd_control.tools.analyze import design_from_json, offline_open_loop
+
+    run = load(REF)
+    design = design_from_json(run.design)
+
+    def drop(s, idx):
+        keep = np.ones(len(s), bool)
+        keep[idx] = False
+        return Series(s.stamp[keep], s.log_time[keep], {k: v[keep] for k, v in s.values.items()}), keep
+
+    g, kept = drop(run.series["ground_truth"], [1000, 2500, 2501, 2502])
+    f, _ = drop(run.series["disturbance_force"], [300, 4000])  # the chirp's force: 5998 of 6000
+    lossy = replace(run, series={**run.series, "ground_truth": g, "disturbance_force": f})
+    passive = offline("passive").z1[:6000]
+    rms = np.sqrt(np.mean(passive ** 2))
+    for r, want in ((run, passive), (lossy, passive[kept])):
+        z1 = offline_open_loop(r, design)
+        assert len(z1) == len(want)
+        assert np.max(np.abs(z1 - want)) < 0.01 * rms, np.max(np.abs(z1 - want)) / rms
+    no_force = replace(run, series={k: v for k, v in run.series.items() if k != "disturbance_force"})
+    assert offline_open_loop(no_force, design) is None  # not a run without force: not available

@@ -50,22 +50,30 @@ def plant_period(run: RunData) -> float | None:
 
 
 def offline_open_loop(run: RunData, design: Design) -> np.ndarray | None:
-    """z1 of the passive TMD (u = 0) under this bag's recorded floor motion and force."""
+    """z1 of the passive TMD (u = 0) under this bag's recorded floor motion and force, at each
+    recorded ground-truth step; None without ground truth or without ``disturbance_force``.
+
+    Both topics are placed in time by their stamps (the plant stamps each step with its own
+    time, t_start + k Ts), so a message the recorder lost leaves a gap that is interpolated
+    across, never a shift of everything after it, and a force history shorter or longer than
+    the ground truth is still used as recorded.
+    """
     from tmd_plant_sim.disturbances import Recorded
     from tmd_plant_sim.plant import simulate
 
-    g, Ts = run.series.get("ground_truth"), plant_period(run)
-    if g is None or Ts is None or len(g) < 10:
+    g, f, Ts = run.series.get("ground_truth"), run.series.get("disturbance_force"), plant_period(run)
+    if g is None or f is None or Ts is None or len(g) < 10 or len(f) < 2:
         return None
-    t = np.arange(len(g)) * Ts
+    t = (g.stamp - g.stamp[0]) * 1e-9
     floor = Recorded(t, g.values["z0"] - g.values["z0"][0], g.values["v0"])
-    if "disturbance_force" in run.series and len(run.series["disturbance_force"]) == len(g):
-        F = run.series["disturbance_force"].values["F"]
-    else:
-        F = np.zeros(len(g))
-    force = Recorded(t, F, np.gradient(F, t))
+    tf, F = (f.stamp - g.stamp[0]) * 1e-9, f.values["F"]
+    keep = tf >= 0  # the force from the first ground-truth step on
+    force = Recorded(tf[keep], F[keep], np.gradient(F[keep], tf[keep]), t0=0.0) if keep.sum() >= 2 else None
+    if force is None:
+        return None
     r = simulate(design.plant, lambda *a: 0.0, 1.0 / Ts, t[-1], floor=floor, force=force)
-    return r.z1[:len(g)] + g.values["z0"][0]
+    k = np.minimum(np.rint(t / Ts).astype(int), len(r.z1) - 1)  # each recorded step's index
+    return r.z1[k] + g.values["z0"][0]
 
 
 def timing(run: RunData, design: Design | None) -> dict:
