@@ -88,8 +88,9 @@ def test_phase_times_give_percentiles_per_phase():
         ph.add(i * 1e-6, 1e-6)
     s = ph.summary()
     assert s["take_p50_us"] == pytest.approx(150.5) and s["take_p99_us"] == pytest.approx(199.01)
-    assert s["law_p50_us"] == pytest.approx(1.0) and set(s) == {"take_p50_us", "take_p99_us", "law_p50_us",
-                                                                 "law_p99_us"}
+    assert s["take_max_us"] == pytest.approx(200.0) and s["law_max_us"] == pytest.approx(1.0)
+    assert s["law_p50_us"] == pytest.approx(1.0) and set(s) == {"take_p50_us", "take_p99_us", "take_max_us",
+                                                                 "law_p50_us", "law_p99_us", "law_max_us"}
     assert ph.summary(last=10)["take_p50_us"] == pytest.approx(195.5)
 
 
@@ -133,3 +134,4 @@ def test_renice_threads_sets_only_the_named_threads():
     finally:
         done.set()
         named.join(5)
+

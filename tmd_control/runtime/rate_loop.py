@@ -152,13 +152,14 @@ class PhaseTimes:
             self.rings[p].append(s)
 
     def summary(self, last: int | None = None) -> dict[str, float]:
-        """``<phase>_p50_us`` and ``<phase>_p99_us`` of each phase."""
+        """``<phase>_p50_us``, ``<phase>_p99_us`` and ``<phase>_max_us`` of each phase."""
         out = {}
         for p, ring in self.rings.items():
             v = ring.last(last) * 1e6
             if len(v):
                 out[f"{p}_p50_us"] = float(np.percentile(v, 50))
                 out[f"{p}_p99_us"] = float(np.percentile(v, 99))
+                out[f"{p}_max_us"] = float(v.max())
         return out
 
 
