@@ -13,6 +13,7 @@ import re
 import random
 import signal
 import subprocess
+import sys
 import time
 
 import numpy as np
@@ -146,6 +147,39 @@ def test_recorder_killed_the_run_goes_on_and_the_bag_is_recovered(procs, ros, tm
     an = subprocess.run([executable("tmd-analyze"), str(bag), "--out", str(tmp_path / "an")],
                         capture_output=True, text=True, timeout=60)
     assert an.returncode == 0 and "cut short" in an.stdout and "Traceback" not in an.stderr, an.stderr
+
+
+def test_a_stalled_plant_gives_the_drive_every_command_at_its_arrival(procs, ros, tmp_path):
+    """SIGSTOP the plant for 80 ms (more than the drive's 50 ms watchdog) while a controller
+    keeps commanding U: the commands kept coming, so the catch-up applies each at the step it
+    arrived and the watchdog never trips (before, the catch-up held the last command and the
+    watchdog zeroed it after 50 ms of each stall: the ground truth's applied force dropped to 0)."""
+    from ros_helpers import Proc
+
+    U = 1.5
+    truth, sub = _listen(ros, "truth_listener", "ground_truth")
+    fake = Proc([sys.executable, f"{ROOT}/test/fake_sensors.py", "--force", str(U), "--fifo", "60"],
+                str(tmp_path / "fake_controller.log"))
+    try:
+        plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML)
+        assert wait_for(lambda: len(truth) > 500, 30)
+        for _ in range(4):
+            os.kill(plant.p.pid, signal.SIGSTOP)
+            time.sleep(0.08)
+            os.kill(plant.p.pid, signal.SIGCONT)
+            time.sleep(0.3)
+        n = len(truth)
+        assert wait_for(lambda: len(truth) > n + 200, 30)
+        plant.interrupt()
+        assert plant.wait(5) == 0
+    finally:
+        fake.close()
+    applied = np.array([cdr.decode_joint_state(b).effort[1] for b in truth])
+    first = int(np.argmax(applied == U))  # from the first command on, the drive applies U
+    zeros = np.flatnonzero(applied[first:] != U)
+    assert applied[first] == U and not len(zeros), (first, zeros[:5], zeros[-5:], len(zeros), plant.text()[-1500:])
+    st = json.loads(re.findall(r"loop summary: (\{.*\})", plant.text())[-1])
+    assert st["watchdog_faults"] == 0 and st["catch_up_steps"] >= 4 * 60, st
 
 
 def test_a_stalled_plant_keeps_physical_time(procs, ros):

@@ -47,6 +47,8 @@ RECORDER_STALL_S = 3.0
 NODE_NAME = "tmd_plant_sim"
 SCHEMA = PLANT_SIM
 STATE_NAMES = ("main_mass", "tmd")
+#: how long a late realtime tick waits for the commands sent meanwhile (PlantNode._await_sent_commands)
+CATCH_UP_DELIVERY_S = 0.005
 TRUTH_NAMES = ("floor", "main_mass", "tmd")
 
 
@@ -255,17 +257,18 @@ class PlantNode(Node):
                            f"the rig in real time now; stopping")
         clock = time.perf_counter  # the phases of the tick, for the breakdown in /diagnostics
         t0 = clock()
-        pending = None  # the plant step at which the newest command arrived (the drive gets it then)
+        arrivals = []  # (plant step it arrived at, u) of the commands that came while late, oldest first
         if behind > 0:
             self.late_ticks += 1
-            pending = self._take_newest_force()  # the newest command that came while late
+            arrivals = self._await_sent_commands(k - self._k0)
             for _ in range(behind):
                 if self._finished():
                     return False
                 self._publish_truth(self._origin_ns + self.rig.k * self.period_ns)
-                use = pending is not None and self.rig.k >= pending
-                self._advance(use)  # before its arrival the drive holds the previous command
-                pending = None if use else pending
+                u = None  # the drive gets each command at the step it came, as a real one would
+                while arrivals and arrivals[0][0] <= self.rig.k:
+                    u = arrivals.pop(0)[1]
+                self._advance(u)
                 self.catch_up_steps += 1
         if self._finished():
             return False
@@ -277,9 +280,9 @@ class PlantNode(Node):
             pub.publish(data)
         t3 = clock()
         self.lag.append(time.time_ns() - stamp)
-        newest = self._take_newest_force()
+        arrivals += self._take_forces()
         t4 = clock()
-        self._advance(newest is not None or pending is not None)
+        self._advance(arrivals[-1][1] if arrivals else None)  # the newest command for this period
         t5 = clock()
         self.rig.sim.prepare()
         self.rt_phases.add(t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, clock() - t5)
@@ -289,27 +292,45 @@ class PlantNode(Node):
         self.finished = self.steps is not None and self.rig.k >= self.steps
         return self.finished
 
-    def _take_newest_force(self) -> int | None:
-        """realtime: take the newest actuator_force waiting; the plant step it arrived at, or None.
+    def _await_sent_commands(self, now_step: int) -> list[tuple[int, float]]:
+        """The commands sent while the plant was late (see ``_take_forces``), once the middleware
+        has delivered them: up to CATCH_UP_DELIVERY_S for one sent in the last two steps.
 
-        The arrival (its DDS receive time on the wall clock) places the command in plant time,
-        so the drive's watchdog counts from when the command came, also across a catch-up.
+        After a stall of this process (its middleware threads stalled too) the loop thread,
+        SCHED_FIFO, wakes before them: without the wait, the commands sent meanwhile came a
+        tick after the catch-up, whose drive had then seen none and tripped its watchdog. A
+        controller that is really silent costs a late tick these few milliseconds more.
         """
-        got = self.poll_force.drain_with_time()
-        if got is None:
-            return None
-        before = self.commands
-        self._take_force(got[0], realtime=True)
-        if self.commands == before:  # refused: undecodable or non-finite
-            return None
-        received = got[1] or time.time_ns()
-        return (received - self._origin_ns) // self.period_ns
+        arrivals = self._take_forces()
+        give_up = time.perf_counter() + CATCH_UP_DELIVERY_S
+        while (not arrivals or arrivals[-1][0] < now_step - 2) and time.perf_counter() < give_up:
+            time.sleep(0.0005)
+            arrivals += self._take_forces()
+        return arrivals
 
-    def _advance(self, new_command: bool) -> None:
-        """Integrate one period: the drive gets the held force as a new command, or none (watchdog)."""
+    def _take_forces(self) -> list[tuple[int, float]]:
+        """realtime: every actuator_force waiting, oldest first, as (plant step it arrived at, u);
+        refused ones (undecodable, non-finite) left out.
+
+        The time it was sent (the middleware's source timestamp: same host, same clock) places
+        each command in plant time: the physical drive gets it then, even while this process,
+        its middleware threads included, is late or stopped. So a late plant's catch-up gives
+        the drive every command at its step, and the watchdog counts from there: a plant that
+        was late is not a controller that fell silent.
+        """
+        out = []
+        for raw, info in self.poll_force.take_all():
+            u = self._take_force(raw, realtime=True)
+            if u is not None:
+                sent = int(info.get("source_timestamp", 0) or info.get("received_timestamp", 0)) or time.time_ns()
+                out.append(((sent - self._origin_ns) // self.period_ns, u))
+        return out
+
+    def _advance(self, u: float | None) -> None:
+        """Integrate one period: the drive gets the command ``u``, or none (it holds the last; watchdog)."""
         rig = self.rig
         tripped = rig.watchdog_tripped
-        rig.advance(self._force if new_command else None)
+        rig.advance(u)
         if rig.watchdog_tripped and not tripped:
             self.get_logger().warning(
                 f"command watchdog: no actuator command for {rig.actuator.command_timeout * 1e3:g} ms of plant "
@@ -377,7 +398,7 @@ class PlantNode(Node):
                 if self._stop.is_set():
                     return
                 t2 = clock()
-                self._advance(got)
+                self._advance(self._force if got else None)
                 self.phases.add(t0 - t_rec, t1 - t0, t2 - t1, clock() - t2)
         except Exception as e:  # divergence or any other failure: reported, never a silent death
             self._failed(e)
@@ -452,16 +473,17 @@ class PlantNode(Node):
             self.waiter.wait(min(left, 0.1))
         return False
 
-    def _take_force(self, raw: bytes, realtime: bool) -> None:
+    def _take_force(self, raw: bytes, realtime: bool) -> float | None:
+        """Decode and count one actuator_force; its u, or None when refused (undecodable, non-finite)."""
         try:
             stamp, _, force, _ = cdr.decode_wrench_stamped(raw)
         except cdr.CdrError as e:
             self.get_logger().error(f"undecodable actuator_force ignored: {e}")
-            return
+            return None
         u = force[0]
         if not math.isfinite(u):
             self.get_logger().error(f"non-finite actuator force {u} ignored; holding the last one")
-            return
+            return None
         if realtime:
             self.latency.append(time.time_ns() - stamp)
         with self._cv:
@@ -469,6 +491,7 @@ class PlantNode(Node):
             self._force_stamp = stamp
             self.commands += 1
             self._cv.notify_all()
+        return u
 
     def _publish_diagnostics(self) -> None:
         rig = self.rig
