@@ -8,6 +8,8 @@ a 20 N pulse every 5 s, recorder in wall time). Prints, per minute, what each no
 bytes written), the resident memory of each process (and of its children, e.g. the
 design worker) at start and end, the nodes' final loop summaries, and every fault
 counter that moved. On an idle machine it must show no growth and no fault.
+Beside the rig, one ROS-free probe per CPU (SCHED_FIFO 90, pinned, 1 ms sleeps) reports
+how long the machine itself stopped running it: stalls the rig cannot cause or avoid.
 Not a test: a benchmark to read (exit status 1 only when a node failed).
 """
 from __future__ import annotations
@@ -28,6 +30,48 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 FAULT_KEYS = ("stale_input", "bad_input", "missing_input", "stamp_skew", "future_stamp", "out_of_order",
               "implausible", "malformed", "overruns", "missed_commands", "watchdog_faults", "catch_up_steps",
               "design_worker_errors")
+
+
+#: one CPU's stall probe: prints every gap between 1 ms sleeps longer than 8 ms [ms] (no ROS, no GIL sharing)
+MACHINE_PROBE = """
+import os, sys, time
+os.sched_setaffinity(0, {int(sys.argv[1])})
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(90))
+except OSError:
+    print("normal-scheduler", flush=True)
+prev = time.perf_counter()
+while True:
+    time.sleep(0.001)
+    now = time.perf_counter()
+    if now - prev > 0.008:
+        print(f"{(now - prev) * 1e3:.1f}", flush=True)
+    prev = now
+"""
+
+
+def start_probes(out: str) -> list[tuple[subprocess.Popen, str]]:
+    """The machine-stall probes, one per CPU, each writing its gaps to a file in ``out``."""
+    probes = []
+    for cpu in sorted(os.sched_getaffinity(0)):
+        path = os.path.join(out, f"machine_probe_cpu{cpu}.txt")
+        probes.append((subprocess.Popen([sys.executable, "-c", MACHINE_PROBE, str(cpu)], stdout=open(path, "w"),
+                                        start_new_session=True), path))
+    return probes
+
+
+def probe_report(probes: list[tuple[subprocess.Popen, str]]) -> str:
+    """Stop the probes; one line per CPU: stalls over 8 / 20 (sensor timeout) / 50 ms (watchdog), worst."""
+    lines = []
+    for p, path in probes:
+        p.kill()
+        p.wait(5)
+        text = open(path).read().split()
+        gaps = [float(g) for g in text if g != "normal-scheduler"]
+        how = " (normal scheduler: not permitted)" if "normal-scheduler" in text else ""
+        lines.append(f"  {os.path.basename(path)[14:-4]}: {len(gaps)} over 8 ms, {sum(g > 20 for g in gaps)} over 20, "
+                     f"{sum(g > 50 for g in gaps)} over 50, worst {max(gaps, default=0.0):.1f} ms{how}")
+    return "\n".join(lines)
 
 
 def rss_kb(pid: int) -> int:
@@ -116,6 +160,7 @@ def main(argv=None) -> int:
     diag = Diagnostics()
     procs: dict[str, tuple[subprocess.Popen, str]] = {}
     status = 0
+    probes = start_probes(out)
     try:
         procs["recorder"] = start("recorder", "tmd_control.ros.recorder_node",
                                   ["-p", f"out:={bag}", "-p", "time:=wall"], out)
@@ -143,8 +188,12 @@ def main(argv=None) -> int:
                 "bag": 0}
         minute = 0
         rss1 = dict(rss0)
+        faults1 = dict(faults0)
         while procs["plant"][0].poll() is None:
             time.sleep(0.5)
+            # while the plant runs (newest /diagnostics: up to ~1.5 s before its end): the
+            # controller's ticks after the plant stopped are stale by design and do not count
+            faults1 = {(n, k): diag.value(n, k) for n in ("tmd_plant_sim", "tmd_controller") for k in FAULT_KEYS}
             rss1.update({n: r for n, (p, _) in procs.items() if (r := rss_kb(p.pid))})  # newest while alive
             if any(p.poll() is not None for n, (p, _) in procs.items() if n != "plant"):
                 status = 1
@@ -164,7 +213,7 @@ def main(argv=None) -> int:
                       f"{(now['bag'] - last['bag']) / 1e6:7.1f} {rss:>24}", flush=True)
                 last = now
         time.sleep(1.5)  # the last diagnostics
-        faults1 = {(n, k): diag.value(n, k) for n in ("tmd_plant_sim", "tmd_controller") for k in FAULT_KEYS}
+        faults1.update({("tmd_plant_sim", k): diag.value("tmd_plant_sim", k) for k in FAULT_KEYS})  # its final ones
     finally:
         for name in ("plant", "controller", "recorder"):
             if name in procs and procs[name][0].poll() is None:
@@ -176,6 +225,7 @@ def main(argv=None) -> int:
                     os.killpg(p.pid, signal.SIGKILL)
                     p.wait(5)
         diag.close()
+    print("the machine itself, ROS-free SCHED_FIFO probes (1 ms sleeps), gaps:\n" + probe_report(probes))
     codes = {n: p.returncode for n, (p, _) in procs.items()}
     print("exit codes: " + json.dumps(codes))
     if any(c != 0 for c in codes.values()):
@@ -192,7 +242,7 @@ def main(argv=None) -> int:
         print(f"  {n:10s} {found[-1] if found else '(none)'}")
     moved = {f"{n}.{k}": (faults0[(n, k)], faults1[(n, k)]) for (n, k) in faults0
              if faults1[(n, k)] == faults1[(n, k)] and faults1[(n, k)] != faults0[(n, k)]}
-    print("fault counters that moved (warm-up -> end): " + (json.dumps(moved) if moved else "none"))
+    print("fault counters that moved (warm-up -> end of the plant's run): " + (json.dumps(moved) if moved else "none"))
     rec_text = open(procs["recorder"][1], errors="replace").read()
     done = re.findall(r"bag .* finished: (\d+) messages", rec_text)
     print(f"bag: {done[-1] if done else '?'} messages")
