@@ -92,9 +92,9 @@ def _thread_group(comm: str) -> str:
     return "dds" if comm.startswith("dds.") else "other"
 
 
-def _threads_cpu_s(pid: int) -> dict[str, float]:
-    """CPU seconds of a process's live threads, summed by _thread_group."""
-    out: dict[str, float] = {}
+def _threads_cpu_s(pid: int) -> dict[int, tuple[str, float]]:
+    """tid -> (_thread_group, CPU seconds) of a process's live threads."""
+    out: dict[int, tuple[str, float]] = {}
     try:
         tids = os.listdir(f"/proc/{pid}/task")
     except OSError:
@@ -104,8 +104,7 @@ def _threads_cpu_s(pid: int) -> dict[str, float]:
             with open(f"/proc/{pid}/task/{tid}/stat") as f:
                 head, rest = f.read().rsplit(")", 1)
             fields = rest.split()
-            g = _thread_group(head.split("(", 1)[1])
-            out[g] = out.get(g, 0.0) + (int(fields[11]) + int(fields[12])) / TICK
+            out[int(tid)] = (_thread_group(head.split("(", 1)[1]), (int(fields[11]) + int(fields[12])) / TICK)
         except (OSError, IndexError, ValueError):
             pass
     return out
@@ -130,8 +129,9 @@ class CpuSampler(threading.Thread):
         super().__init__(daemon=True)
         self.first: dict[str, tuple[float, float]] = {}
         self.last: dict[str, tuple[float, float]] = {}
-        self.threads_first: dict[str, dict[str, float]] = {}  # role -> thread group -> CPU s
-        self.threads_last: dict[str, dict[str, float]] = {}
+        #: role -> tid -> (group, CPU s at its first sample, at its last): a thread that ended
+        #: (a loop joined at stop) keeps what it used
+        self.threads: dict[str, dict[int, list]] = {}
         self.stop = threading.Event()
 
     def run(self):
@@ -147,9 +147,13 @@ class CpuSampler(threading.Thread):
                 if c is not None:
                     self.first.setdefault(role, (now, c))
                     self.last[role] = (now, c)
-                    th = _threads_cpu_s(pid)
-                    self.threads_first.setdefault(role, th)
-                    self.threads_last[role] = th
+                    seen = self.threads.setdefault(role, {})
+                    first_sample = not seen
+                    for tid, (g, cpu) in _threads_cpu_s(pid).items():
+                        if tid in seen:
+                            seen[tid][2] = cpu
+                        else:  # a thread born after the first sample used all its CPU within the run
+                            seen[tid] = [g, cpu if first_sample else 0.0, cpu]
 
     def percent(self) -> dict[str, float]:
         out = {}
@@ -165,9 +169,9 @@ class CpuSampler(threading.Thread):
         for role, (t0, _) in self.first.items():
             t1 = self.last[role][0]
             if t1 - t0 > 1.0:
-                a, b = self.threads_first[role], self.threads_last[role]
                 for g in ("loop", "spin", "dds", "other"):
-                    out[f"{role} {g}"] = 100.0 * (b.get(g, 0.0) - a.get(g, 0.0)) / (t1 - t0)
+                    used = sum(c1 - c0 for gg, c0, c1 in self.threads.get(role, {}).values() if gg == g)
+                    out[f"{role} {g}"] = 100.0 * used / (t1 - t0)
         return out
 
 
