@@ -161,7 +161,8 @@ def test_a_stalled_plant_gives_the_drive_every_command_at_its_arrival(procs, ros
     fake = Proc([sys.executable, f"{ROOT}/test/fake_sensors.py", "--force", str(U), "--fifo", "60"],
                 str(tmp_path / "fake_controller.log"))
     try:
-        plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML)
+        # the stand-in controller reads no sensors, so the plant would wait 10 s for one
+        plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", "sim.wait_for_controller:=0.0")
         assert wait_for(lambda: len(truth) > 500, 30)
         for _ in range(4):
             os.kill(plant.p.pid, signal.SIGSTOP)
@@ -179,7 +180,8 @@ def test_a_stalled_plant_gives_the_drive_every_command_at_its_arrival(procs, ros
     zeros = np.flatnonzero(applied[first:] != U)
     assert applied[first] == U and not len(zeros), (first, zeros[:5], zeros[-5:], len(zeros), plant.text()[-1500:])
     st = json.loads(re.findall(r"loop summary: (\{.*\})", plant.text())[-1])
-    assert st["watchdog_faults"] == 0 and st["catch_up_steps"] >= 4 * 60, st
+    # at most the start's, before the stand-in's first command (after it the drive never zeroed: above)
+    assert st["watchdog_faults"] <= 1 and st["catch_up_steps"] >= 4 * 60, st
 
 
 def test_a_stalled_plant_keeps_physical_time(procs, ros):

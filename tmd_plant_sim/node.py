@@ -48,7 +48,7 @@ NODE_NAME = "tmd_plant_sim"
 SCHEMA = PLANT_SIM
 STATE_NAMES = ("main_mass", "tmd")
 #: how long a late realtime tick waits for the commands sent meanwhile (PlantNode._await_sent_commands)
-CATCH_UP_DELIVERY_S = 0.005
+CATCH_UP_DELIVERY_S = 0.02
 TRUTH_NAMES = ("floor", "main_mass", "tmd")
 
 
@@ -110,6 +110,7 @@ class PlantNode(Node):
         self._cv = threading.Condition()
         self._force = 0.0
         self._force_stamp = -1
+        self._last_sent_step: int | None = None  #: realtime: the plant step the newest command was sent at
         self._stop = threading.Event()
 
     def _create_interfaces(self) -> None:
@@ -294,14 +295,17 @@ class PlantNode(Node):
 
     def _await_sent_commands(self, now_step: int) -> list[tuple[int, float]]:
         """The commands sent while the plant was late (see ``_take_forces``), once the middleware
-        has delivered them: up to CATCH_UP_DELIVERY_S for one sent in the last two steps.
+        has delivered them: when the controller was commanding up to the stall, up to
+        CATCH_UP_DELIVERY_S for one sent in the last two steps.
 
         After a stall of this process (its middleware threads stalled too) the loop thread,
         SCHED_FIFO, wakes before them: without the wait, the commands sent meanwhile came a
         tick after the catch-up, whose drive had then seen none and tripped its watchdog. A
-        controller that is really silent costs a late tick these few milliseconds more.
+        controller already silent before the stall is not waited for (no wait per late tick).
         """
         arrivals = self._take_forces()
+        if self._last_sent_step is None or self._last_sent_step < self.rig.k - 2:
+            return arrivals  # silent before this tick was late
         give_up = time.perf_counter() + CATCH_UP_DELIVERY_S
         while (not arrivals or arrivals[-1][0] < now_step - 2) and time.perf_counter() < give_up:
             time.sleep(0.0005)
@@ -324,6 +328,7 @@ class PlantNode(Node):
             if u is not None:
                 sent = int(info.get("source_timestamp", 0) or info.get("received_timestamp", 0)) or time.time_ns()
                 out.append(((sent - self._origin_ns) // self.period_ns, u))
+                self._last_sent_step = out[-1][0]
         return out
 
     def _advance(self, u: float | None) -> None:
