@@ -106,6 +106,9 @@ def test_sigkilled_recorder_during_a_split_loses_at_most_the_last_chunk_of_the_l
     plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", "sim.mode:=lockstep", "-p", "sim.duration:=600.0",
                   "-p", "sim.wait_for_recorder:=true")
     assert wait_for(lambda: "matched publisher of /ground_truth" in rec.text(), 30), rec.text()
+    # the plant steps once its peers are there: before that the splits (every 1 s, the controller's
+    # diagnostics alone) held no ground truth, and a kill then (seen with two hogs) left none to check
+    assert wait_for(lambda: "stepping from t = 0" in plant.text(), 30), plant.text()
     n0 = len(os.listdir(bag))  # files made before the plant ran (the controller's diagnostics)
     assert wait_for(lambda: len(os.listdir(bag)) >= n0 + 2, 60), rec.text()  # two splits while the plant ran
     time.sleep(0.5)
