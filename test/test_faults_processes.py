@@ -149,6 +149,21 @@ def test_recorder_killed_the_run_goes_on_and_the_bag_is_recovered(procs, ros, tm
     assert an.returncode == 0 and "cut short" in an.stdout and "Traceback" not in an.stderr, an.stderr
 
 
+def _stall_then_stop(plant, truth, before, stalls, stall_s, gap_s, after):
+    """Once ``before`` ground-truth messages came, SIGSTOP the plant ``stalls`` times for ``stall_s``
+    (``gap_s`` apart); once ``after`` more came, SIGINT it: it must exit with status 0."""
+    assert wait_for(lambda: len(truth) > before, 30)
+    for _ in range(stalls):
+        os.kill(plant.p.pid, signal.SIGSTOP)
+        time.sleep(stall_s)
+        os.kill(plant.p.pid, signal.SIGCONT)
+        time.sleep(gap_s)
+    n = len(truth)
+    assert wait_for(lambda: len(truth) > n + after, 30)
+    plant.interrupt()
+    assert plant.wait(5) == 0
+
+
 def test_a_stalled_plant_gives_the_drive_every_command_at_its_arrival(procs, ros, tmp_path):
     """SIGSTOP the plant for 80 ms (more than the drive's 50 ms watchdog) while a controller
     keeps commanding U: the commands kept coming, so the catch-up applies each at the step it
@@ -163,16 +178,7 @@ def test_a_stalled_plant_gives_the_drive_every_command_at_its_arrival(procs, ros
     try:
         # the stand-in controller reads no sensors, so the plant would wait 10 s for one
         plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", "sim.wait_for_controller:=0.0")
-        assert wait_for(lambda: len(truth) > 500, 30)
-        for _ in range(4):
-            os.kill(plant.p.pid, signal.SIGSTOP)
-            time.sleep(0.08)
-            os.kill(plant.p.pid, signal.SIGCONT)
-            time.sleep(0.3)
-        n = len(truth)
-        assert wait_for(lambda: len(truth) > n + 200, 30)
-        plant.interrupt()
-        assert plant.wait(5) == 0
+        _stall_then_stop(plant, truth, 500, 4, 0.08, 0.3, 200)
     finally:
         fake.close()
     applied = np.array([cdr.decode_joint_state(b).effort[1] for b in truth])
@@ -195,16 +201,7 @@ def test_a_stalled_plant_keeps_physical_time(procs, ros):
     received = []  # wall-clock receive time of each message
     truth, sub = _listen(ros, "truth_listener", "ground_truth", times=received)
     plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", "sim.wait_for_controller:=0.0")
-    assert wait_for(lambda: len(truth) > 300, 30)
-    for _ in range(5):
-        os.kill(plant.p.pid, signal.SIGSTOP)
-        time.sleep(0.03)
-        os.kill(plant.p.pid, signal.SIGCONT)
-        time.sleep(0.2)
-    n = len(truth)
-    assert wait_for(lambda: len(truth) > n + 300, 30)
-    plant.interrupt()
-    assert plant.wait(5) == 0
+    _stall_then_stop(plant, truth, 300, 5, 0.03, 0.2, 300)
     m = [cdr.decode_joint_state(b) for b in truth[:len(received)]]
     t = np.array([x.stamp_ns for x in m])
     steps = np.diff(t)
