@@ -103,7 +103,7 @@ class PlantNode(Node):
         self.latency = Ring(120_000)  # two minutes at 1 kHz [ns]
         self.phases = PhaseTimes(("recorder", "publish", "wait", "advance"), window=120_000)  # lockstep steps [s]
         #: where a realtime tick's time goes: catch-up (late ticks' missed periods), encode (four CDR
-        #: messages), publish (four), take (the newest force), integrate (one RK4 period), tabulate
+        #: messages), publish (four), take (the forces waiting), integrate (one RK4 period), tabulate
         #: (the next block of disturbances, once every REALTIME_TABLE_STEPS ticks, after publishing)
         self.rt_phases = PhaseTimes(("catch_up", "encode", "publish", "take", "integrate", "tabulate"),
                                     window=120_000)
@@ -258,7 +258,7 @@ class PlantNode(Node):
                            f"the rig in real time now; stopping")
         clock = time.perf_counter  # the phases of the tick, for the breakdown in /diagnostics
         t0 = clock()
-        arrivals = []  # (plant step it arrived at, u) of the commands that came while late, oldest first
+        arrivals = []  # (plant step it was sent at, u) of the commands sent while late, oldest first
         if behind > 0:
             self.late_ticks += 1
             arrivals = self._await_sent_commands(k - self._k0)
@@ -266,7 +266,7 @@ class PlantNode(Node):
                 if self._finished():
                     return False
                 self._publish_truth(self._origin_ns + self.rig.k * self.period_ns)
-                u = None  # the drive gets each command at the step it came, as a real one would
+                u = None  # the drive gets each command at the step it was sent, as a real one would
                 while arrivals and arrivals[0][0] <= self.rig.k:
                     u = arrivals.pop(0)[1]
                 self._advance(u)
@@ -313,7 +313,7 @@ class PlantNode(Node):
         return arrivals
 
     def _take_forces(self) -> list[tuple[int, float]]:
-        """realtime: every actuator_force waiting, oldest first, as (plant step it arrived at, u);
+        """realtime: every actuator_force waiting, oldest first, as (plant step it was sent at, u);
         refused ones (undecodable, non-finite) left out.
 
         The time it was sent (the middleware's source timestamp: same host, same clock) places

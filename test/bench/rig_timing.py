@@ -73,11 +73,17 @@ def _descendants(pid: int) -> list[int]:
     return out
 
 
+def _stat_cpu(path: str) -> tuple[str, float]:
+    """(name, user + system CPU seconds) from a /proc .../stat file (a process's or a thread's)."""
+    with open(path) as f:
+        head, rest = f.read().rsplit(")", 1)
+    fields = rest.split()
+    return head.split("(", 1)[1], (int(fields[11]) + int(fields[12])) / TICK
+
+
 def _cpu_s(pid: int) -> float | None:
     try:
-        with open(f"/proc/{pid}/stat") as f:
-            fields = f.read().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / TICK
+        return _stat_cpu(f"/proc/{pid}/stat")[1]
     except (OSError, IndexError, ValueError):
         return None
 
@@ -101,10 +107,8 @@ def _threads_cpu_s(pid: int) -> dict[int, tuple[str, float]]:
         return out
     for tid in tids:
         try:
-            with open(f"/proc/{pid}/task/{tid}/stat") as f:
-                head, rest = f.read().rsplit(")", 1)
-            fields = rest.split()
-            out[int(tid)] = (_thread_group(head.split("(", 1)[1]), (int(fields[11]) + int(fields[12])) / TICK)
+            comm, cpu = _stat_cpu(f"/proc/{pid}/task/{tid}/stat")
+            out[int(tid)] = (_thread_group(comm), cpu)
         except (OSError, IndexError, ValueError):
             pass
     return out
@@ -206,6 +210,25 @@ def stale_while_running(bag: str) -> int | None:
     return stale
 
 
+def _measure(out: str, hog: bool, run) -> dict:
+    """Call ``run()`` (one tmd-run writing its logs and bag to ``out``) with the CPU sampler and,
+    with ``hog``, one CPU hog beside it; then the CPU figures and both nodes' loop summaries."""
+    hog_p = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if hog else None
+    sampler = CpuSampler()
+    sampler.start()
+    try:
+        run()
+    finally:
+        sampler.stop.set()
+        if hog_p is not None:
+            hog_p.kill()
+            hog_p.wait()
+    ctrl = _summary(os.path.join(out, "logs", "run_controller.log"))
+    ctrl["stale_while_running"] = stale_while_running(os.path.join(out, "run"))
+    return {"cpu": {**sampler.percent(), **sampler.thread_percent()}, "controller": ctrl,
+            "plant": _summary(os.path.join(out, "logs", "run_plant.log")), "out": out}
+
+
 def run_variant(name: str, seconds: float, hog: bool) -> dict:
     from tmd_control.core.scenario import default_scenario
     from tmd_control.tools.run import run_once
@@ -220,22 +243,11 @@ def run_variant(name: str, seconds: float, hog: bool) -> dict:
         yaml.safe_dump(doc, f)
     saved = {k: os.environ.get(k) for k in env}
     os.environ.update(env)
-    hog_p = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if hog else None
-    sampler = CpuSampler()
-    sampler.start()
     try:
-        run_once(scenario, out, "run", seconds, extra, lambda: False)
+        return _measure(out, hog, lambda: run_once(scenario, out, "run", seconds, extra, lambda: False))
     finally:
-        sampler.stop.set()
-        if hog_p is not None:
-            hog_p.kill()
-            hog_p.wait()
         for k, v in saved.items():
             os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
-    ctrl = _summary(os.path.join(out, "logs", "run_controller.log"))
-    ctrl["stale_while_running"] = stale_while_running(os.path.join(out, "run"))
-    return {"cpu": {**sampler.percent(), **sampler.thread_percent()}, "controller": ctrl,
-            "plant": _summary(os.path.join(out, "logs", "run_plant.log")), "out": out}
 
 
 #: the branch point of the performance issue: its tmd-run, measured the same way in the same run
@@ -257,21 +269,9 @@ def run_baseline(seconds: float, hog: bool) -> dict:
 
     root = checkout(BASE)
     out = tempfile.mkdtemp(prefix="tmd_rig_timing_baseline_")
-    hog_p = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if hog else None
-    sampler = CpuSampler()
-    sampler.start()
-    try:
-        subprocess.run([sys.executable, "-c", _BASE_DRIVER, str(seconds), out], cwd=root, check=True,
-                       env={**os.environ, "PYTHONPATH": root}, stdout=subprocess.DEVNULL)
-    finally:
-        sampler.stop.set()
-        if hog_p is not None:
-            hog_p.kill()
-            hog_p.wait()
-    ctrl = _summary(os.path.join(out, "logs", "run_controller.log"))
-    ctrl["stale_while_running"] = stale_while_running(os.path.join(out, "run"))
-    return {"cpu": {**sampler.percent(), **sampler.thread_percent()}, "controller": ctrl,
-            "plant": _summary(os.path.join(out, "logs", "run_plant.log")), "out": out}
+    return _measure(out, hog, lambda: subprocess.run(
+        [sys.executable, "-c", _BASE_DRIVER, str(seconds), out], cwd=root, check=True,
+        env={**os.environ, "PYTHONPATH": root}, stdout=subprocess.DEVNULL))
 
 
 def _f(d: dict, key: str, fmt: str = "{:,.0f}") -> str:

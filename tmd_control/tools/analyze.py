@@ -66,11 +66,11 @@ def offline_open_loop(run: RunData, design: Design) -> np.ndarray | None:
         return None
     t = (g.stamp - g.stamp[0]) * 1e-9
     floor = Recorded(t, g.values["z0"] - g.values["z0"][0], g.values["v0"])
-    tf, F = (f.stamp - g.stamp[0]) * 1e-9, f.values["F"]
-    keep = tf >= 0  # the force from the first ground-truth step on
-    force = Recorded(tf[keep], F[keep], np.gradient(F[keep], tf[keep]), t0=0.0) if keep.sum() >= 2 else None
-    if force is None:
+    keep = f.stamp >= g.stamp[0]  # the force from the first ground-truth step on
+    if keep.sum() < 2:
         return None
+    tf, F = (f.stamp[keep] - g.stamp[0]) * 1e-9, f.values["F"][keep]
+    force = Recorded(tf, F, np.gradient(F, tf))
     r = simulate(design.plant, lambda *a: 0.0, 1.0 / Ts, t[-1], floor=floor, force=force)
     k = np.minimum(np.rint(t / Ts).astype(int), len(r.z1) - 1)  # each recorded step's index
     return r.z1[k] + g.values["z0"][0]
