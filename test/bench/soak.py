@@ -9,7 +9,9 @@ bytes written), the resident memory of each process (and of its children, e.g. t
 design worker) at start and end, the nodes' final loop summaries, and every fault
 counter that moved. On an idle machine it must show no growth and no fault.
 Beside the rig, one ROS-free probe per CPU (SCHED_FIFO 90, pinned, 1 ms sleeps) reports
-how long the machine itself stopped running it: stalls the rig cannot cause or avoid.
+how long the machine itself stopped running it: stalls the rig cannot cause or avoid. Each
+warning or error the nodes logged during the run is listed beside the machine stall at
+the same instant, if any: those without one are the rig's own faults.
 Not a test: a benchmark to read (exit status 1 only when a node failed).
 """
 from __future__ import annotations
@@ -32,7 +34,8 @@ FAULT_KEYS = ("stale_input", "bad_input", "missing_input", "stamp_skew", "future
               "design_worker_errors")
 
 
-#: one CPU's stall probe: prints every gap between 1 ms sleeps longer than 8 ms [ms] (no ROS, no GIL sharing)
+#: one CPU's stall probe: prints every gap between 1 ms sleeps longer than 8 ms [ms] and when it ended (no ROS, no
+#: GIL sharing)
 MACHINE_PROBE = """
 import os, sys, time
 os.sched_setaffinity(0, {int(sys.argv[1])})
@@ -45,7 +48,7 @@ while True:
     time.sleep(0.001)
     now = time.perf_counter()
     if now - prev > 0.008:
-        print(f"{(now - prev) * 1e3:.1f}", flush=True)
+        print(f"{(now - prev) * 1e3:.1f} {time.time():.3f}", flush=True)  # the gap [ms], when it ended [s]
     prev = now
 """
 
@@ -66,12 +69,44 @@ def probe_report(probes: list[tuple[subprocess.Popen, str]]) -> str:
     for p, path in probes:
         p.kill()
         p.wait(5)
-        text = open(path).read().split()
-        gaps = [float(g) for g in text if g != "normal-scheduler"]
+        text = open(path).read().splitlines()
+        gaps = [float(line.split()[0]) for line in text if line != "normal-scheduler"]
         how = " (normal scheduler: not permitted)" if "normal-scheduler" in text else ""
         lines.append(f"  {os.path.basename(path)[14:-4]}: {len(gaps)} over 8 ms, {sum(g > 20 for g in gaps)} over 20, "
                      f"{sum(g > 50 for g in gaps)} over 50, worst {max(gaps, default=0.0):.1f} ms{how}")
     return "\n".join(lines)
+
+
+LOG_LINE = re.compile(r"^\[(WARN|ERROR)\] \[(\d+\.\d+)\] \[([^\]]+)\]: (.*)$")
+
+
+def fault_episodes(logs: list[str], probe_paths: list[str], t_from: float, t_to: float) -> str:
+    """Each warning or error the nodes logged in [t_from, t_to] (wall time [s]), beside the
+    longest machine stall a probe saw ending within 250 ms before it to 50 ms after it.
+
+    The nodes log a fault at most once a second, so an episode here may stand for several.
+    The last line counts the episodes that no machine stall explains: the rig's own faults.
+    """
+    stalls = []  # (end [s], gap [ms]) seen by any probe
+    for path in probe_paths:
+        for line in open(path).read().splitlines():
+            if line != "normal-scheduler":
+                gap, end = line.split()
+                stalls.append((float(end), float(gap)))
+    rows, unexplained = [], 0
+    for log in logs:
+        for line in open(log, errors="replace").read().splitlines():
+            m = LOG_LINE.match(line)
+            if not m or not t_from <= float(m[2]) <= t_to:
+                continue
+            t = float(m[2])
+            near = [gap for end, gap in stalls if t - 0.25 <= end <= t + 0.05]
+            unexplained += not near
+            stall = f"machine stall {max(near):6.1f} ms" if near else "no machine stall"
+            rows.append((t, f"  {t - t_from:8.3f} s  {stall}  {m[3]}: {m[4][:110]}"))
+    rows.sort()
+    return "\n".join([r for _, r in rows] + [f"  {len(rows)} episodes, {len(rows) - unexplained} at a machine stall, "
+                                               f"{unexplained} without one"])
 
 
 def rss_kb(pid: int) -> int:
@@ -176,6 +211,7 @@ def main(argv=None) -> int:
                 diag.value("tmd_plant_sim", "steps") < 1:
             time.sleep(0.2)
         time.sleep(2.0)  # warmed up: memory and counters measured from here
+        wall0 = time.time()
         rss0 = {n: rss_kb(p.pid) for n, (p, _) in procs.items()}
         faults0 = {(n, k): diag.value(n, k) for n in ("tmd_plant_sim", "tmd_controller") for k in FAULT_KEYS}
         print(f"soak: {a.minutes:g} min, full rig realtime, logs in {out}")
@@ -226,6 +262,11 @@ def main(argv=None) -> int:
                     p.wait(5)
         diag.close()
     print("the machine itself, ROS-free SCHED_FIFO probes (1 ms sleeps), gaps:\n" + probe_report(probes))
+    stepping = re.findall(r"\[(\d+\.\d+)\] \[tmd_plant_sim\]: stepping from t = 0", open(procs["plant"][1]).read())
+    if stepping:  # the plant's run in wall time: its first step plus the duration
+        print("the nodes' warnings and errors from warm-up to the plant's last step, each beside the machine's stall:")
+        print(fault_episodes([procs[n][1] for n in ("plant", "controller", "recorder")], [path for _, path in probes],
+                             wall0, float(stepping[-1]) + seconds))
     codes = {n: p.returncode for n, (p, _) in procs.items()}
     print("exit codes: " + json.dumps(codes))
     if any(c != 0 for c in codes.values()):

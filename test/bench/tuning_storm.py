@@ -16,7 +16,8 @@ controller's own /diagnostics (its tick count, overruns and zero-force counters)
 
 and prints per window: loop rate [Hz], its ratio to the undisturbed rate, zero-force ticks,
 overruns (ticks that started more than one period late: a gap > 2 ms between two ticks at
-1 kHz), the largest period error, and the requests answered
+1 kHz), the largest period error (over the diagnostics of the window, each covering its last 2 s), and
+the requests answered
 accepted / refused. ``--hogs N`` runs N busy processes (``while True: pass``) throughout.
 ``-p`` passes a parameter to the controller (e.g. ``-p tuning.min_interval:=0.0``).
 ``--controller-root DIR``: run the controller from another checkout of the project (its
@@ -116,7 +117,8 @@ def main() -> int:
             def window(storm: bool) -> dict:
                 n = len(rows)
                 wait_for(lambda: len(rows) > n, 5)
-                t0, v0 = rows[-1]
+                i0 = len(rows) - 1
+                t0, v0 = rows[i0]
                 cpu0 = _cpu_s(ctrl.p.pid)
                 spy = subprocess.Popen([a.py_spy, "record", "--gil", "--nonblocking", "--threads", "-r", "1000", "-f", "raw", "-o",
                                         a.profile, "-d", str(int(a.seconds)), "-p", str(ctrl.p.pid)],
@@ -129,6 +131,7 @@ def main() -> int:
                     th.start()
                 wait_for(lambda: rows[-1][0] >= t0 + a.seconds, a.seconds + 30, step=0.05)
                 t1, v1 = rows[-1]
+                err_max = max(float(v.get("period_err_max_us", 0)) for _, v in rows[i0 + 1:])  # each row: its last 2 s
                 cpu1 = _cpu_s(ctrl.p.pid)
                 stop.set()
                 if th:
@@ -139,7 +142,7 @@ def main() -> int:
                 def delta(key):
                     return float(v1.get(key, 0)) - float(v0.get(key, 0))
                 return dict(rate=delta("ticks") / (t1 - t0), zero=int(sum(delta(k) for k in ZERO_KEYS)),
-                            overruns=int(delta("overruns")), err_max=float(v1.get("period_err_max_us", 0)),
+                            overruns=int(delta("overruns")), err_max=err_max,
                             accepted=sum(1 for *_, got in answers if got),
                             refused=sum(1 for *_, got in answers if not got),
                             wrong=sum(1 for _, _, ok, got in answers if ok != got), seconds=t1 - t0,
