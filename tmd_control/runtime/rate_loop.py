@@ -120,7 +120,7 @@ class Ring:
     """A fixed-size float ring buffer: O(1) append from the loop, snapshots for statistics."""
 
     def __init__(self, size: int):
-        self.buf = np.zeros(size)
+        self.buf = np.full(size, 0.0)  # written now, so resident now: no page faults in the loop, no RSS growth
         self.n = 0  #: values appended so far
 
     def append(self, v: float) -> None:
