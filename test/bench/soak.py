@@ -10,8 +10,8 @@ design worker) at start and end, the nodes' final loop summaries, and every faul
 counter that moved. On an idle machine it must show no growth and no fault.
 Beside the rig, one ROS-free probe per CPU (SCHED_FIFO 90, pinned, 1 ms sleeps) reports
 how long the machine itself stopped running it: stalls the rig cannot cause or avoid. Each
-warning or error the nodes logged during the run is listed beside the machine stall at
-the same instant, if any: those without one are the rig's own faults.
+warning or error the nodes logged during the run is listed beside the time the probes lost
+in the 250 ms before it: those with none are the rig's own faults.
 Not a test: a benchmark to read (exit status 1 only when a node failed).
 """
 from __future__ import annotations
@@ -81,18 +81,19 @@ LOG_LINE = re.compile(r"^\[(WARN|ERROR)\] \[(\d+\.\d+)\] \[([^\]]+)\]: (.*)$")
 
 
 def fault_episodes(logs: list[str], probe_paths: list[str], t_from: float, t_to: float) -> str:
-    """Each warning or error the nodes logged in [t_from, t_to] (wall time [s]), beside the
-    longest machine stall a probe saw ending within 250 ms before it to 50 ms after it.
+    """Each warning or error the nodes logged in [t_from, t_to] (wall time [s]), beside what the
+    machine-stall probes lost in the 250 ms before it: the time the busiest CPU's probe did not
+    run (its gaps over 8 ms, summed) and the longest single gap.
 
     The nodes log a fault at most once a second, so an episode here may stand for several.
-    The last line counts the episodes that no machine stall explains: the rig's own faults.
+    The last line counts the episodes with no probe gap at all before them: the rig's own faults.
     """
-    stalls = []  # (end [s], gap [ms]) seen by any probe
+    stalls: dict[str, list[tuple[float, float]]] = {}  # per CPU: (start, end) [s] of each gap
     for path in probe_paths:
         for line in open(path).read().splitlines():
             if line != "normal-scheduler":
                 gap, end = line.split()
-                stalls.append((float(end), float(gap)))
+                stalls.setdefault(path, []).append((float(end) - float(gap) / 1e3, float(end)))
     rows, unexplained = [], 0
     for log in logs:
         for line in open(log, errors="replace").read().splitlines():
@@ -100,12 +101,16 @@ def fault_episodes(logs: list[str], probe_paths: list[str], t_from: float, t_to:
             if not m or not t_from <= float(m[2]) <= t_to:
                 continue
             t = float(m[2])
-            near = [gap for end, gap in stalls if t - 0.25 <= end <= t + 0.05]
-            unexplained += not near
-            stall = f"machine stall {max(near):6.1f} ms" if near else "no machine stall"
-            rows.append((t, f"  {t - t_from:8.3f} s  {stall}  {m[3]}: {m[4][:110]}"))
+            lost, longest = 0.0, 0.0
+            for gaps in stalls.values():
+                near = [min(b, t + 0.005) - max(a, t - 0.25) for a, b in gaps if b > t - 0.25 and a < t + 0.005]
+                lost, longest = max(lost, sum(near)), max([longest, *near])
+            unexplained += longest == 0.0
+            stall = f"machine lost {lost * 1e3:5.1f} ms, longest {longest * 1e3:5.1f}" if longest else \
+                "no machine stall              "
+            rows.append((t, f"  {t - t_from:8.3f} s  {stall}  {m[3]}: {m[4][:100]}"))
     rows.sort()
-    return "\n".join([r for _, r in rows] + [f"  {len(rows)} episodes, {len(rows) - unexplained} at a machine stall, "
+    return "\n".join([r for _, r in rows] + [f"  {len(rows)} episodes, {len(rows) - unexplained} after a machine stall, "
                                                f"{unexplained} without one"])
 
 
@@ -264,7 +269,7 @@ def main(argv=None) -> int:
     print("the machine itself, ROS-free SCHED_FIFO probes (1 ms sleeps), gaps:\n" + probe_report(probes))
     stepping = re.findall(r"\[(\d+\.\d+)\] \[tmd_plant_sim\]: stepping from t = 0", open(procs["plant"][1]).read())
     if stepping:  # the plant's run in wall time: its first step plus the duration
-        print("the nodes' warnings and errors from warm-up to the plant's last step, each beside the machine's stall:")
+        print("the nodes' warnings and errors from warm-up to the plant's last step, and the probes' time lost before each:")
         print(fault_episodes([procs[n][1] for n in ("plant", "controller", "recorder")], [path for _, path in probes],
                              wall0, float(stepping[-1]) + seconds))
     codes = {n: p.returncode for n, (p, _) in procs.items()}
