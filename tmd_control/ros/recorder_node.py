@@ -10,6 +10,10 @@ publisher is seen, with the publishers' offered QoS. ``max_bag_size`` / ``max_ba
 split the bag into files. SIGINT/SIGTERM finish the file and metadata.yaml; a disk error
 stops the recording with an error, never silently.
 
+Memory: nothing is kept per message, but the mcap Writer keeps one chunk-index entry per chunk
+(about 0.9 kB) until the file closes, for its summary: at ``flush_period`` 0.25 s that is about
+0.21 MB a minute per file (test/bench/recorder_memory.py); ``max_bag_duration`` bounds it.
+
 Nothing is lost without being counted: a gap in a publisher's sequence numbers is a message
 that never reached the bag (a queue wrapped, the transport dropped it); it is warned, logged
 per topic at the end and written in metadata.yaml's ``custom_data`` (``lost_messages``). In

@@ -1,0 +1,113 @@
+"""Benchmark: what the bag writer keeps in memory while it records, per chunk and per message.
+
+    python test/bench/recorder_memory.py [--minutes 1] [--rate 5000] [--flush 0.25]
+
+The recorder's resident memory grows during a soak (about +0.25 MB a minute at the rig's
+5,000 messages/s). This writes the same traffic through ``BagWriter`` (no ROS: synthetic
+120-byte messages on the rig's six 1 kHz topics, log times advancing at ``--rate``, a chunk
+finished every ``--flush`` s of that time, as the recorder's ``flush_period`` does) and
+measures with tracemalloc what stays allocated, and where:
+
+- at the rig's rate: bytes kept per chunk, per minute, per million messages, per hour;
+- with ten times fewer messages per chunk and the same number of chunks: if the growth is
+  per chunk, not per message, the two per-chunk figures agree (ratio ~1);
+- with the bag split every quarter of the run (``max_bag_duration``): what remains at the end.
+
+The growth is the MCAP summary's chunk index, one ChunkIndex (with one message-index offset
+per channel) per chunk, which the mcap Writer keeps until the file is closed, because the
+summary written at close must list every chunk. It is bounded per file: a split starts a new
+Writer. Not a test: figures to read.
+"""
+from __future__ import annotations
+
+import argparse
+import gc
+import os
+import shutil
+import sys
+import tempfile
+import time
+import tracemalloc
+
+from tmd_control.recording.bag import BagWriter
+
+#: the rig's 1 kHz topics as the recorder records them
+TOPICS = (("/relative_displacement", "sensor_msgs/msg/JointState"),
+          ("/relative_velocity", "sensor_msgs/msg/JointState"),
+          ("/ground_truth", "sensor_msgs/msg/JointState"),
+          ("/disturbance_force", "geometry_msgs/msg/WrenchStamped"),
+          ("/actuator_force", "geometry_msgs/msg/WrenchStamped"),
+          ("/clock", "rosgraph_msgs/msg/Clock"))
+
+
+def kept_bytes(chunks: int, per_chunk: int, rate: float, max_bag_duration: float = 0.0) -> dict:
+    """Write ``chunks`` chunks of ``per_chunk`` messages (log time advancing at ``rate`` messages/s);
+    the bytes still allocated at the end against those after the first chunk (tracemalloc), in all
+    and in the mcap package and in our bag.py, and the number of files."""
+    d = tempfile.mkdtemp(prefix="tmd_recmem_")
+    try:
+        bag = BagWriter(os.path.join(d, "bag"), flush_s=1e9, max_bag_duration=max_bag_duration)  # flushes: ours
+        for name, typ in TOPICS:
+            bag.add_topic(name, typ)
+        data = bytes(120)
+        t0, dt = 1_700_000_000 * 10**9, int(1e9 / rate)
+        was = tracemalloc.is_tracing()
+        tracemalloc.start(1)
+        n = 0
+        for c in range(chunks):
+            for _ in range(per_chunk):
+                bag.write(TOPICS[n % len(TOPICS)][0], data, t0 + n * dt)
+                n += 1
+            bag.flush()
+            if c == 0:
+                gc.collect()
+                before = tracemalloc.take_snapshot()
+        gc.collect()
+        after = tracemalloc.take_snapshot()
+        if not was:
+            tracemalloc.stop()
+        diff = after.compare_to(before, "filename")
+
+        def of(part: str) -> int:
+            return sum(s.size_diff for s in diff if part in s.traceback[0].filename)
+        out = {"all": sum(s.size_diff for s in diff), "mcap": of(os.sep + "mcap" + os.sep),
+               "bag_py": of(os.path.join("recording", "bag.py")), "files": len(bag.files), "messages": n}
+        bag.finish()
+        return out
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--minutes", type=float, default=1.0, help="recorded time at the rig's rate [min]")
+    ap.add_argument("--rate", type=float, default=5000.0, help="messages per second to the recorder")
+    ap.add_argument("--flush", type=float, default=0.25, help="recorder.flush_period: a chunk every this many s")
+    a = ap.parse_args(argv)
+    per_chunk = max(1, round(a.rate * a.flush))
+    chunks = max(8, round(a.minutes * 60.0 / a.flush))
+    t = time.perf_counter()
+    print(f"recorder memory: {chunks} chunks of {per_chunk} messages ({chunks * per_chunk:,} messages, "
+          f"{chunks * a.flush / 60:.1f} min at {a.rate:g}/s), 120-byte messages on {len(TOPICS)} topics", flush=True)
+    rig = kept_bytes(chunks, per_chunk, a.rate)
+    few = kept_bytes(chunks, max(1, per_chunk // 10), a.rate / 10)
+    split = kept_bytes(chunks, per_chunk, a.rate, max_bag_duration=chunks * a.flush / 4)
+    n = chunks - 1  # counted from the end of the first chunk
+    per = rig["all"] / n
+    chunks_per_min = 60.0 / a.flush
+    print(f"kept per chunk: {per:.0f} B in all, {rig['mcap'] / n:.0f} B of it in the mcap package "
+          f"(its chunk index; the rest: the time stamps it holds), {rig['bag_py'] / n:+.1f} B in recording/bag.py")
+    print(f"  = {per * chunks_per_min / 1e6:.3f} MB/min, {per * chunks_per_min * 60 / 1e6:.1f} MB/h, "
+          f"{per / per_chunk:.2f} MB per million messages (at {per_chunk} messages a chunk)")
+    print(f"{per_chunk // 10 or 1} messages a chunk, same chunks: {few['all'] / n:.0f} B per chunk "
+          f"(ratio to {per_chunk} a chunk: {few['all'] / rig['all']:.2f}; per message: growth is per chunk "
+          f"if ~1)")
+    print(f"split every {chunks * a.flush / 4:.0f} s ({split['files']} files): {split['all'] / 1e3:.1f} kB kept at "
+          f"the end, against {rig['all'] / 1e3:.1f} kB unsplit (ratio {split['all'] / rig['all']:.2f}: "
+          f"the last file's chunks and a file's fixed state)")
+    print(f"({time.perf_counter() - t:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
