@@ -188,6 +188,27 @@ def wait_text(log: str, text: str, timeout: float) -> bool:
     return False
 
 
+def chunk_index_line(bag: str, growth_mb: float) -> str:
+    """How much of the recorder's growth is the MCAP summary's chunk index of its last file, which the
+    mcap Writer must keep until the file closes (test/bench/recorder_memory.py: about 1 kB a chunk)."""
+    from mcap.reader import make_reader
+
+    from recorder_memory import kept_bytes
+
+    files = sorted((f for f in os.listdir(bag) if f.endswith(".mcap")), key=lambda f: int(f[:-5].rsplit("_", 1)[1])) \
+        if os.path.isdir(bag) else []
+    try:
+        with open(os.path.join(bag, files[-1]), "rb") as f:
+            chunks = make_reader(f).get_summary().statistics.chunk_count
+    except Exception as e:  # a cut or missing file: say so, the rest of the report stands
+        return f"  (recorder's chunk index not counted: {type(e).__name__}: {e})"
+    per_chunk = kept_bytes(200, 10, 5000.0)["all"] / 199
+    index = chunks * per_chunk / 1e6
+    return (f"  of the recorder's {growth_mb:+.1f} MB: its last file's MCAP chunk index, {chunks} chunks x {per_chunk:.0f} B "
+            f"= {index:.1f} MB, which the mcap Writer keeps until the file closes (a split resets it: "
+            f"max_bag_duration); the rest {growth_mb - index:+.1f} MB")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=10.0)
@@ -281,6 +302,8 @@ def main(argv=None) -> int:
         if n in rss0:
             end = rss1.get(n, 0)
             print(f"  {n:10s} {rss0[n] / 1024:7.1f} -> {end / 1024:7.1f}  ({(end - rss0[n]) / 1024:+.1f})")
+    if "recorder" in rss0:
+        print(chunk_index_line(bag, (rss1.get("recorder", 0) - rss0["recorder"]) / 1024))
     print("loop summaries:")
     for n in ("plant", "controller"):
         text = open(procs[n][1], errors="replace").read()
