@@ -1,6 +1,7 @@
 """Bags: what rosbag2 and an independent reader (rosbags) expect, and crash recovery."""
 import json
 import os
+import random
 import struct
 import subprocess
 import sys
@@ -226,14 +227,16 @@ def test_split_by_size_keeps_files_near_the_limit(tmp_path):
 
 def _kept_bytes(bag, chunks: int, per_chunk: int, max_bag_duration: float = 0.0) -> int:
     """Bytes still allocated (tracemalloc) after ``chunks`` chunks of ``per_chunk`` messages (1 ms of
-    log time apart, on two topics), against the state after the first chunk."""
+    log time apart, on two topics), against the state after the first chunk. Incompressible
+    300-byte messages, so that every size and offset in the index is above 256 whatever the
+    chunk holds (Python caches the small ints: they would cost nothing)."""
     import gc
     import tracemalloc
 
     w = BagWriter(str(bag), flush_s=1e9, max_bag_duration=max_bag_duration)
     w.add_topic("/relative_displacement", "sensor_msgs/msg/JointState")
     w.add_topic("/actuator_force", "geometry_msgs/msg/WrenchStamped")
-    data, n = bytes(120), 0
+    data, n = random.Random(0).randbytes(300), 0
     tracemalloc.start(1)
     try:
         for c in range(chunks):

@@ -4,7 +4,7 @@
 
 The recorder's resident memory grows during a soak (about +0.25 MB a minute at the rig's
 5,000 messages/s). This writes the same traffic through ``BagWriter`` (no ROS: synthetic
-120-byte messages on the rig's six 1 kHz topics, log times advancing at ``--rate``, a chunk
+random 120-byte messages on the rig's six 1 kHz topics, log times advancing at ``--rate``, a chunk
 finished every ``--flush`` s of that time, as the recorder's ``flush_period`` does) and
 measures with tracemalloc what stays allocated, and where:
 
@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import gc
 import os
+import random
 import shutil
 import sys
 import tempfile
@@ -49,7 +50,7 @@ def kept_bytes(chunks: int, per_chunk: int, rate: float, max_bag_duration: float
         bag = BagWriter(os.path.join(d, "bag"), flush_s=1e9, max_bag_duration=max_bag_duration)  # flushes: ours
         for name, typ in TOPICS:
             bag.add_topic(name, typ)
-        data = bytes(120)
+        data = random.Random(0).randbytes(120)  # incompressible: chunk sizes as large as they come
         t0, dt = 1_700_000_000 * 10**9, int(1e9 / rate)
         was = tracemalloc.is_tracing()
         tracemalloc.start(1)
@@ -88,7 +89,7 @@ def main(argv=None) -> int:
     chunks = max(8, round(a.minutes * 60.0 / a.flush))
     t = time.perf_counter()
     print(f"recorder memory: {chunks} chunks of {per_chunk} messages ({chunks * per_chunk:,} messages, "
-          f"{chunks * a.flush / 60:.1f} min at {a.rate:g}/s), 120-byte messages on {len(TOPICS)} topics", flush=True)
+          f"{chunks * a.flush / 60:.1f} min at {a.rate:g}/s), random 120-byte messages on {len(TOPICS)} topics", flush=True)
     rig = kept_bytes(chunks, per_chunk, a.rate)
     few = kept_bytes(chunks, max(1, per_chunk // 10), a.rate / 10)
     split = kept_bytes(chunks, per_chunk, a.rate, max_bag_duration=chunks * a.flush / 4)
