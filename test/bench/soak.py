@@ -70,7 +70,7 @@ def probe_report(probes: list[tuple[subprocess.Popen, str]]) -> str:
         p.kill()
         p.wait(5)
         text = open(path).read().splitlines()
-        gaps = [float(line.split()[0]) for line in text if line != "normal-scheduler"]
+        gaps = [float(line.split()[0]) for line in text if len(line.split()) == 2]
         how = " (normal scheduler: not permitted)" if "normal-scheduler" in text else ""
         lines.append(f"  {os.path.basename(path)[14:-4]}: {len(gaps)} over 8 ms, {sum(g > 20 for g in gaps)} over 20, "
                      f"{sum(g > 50 for g in gaps)} over 50, worst {max(gaps, default=0.0):.1f} ms{how}")
@@ -82,17 +82,19 @@ LOG_LINE = re.compile(r"^\[(WARN|ERROR)\] \[(\d+\.\d+)\] \[([^\]]+)\]: (.*)$")
 
 def fault_episodes(logs: list[str], probe_paths: list[str], t_from: float, t_to: float) -> str:
     """Each warning or error the nodes logged in [t_from, t_to] (wall time [s]), beside what the
-    machine-stall probes lost in the 250 ms before it: the time the busiest CPU's probe did not
-    run (its gaps over 8 ms, summed) and the longest single gap.
+    machine-stall probes lost from 250 ms before it to 5 ms after: the time the busiest CPU's
+    probe did not run (its gaps over 8 ms, summed) and the longest gap on any CPU.
 
-    The nodes log a fault at most once a second, so an episode here may stand for several.
+    The controller logs a zero-force cause at most once a second, so an episode may stand for
+    several; the plant logs each watchdog trip.
     The last line counts the episodes with no probe gap at all before them: the rig's own faults.
     """
     stalls: dict[str, list[tuple[float, float]]] = {}  # per CPU: (start, end) [s] of each gap
     for path in probe_paths:
         for line in open(path).read().splitlines():
-            if line != "normal-scheduler":
-                gap, end = line.split()
+            fields = line.split()
+            if len(fields) == 2:  # (a line cut when the probe was killed, or "normal-scheduler": skipped)
+                gap, end = fields
                 stalls.setdefault(path, []).append((float(end) - float(gap) / 1e3, float(end)))
     rows, unexplained = [], 0
     for log in logs:
@@ -195,14 +197,15 @@ def chunk_index_line(bag: str, growth_mb: float) -> str:
 
     from recorder_memory import kept_bytes
 
-    files = sorted((f for f in os.listdir(bag) if f.endswith(".mcap")), key=lambda f: int(f[:-5].rsplit("_", 1)[1])) \
-        if os.path.isdir(bag) else []
+    from tmd_control.recording.bag import bag_files
+
     try:
-        with open(os.path.join(bag, files[-1]), "rb") as f:
-            chunks = make_reader(f).get_summary().statistics.chunk_count
+        with open(bag_files(bag)[-1], "rb") as f:
+            stats = make_reader(f).get_summary().statistics
+        chunks = stats.chunk_count
     except Exception as e:  # a cut or missing file: say so, the rest of the report stands
         return f"  (recorder's chunk index not counted: {type(e).__name__}: {e})"
-    per_chunk = kept_bytes(200, 10, 5000.0)["all"] / 199
+    per_chunk = kept_bytes(200, max(1, round(stats.message_count / max(chunks, 1))), 5000.0)["all"] / 199  # as recorded
     index = chunks * per_chunk / 1e6
     return (f"  of the recorder's {growth_mb:+.1f} MB: its last file's MCAP chunk index, {chunks} chunks x {per_chunk:.0f} B "
             f"= {index:.1f} MB, which the mcap Writer keeps until the file closes (a split resets it: "

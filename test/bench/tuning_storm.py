@@ -16,7 +16,7 @@ controller's own /diagnostics (its tick count, overruns and zero-force counters)
 
 and prints per window: loop rate [Hz], its ratio to the undisturbed rate, zero-force ticks,
 overruns (ticks that started more than one period late: a gap > 2 ms between two ticks at
-1 kHz), the largest period error (over the diagnostics of the window, each covering its last 2 s), and
+1 kHz), the largest period error (over the window's diagnostics from t0 + 2 s, each covering its last 2 s), and
 the requests answered
 accepted / refused. ``--hogs N`` runs N busy processes (``while True: pass``) throughout.
 ``-p`` passes a parameter to the controller (e.g. ``-p tuning.min_interval:=0.0``).
@@ -130,8 +130,10 @@ def main() -> int:
                 if th:
                     th.start()
                 wait_for(lambda: rows[-1][0] >= t0 + a.seconds, a.seconds + 30, step=0.05)
-                t1, v1 = rows[-1]
-                err_max = max(float(v.get("period_err_max_us", 0)) for _, v in rows[i0 + 1:])  # each row: its last 2 s
+                i1 = len(rows) - 1
+                t1, v1 = rows[i1]
+                # each row covers its last 2 s (summary(last=2000) at 1 Hz): from the second after t0 on
+                err_max = max((float(v.get("period_err_max_us", 0)) for _, v in rows[i0 + 2:i1 + 1]), default=0.0)
                 cpu1 = _cpu_s(ctrl.p.pid)
                 stop.set()
                 if th:
