@@ -80,6 +80,25 @@ def probe_report(probes: list[tuple[subprocess.Popen, str]]) -> str:
 LOG_LINE = re.compile(r"^\[(WARN|ERROR)\] \[(\d+\.\d+)\] \[([^\]]+)\]: (.*)$")
 
 
+def probe_gaps(probe_paths: list[str]) -> list[list[tuple[float, float]]]:
+    """Per CPU, each gap the probe saw as (start, end) wall time [s] (a line cut when the probe was
+    killed, or "normal-scheduler", skipped)."""
+    out = []
+    for path in probe_paths:
+        fields = (line.split() for line in open(path).read().splitlines())
+        out.append([(float(end) - float(gap) / 1e3, float(end)) for gap, end in (f for f in fields if len(f) == 2)])
+    return out
+
+
+def machine_lost(stalls: list[list[tuple[float, float]]], a: float, b: float) -> tuple[float, float]:
+    """What the probes lost in [a, b] [s]: the busiest CPU's gaps summed, and the longest gap (clipped)."""
+    lost, longest = 0.0, 0.0
+    for gaps in stalls:
+        near = [min(e, b) - max(s, a) for s, e in gaps if e > a and s < b]
+        lost, longest = max(lost, sum(near)), max([longest, *near])
+    return lost, longest
+
+
 def fault_episodes(logs: list[str], probe_paths: list[str], t_from: float, t_to: float) -> str:
     """Each warning or error the nodes logged in [t_from, t_to] (wall time [s]), beside what the
     machine-stall probes lost from 250 ms before it to 5 ms after: the time the busiest CPU's
@@ -89,13 +108,7 @@ def fault_episodes(logs: list[str], probe_paths: list[str], t_from: float, t_to:
     several; the plant logs each watchdog trip.
     The last line counts the episodes with no probe gap at all before them: the rig's own faults.
     """
-    stalls: dict[str, list[tuple[float, float]]] = {}  # per CPU: (start, end) [s] of each gap
-    for path in probe_paths:
-        for line in open(path).read().splitlines():
-            fields = line.split()
-            if len(fields) == 2:  # (a line cut when the probe was killed, or "normal-scheduler": skipped)
-                gap, end = fields
-                stalls.setdefault(path, []).append((float(end) - float(gap) / 1e3, float(end)))
+    stalls = probe_gaps(probe_paths)
     rows, unexplained = [], 0
     for log in logs:
         for line in open(log, errors="replace").read().splitlines():
@@ -103,10 +116,7 @@ def fault_episodes(logs: list[str], probe_paths: list[str], t_from: float, t_to:
             if not m or not t_from <= float(m[2]) <= t_to:
                 continue
             t = float(m[2])
-            lost, longest = 0.0, 0.0
-            for gaps in stalls.values():
-                near = [min(b, t + 0.005) - max(a, t - 0.25) for a, b in gaps if b > t - 0.25 and a < t + 0.005]
-                lost, longest = max(lost, sum(near)), max([longest, *near])
+            lost, longest = machine_lost(stalls, t - 0.25, t + 0.005)
             unexplained += longest == 0.0
             stall = f"machine lost {lost * 1e3:5.1f} ms, longest {longest * 1e3:5.1f}" if longest else \
                 "no machine stall              "

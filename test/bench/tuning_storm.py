@@ -16,9 +16,10 @@ controller's own /diagnostics (its tick count, overruns and zero-force counters)
 
 and prints per window: loop rate [Hz], its ratio to the undisturbed rate, zero-force ticks,
 overruns (ticks that started more than one period late: a gap > 2 ms between two ticks at
-1 kHz), the largest period error (over the window's diagnostics from t0 + 2 s, each covering its last 2 s), and
-the requests answered
-accepted / refused. ``--hogs N`` runs N busy processes (``while True: pass``) throughout.
+1 kHz), the largest period error (over the window's diagnostics from t0 + 2 s, each covering
+its last 2 s), the requests answered accepted / refused, and the time the machine itself
+stopped (ROS-free probes, as in soak.py). ``--hogs N`` runs N busy processes (``while True:
+pass``) throughout.
 ``-p`` passes a parameter to the controller (e.g. ``-p tuning.min_interval:=0.0``).
 ``--controller-root DIR``: run the controller from another checkout of the project (its
 tmd_control package and config/controller.yaml), e.g. ``git archive`` of an older commit,
@@ -74,11 +75,13 @@ def main() -> int:
     from std_msgs.msg import String
 
     from ros_helpers import CpuHogs, Proc, Ros, executable, wait_for
+    from soak import machine_lost, probe_gaps, probe_report, start_probes
     from test_faults_tuning import X, V, requests
 
     tmp = tempfile.mkdtemp(prefix="tuning_storm_")
     extra = [arg for p in a.p for arg in ("-p", p)]
     rows = []  # (stamp [s], values) of the controller's /diagnostics
+    probes = start_probes(tmp)  # the machine's own stalls, ROS-free (soak.py): per window below
     with CpuHogs(a.hogs):
         sensors = Proc([sys.executable, f"{ROOT}/test/fake_sensors.py", *map(str, X + V), "--fifo", "70"],
                        f"{tmp}/sensors.log")  # SCHED_FIFO where permitted, as the real plant
@@ -147,7 +150,7 @@ def main() -> int:
                             overruns=int(delta("overruns")), err_max=err_max,
                             accepted=sum(1 for *_, got in answers if got),
                             refused=sum(1 for *_, got in answers if not got),
-                            wrong=sum(1 for _, _, ok, got in answers if ok != got), seconds=t1 - t0,
+                            wrong=sum(1 for _, _, ok, got in answers if ok != got), seconds=t1 - t0, t0=t0,
                             cpu=(cpu1 - cpu0) / (t1 - t0))
 
             ws = [("undisturbed", window(False))]
@@ -155,14 +158,18 @@ def main() -> int:
                 ws += [("storm", window(True)), ("undisturbed", window(False))]
             quiet = [w for name, w in ws if name == "undisturbed"]
             base = sum(w["rate"] for w in quiet) / len(quiet)
+            stalls = probe_gaps([path for _, path in probes])
             print(f"{'window':<12}{'rate Hz':>9}{'ratio':>8}{'zero':>6}{'gaps>2ms':>9}"
-                  f"{'err max us':>11}{'accepted':>9}{'refused':>8}{'wrong':>6}{'ctrl CPU %':>11}")
+                  f"{'err max us':>11}{'accepted':>9}{'refused':>8}{'wrong':>6}{'ctrl CPU %':>11}{'machine ms':>11}")
             for i, (name, w) in enumerate(ws):
                 # a storm's ratio is to the mean of the undisturbed windows either side of it
                 ref = (ws[i - 1][1]["rate"] + ws[i + 1][1]["rate"]) / 2 if name == "storm" else base
                 w["ratio"] = w["rate"] / ref
+                lost = machine_lost(stalls, w["t0"], w["t0"] + w["seconds"])[0]
                 print(f"{name:<12}{w['rate']:9.1f}{w['ratio']:8.4f}{w['zero']:6d}{w['overruns']:9d}{w['err_max']:11.0f}{w['accepted']:9d}{w['refused']:8d}{w['wrong']:6d}"
-                      f"{100 * w['cpu']:11.1f}")
+                      f"{100 * w['cpu']:11.1f}{lost * 1e3:11.0f}")
+            print("machine ms: the time the busiest CPU's ROS-free probe (SCHED_FIFO 90, soak.py) lost in the window "
+                  "(gaps over 8 ms): the machine's own stalls, which no storm causes\n" + probe_report(probes))
             storms = [w for name, w in ws if name == "storm"]
             tot = {k: sum(w[k] for w in storms) for k in ("accepted", "refused", "zero", "overruns", "seconds")}
             qz = {k: sum(w[k] for w in quiet) for k in ("zero", "overruns", "seconds")}
@@ -190,6 +197,8 @@ def main() -> int:
             ros.close()
             ctrl.close()
             sensors.close()
+            for p, _ in probes:
+                p.kill()
     return 0
 
 
