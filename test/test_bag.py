@@ -1,7 +1,6 @@
 """Bags: what rosbag2 and an independent reader (rosbags) expect, and crash recovery."""
 import json
 import os
-import random
 import struct
 import subprocess
 import sys
@@ -225,50 +224,31 @@ def test_split_by_size_keeps_files_near_the_limit(tmp_path):
     assert sum(len(v) for v in read_bag(str(bag)).messages.values()) == 6001
 
 
-def _kept_bytes(bag, chunks: int, per_chunk: int, max_bag_duration: float = 0.0) -> int:
-    """Bytes still allocated (tracemalloc) after ``chunks`` chunks of ``per_chunk`` messages (1 ms of
-    log time apart, on two topics), against the state after the first chunk. Incompressible
-    300-byte messages, so that every size and offset in the index is above 256 whatever the
-    chunk holds (Python caches the small ints: they would cost nothing)."""
-    import gc
-    import tracemalloc
-
-    w = BagWriter(str(bag), flush_s=1e9, max_bag_duration=max_bag_duration)
-    w.add_topic("/relative_displacement", "sensor_msgs/msg/JointState")
-    w.add_topic("/actuator_force", "geometry_msgs/msg/WrenchStamped")
-    data, n = random.Random(0).randbytes(300), 0
-    tracemalloc.start(1)
-    try:
-        for c in range(chunks):
-            for _ in range(per_chunk):
-                w.write("/actuator_force" if n % 2 else "/relative_displacement", data, 10**18 + n * 10**6)
-                n += 1
-            w.flush()
-            if c == 0:
-                gc.collect()
-                before = tracemalloc.get_traced_memory()[0]
-        gc.collect()
-        kept = tracemalloc.get_traced_memory()[0] - before
-    finally:
-        tracemalloc.stop()
-    w.finish()
-    return kept
+#: two of the rig's topics, incompressible 300-byte messages 1 ms of log time apart (bag_memory.kept_bytes)
+TWO_TOPICS = (("/relative_displacement", "sensor_msgs/msg/JointState"), ("/actuator_force", "geometry_msgs/msg/WrenchStamped"))
 
 
-def test_writer_keeps_nothing_per_message_and_a_split_releases_the_chunk_index(tmp_path):
+def _kept_bytes(chunks: int, per_chunk: int, max_bag_duration: float = 0.0) -> int:
+    """Bytes still allocated after ``chunks`` chunks of ``per_chunk`` messages, against after the first."""
+    from bag_memory import kept_bytes
+
+    return kept_bytes(chunks, per_chunk, 1000.0, max_bag_duration, topics=TWO_TOPICS, size=300)["all"]
+
+
+def test_writer_keeps_nothing_per_message_and_a_split_releases_the_chunk_index():
     # What a long recording keeps until its file closes is the MCAP summary's chunk index, one
     # entry per chunk in the mcap Writer: the same 60 chunks of 10 or of 100 messages keep the same,
     # within 10 % (8 bytes kept per message would be 43 kB more, several times the whole index)
-    few = _kept_bytes(tmp_path / "few", 60, 10)
-    many = _kept_bytes(tmp_path / "many", 60, 100)
+    few = _kept_bytes(60, 10)
+    many = _kept_bytes(60, 100)
     assert 0 < many < 60 * 2000  # under 2 kB per chunk with two channels
     assert abs(many - few) < 0.1 * many, (few, many)
     # a file grows by its chunks until it closes; split every 1.5 s of log time (15 chunks of
     # 100 ms), each file has a new Writer, so twice the recording keeps what half of it keeps
     # (the last file's chunks and a file's fixed state), where the unsplit file keeps twice as much
-    twice = _kept_bytes(tmp_path / "twice", 120, 100)
-    split = _kept_bytes(tmp_path / "split", 60, 100, max_bag_duration=1.5)
-    split_twice = _kept_bytes(tmp_path / "split_twice", 120, 100, max_bag_duration=1.5)
+    twice = _kept_bytes(120, 100)
+    split = _kept_bytes(60, 100, max_bag_duration=1.5)
+    split_twice = _kept_bytes(120, 100, max_bag_duration=1.5)
     assert twice - many > 0.8 * many, (many, twice)
     assert abs(split_twice - split) < 0.2 * (twice - many), (split, split_twice, many, twice)
 
