@@ -63,15 +63,20 @@ def start_probes(out: str) -> list[tuple[subprocess.Popen, str]]:
     return probes
 
 
-def probe_report(probes: list[tuple[subprocess.Popen, str]]) -> str:
-    """Stop the probes; one line per CPU: stalls over 8 / 20 (sensor timeout) / 50 ms (watchdog), worst."""
-    lines = []
-    for p, path in probes:
+def stop_probes(probes: list[tuple[subprocess.Popen, str]]) -> None:
+    """Stop the probes (again is harmless): also when the run failed, so none is left running."""
+    for p, _ in probes:
         p.kill()
         p.wait(5)
-        text = open(path).read().splitlines()
-        gaps = [float(line.split()[0]) for line in text if len(line.split()) == 2]
-        how = " (normal scheduler: not permitted)" if "normal-scheduler" in text else ""
+
+
+def probe_report(probes: list[tuple[subprocess.Popen, str]]) -> str:
+    """Stop the probes; one line per CPU: stalls over 8 / 20 (sensor timeout) / 50 ms (watchdog), worst."""
+    stop_probes(probes)
+    lines = []
+    for (_, path), stalls in zip(probes, probe_gaps([path for _, path in probes])):
+        gaps = [(end - start) * 1e3 for start, end in stalls]
+        how = " (normal scheduler: not permitted)" if "normal-scheduler" in open(path).read().split() else ""
         lines.append(f"  {os.path.basename(path)[14:-4]}: {len(gaps)} over 8 ms, {sum(g > 20 for g in gaps)} over 20, "
                      f"{sum(g > 50 for g in gaps)} over 50, worst {max(gaps, default=0.0):.1f} ms{how}")
     return "\n".join(lines)
@@ -99,16 +104,16 @@ def machine_lost(stalls: list[list[tuple[float, float]]], a: float, b: float) ->
     return lost, longest
 
 
-def fault_episodes(logs: list[str], probe_paths: list[str], t_from: float, t_to: float) -> str:
+def fault_episodes(logs: list[str], stalls: list[list[tuple[float, float]]], t_from: float, t_to: float) -> str:
     """Each warning or error the nodes logged in [t_from, t_to] (wall time [s]), beside what the
     machine-stall probes lost from 250 ms before it to 5 ms after: the time the busiest CPU's
     probe did not run (its gaps over 8 ms, summed) and the longest gap on any CPU.
 
     The controller logs a zero-force cause at most once a second, so an episode may stand for
     several; the plant logs each watchdog trip.
-    The last line counts the episodes with no probe gap at all before them: the rig's own faults.
+    ``stalls``: the probes' gaps (``probe_gaps``). The last line counts the episodes with no
+    probe gap at all before them: the rig's own faults.
     """
-    stalls = probe_gaps(probe_paths)
     rows, unexplained = [], 0
     for log in logs:
         for line in open(log, errors="replace").read().splitlines():
@@ -300,12 +305,13 @@ def main(argv=None) -> int:
                     os.killpg(p.pid, signal.SIGKILL)
                     p.wait(5)
         diag.close()
+        stop_probes(probes)
     print("the machine itself, ROS-free SCHED_FIFO probes (1 ms sleeps), gaps:\n" + probe_report(probes))
     stepping = re.findall(r"\[(\d+\.\d+)\] \[tmd_plant_sim\]: stepping from t = 0", open(procs["plant"][1]).read())
     if stepping:  # the plant's run in wall time: its first step plus the duration
         print("the nodes' warnings and errors from warm-up to the plant's last step, and the probes' time lost before each:")
-        print(fault_episodes([procs[n][1] for n in ("plant", "controller", "recorder")], [path for _, path in probes],
-                             wall0, float(stepping[-1]) + seconds))
+        print(fault_episodes([procs[n][1] for n in ("plant", "controller", "recorder")],
+                             probe_gaps([path for _, path in probes]), wall0, float(stepping[-1]) + seconds))
     codes = {n: p.returncode for n, (p, _) in procs.items()}
     print("exit codes: " + json.dumps(codes))
     if any(c != 0 for c in codes.values()):

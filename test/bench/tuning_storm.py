@@ -67,6 +67,19 @@ def main() -> int:
         return 2
 
     import rclpy  # noqa: F401 (after the argument checks: a bad option answers at once)
+
+    from soak import start_probes, stop_probes
+
+    tmp = tempfile.mkdtemp(prefix="tuning_storm_")
+    probes = start_probes(tmp)  # the machine's own stalls, ROS-free (soak.py): per window below
+    try:
+        return _run(a, tmp, probes)
+    finally:
+        stop_probes(probes)
+
+
+def _run(a, tmp: str, probes) -> int:
+    """The controller, the stand-in plant and the windows (``main``'s probes measure beside them)."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rcl_interfaces.srv import SetParameters
     from rclpy.node import Node
@@ -75,13 +88,11 @@ def main() -> int:
     from std_msgs.msg import String
 
     from ros_helpers import CpuHogs, Proc, Ros, executable, wait_for
-    from soak import machine_lost, probe_gaps, probe_report, start_probes
+    from soak import machine_lost, probe_gaps, probe_report
     from test_faults_tuning import X, V, requests
 
-    tmp = tempfile.mkdtemp(prefix="tuning_storm_")
     extra = [arg for p in a.p for arg in ("-p", p)]
     rows = []  # (stamp [s], values) of the controller's /diagnostics
-    probes = start_probes(tmp)  # the machine's own stalls, ROS-free (soak.py): per window below
     with CpuHogs(a.hogs):
         sensors = Proc([sys.executable, f"{ROOT}/test/fake_sensors.py", *map(str, X + V), "--fifo", "70"],
                        f"{tmp}/sensors.log")  # SCHED_FIFO where permitted, as the real plant
@@ -158,6 +169,7 @@ def main() -> int:
                 ws += [("storm", window(True)), ("undisturbed", window(False))]
             quiet = [w for name, w in ws if name == "undisturbed"]
             base = sum(w["rate"] for w in quiet) / len(quiet)
+            report = probe_report(probes)  # stops them: every window is over
             stalls = probe_gaps([path for _, path in probes])
             print(f"{'window':<12}{'rate Hz':>9}{'ratio':>8}{'zero':>6}{'gaps>2ms':>9}"
                   f"{'err max us':>11}{'accepted':>9}{'refused':>8}{'wrong':>6}{'ctrl CPU %':>11}{'machine ms':>11}")
@@ -169,7 +181,7 @@ def main() -> int:
                 print(f"{name:<12}{w['rate']:9.1f}{w['ratio']:8.4f}{w['zero']:6d}{w['overruns']:9d}{w['err_max']:11.0f}{w['accepted']:9d}{w['refused']:8d}{w['wrong']:6d}"
                       f"{100 * w['cpu']:11.1f}{lost * 1e3:11.0f}")
             print("machine ms: the time the busiest CPU's ROS-free probe (SCHED_FIFO 90, soak.py) lost in the window "
-                  "(gaps over 8 ms): the machine's own stalls, which no storm causes\n" + probe_report(probes))
+                  "(gaps over 8 ms): the machine's own stalls, which no storm causes\n" + report)
             storms = [w for name, w in ws if name == "storm"]
             tot = {k: sum(w[k] for w in storms) for k in ("accepted", "refused", "zero", "overruns", "seconds")}
             qz = {k: sum(w[k] for w in quiet) for k in ("zero", "overruns", "seconds")}
@@ -197,8 +209,6 @@ def main() -> int:
             ros.close()
             ctrl.close()
             sensors.close()
-            for p, _ in probes:
-                p.kill()
     return 0
 
 
