@@ -134,4 +134,3 @@ def test_renice_threads_sets_only_the_named_threads():
     finally:
         done.set()
         named.join(5)
-

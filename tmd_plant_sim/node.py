@@ -93,21 +93,22 @@ class PlantNode(Node):
         self.recorder_wait_s = 0.0  # wall time they were held [s]
         self._k0 = None  # the loop's tick index of step 0 (realtime)
         self._origin_ns = 0  # wall-clock time of step 0 [ns] (realtime)
-        rt, ls = (120_000, 1) if self.mode == "realtime" else (1, 120_000)  # two minutes at 1 kHz, for its mode only
-        self.lag = Ring(rt)  # how late each step's sensors went out [ns] (realtime)
+        # statistics rings: two minutes at 1 kHz for this run's mode, one sample for the other's
+        realtime_n, lockstep_n = (120_000, 1) if self.mode == "realtime" else (1, 120_000)
+        self.lag = Ring(realtime_n)  # how late each step's sensors went out [ns] (realtime)
         self.catch_up_steps = 0  # periods integrated late, with the held force
         self.late_ticks = 0  # ticks that had to catch up
         self.fatal: str | None = None
         self.finished = False
         self.missed = 0
         self.commands = 0
-        self.latency = Ring(rt)  # command latency: its stamp to its take [ns] (realtime)
-        self.phases = PhaseTimes(("recorder", "publish", "wait", "advance"), window=ls)  # lockstep steps [s]
+        self.latency = Ring(realtime_n)  # command latency: its stamp to its take [ns] (realtime)
+        self.phases = PhaseTimes(("recorder", "publish", "wait", "advance"), window=lockstep_n)  # lockstep steps [s]
         #: where a realtime tick's time goes: catch-up (late ticks' missed periods), encode (four CDR
         #: messages), publish (four), take (the forces waiting), integrate (one RK4 period), tabulate
         #: (the next block of disturbances, once every REALTIME_TABLE_STEPS ticks, after publishing)
         self.rt_phases = PhaseTimes(("catch_up", "encode", "publish", "take", "integrate", "tabulate"),
-                                    window=rt)
+                                    window=realtime_n)
         self._cv = threading.Condition()
         self._force = 0.0
         self._force_stamp = -1

@@ -2,10 +2,11 @@
 
 rclpy's executor rebuilds its wait set in Python for every message (about 100 µs each
 here) and holds the GIL while it does, which is what made the 1 kHz loops jitter. A
-fixed-rate loop needs only the newest sample at each tick, so it takes the messages
-itself: the subscriptions live on a hidden helper node (name starting with '_', so
-``ros2 node list`` does not show it) that no executor spins, and ``drain()`` takes every
-waiting message and keeps the newest, as raw CDR bytes.
+fixed-rate loop takes the messages itself: the subscriptions live on a hidden helper node
+(name starting with '_', so ``ros2 node list`` does not show it) that no executor spins;
+``drain_with_time()`` takes every waiting message and keeps the newest (the controller's
+sensors), ``take_all()`` returns them all in order (the plant's commands, each placed at
+the time it was sent), as raw CDR bytes.
 """
 from __future__ import annotations
 
@@ -62,7 +63,8 @@ class PolledSubscription:
                 self.count += 1
 
     def take_all(self) -> list[tuple[bytes, dict]]:
-        """Take every waiting message: (bytes, info) with info['received_timestamp'] [ns]."""
+        """Take every waiting message: (bytes, info) with info['received_timestamp'] and
+        info['source_timestamp'] [ns, system clock] (rclpy's message info)."""
         out = []
         handle = self.sub.handle
         with handle:
