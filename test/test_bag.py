@@ -380,7 +380,7 @@ def test_fast_reader_gives_what_the_mcap_library_reads(tmp_path, cut):
     _write_sample_bag(tmp_path / "whole", n=3000, chunk_bytes=20_000)  # about 10 chunks
     path = tmp_path / "whole" / "whole_0.mcap"
     ref: dict = {}
-    for schema, channel, msg in iter_file(str(path), FileScan(str(path))):
+    for _schema, channel, msg in iter_file(str(path), FileScan(str(path))):
         ref.setdefault(channel.topic, []).append((msg.log_time, msg.publish_time, msg.data))
     ref = {t: sorted(m, key=lambda x: x[0]) for t, m in ref.items()}
     if cut is None:

@@ -50,7 +50,10 @@ def test_excitation_repeats_with_the_period_and_follows_the_sample_time():
     # the multisine formula at t, independently
     n = np.arange(1, 17)
     phi = np.random.default_rng(5).uniform(0, 2 * math.pi, len(n))
-    raw = lambda t: np.sum(np.cos(2 * math.pi * n * t * 0.25 + phi))
+
+    def raw(t):
+        return np.sum(np.cos(2 * math.pi * n * t * 0.25 + phi))
+
     peak = max(abs(raw(k / 100.0)) for k in range(400))
     assert e(0.37) == pytest.approx(3.0 * raw(0.37) / peak, rel=1e-9)
 

@@ -125,7 +125,7 @@ def test_N_positive_exactly_inside_the_intervals(name):
         near = any(min(abs(eps - lo), abs(eps - hi)) < 1e-6 * top for lo, hi in cert.eps_intervals)
         if not near:
             assert (lam > 0) == inside, (eps, lam)
-    for lo, hi in cert.eps_intervals:  # the sign flips at each reported edge
+    for _lo, hi in cert.eps_intervals:  # the sign flips at each reported edge
         assert np.linalg.eigvalsh(N_by_hand(design, hi * (1 - 1e-7)))[0] > 0
         assert np.linalg.eigvalsh(N_by_hand(design, hi * (1 + 1e-7)))[0] < 0
 

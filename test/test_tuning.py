@@ -27,7 +27,7 @@ def test_stacked_frf_equals_the_single_design_frf(delay):
     ds, rows = _rows(DESIGNS)
     w = np.array([0.5, 3.0, 20.0, 300.0])
     GF, Gz = tuning.sampled_frf(PLANT, rows, 1000.0, delay, w)
-    for i, d in enumerate(ds):
+    for i in range(len(ds)):
         Kx, Kv = model.law_state_gain(PLANT, d.control, d.gains)
         gf, gz = sampled_responses(PLANT, Kx, Kv, 1000.0, delay, w)
         np.testing.assert_allclose(GF[i], gf, rtol=1e-9)

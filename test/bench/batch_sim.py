@@ -68,7 +68,7 @@ def main():
         rate = a.lanes * a.steps / loop
         print(f"simulate_batch N={a.lanes}, {label + ':':17s} {rate:12,.0f} lane-steps/s "
               f"({rate / scalar:,.0f}x scalar; disturbance sampling {sampling:.2f} s of {total:.2f} s)")
-    print(f"target: >= 2,000,000 lane-steps/s at N = 1000 on one core")
+    print("target: >= 2,000,000 lane-steps/s at N = 1000 on one core")
 
 
 if __name__ == "__main__":

@@ -14,7 +14,10 @@ field aligned to its size relative to the end of that header.
 from __future__ import annotations
 
 import struct
-from typing import NamedTuple, Sequence
+from typing import TYPE_CHECKING, NamedTuple, Sequence
+
+if TYPE_CHECKING:  # numpy is imported where the columns are built: the tick's codecs need none of it
+    import numpy as np
 
 ENCAPSULATION = b"\x00\x01\x00\x00"  #: CDR_LE
 _U32 = struct.Struct("<I")

@@ -179,7 +179,7 @@ def tune(scenario_path: str | None, *, uncertainty=None, plant_from=None, budget
     designs = [("candidate", int(i), cand.design(int(i))) for i in fin]
     designs += [(name, -1, d) for name, d in refs.items()]
     checked = []
-    for kind, i, dp in designs:
+    for _kind, _i, dp in designs:
         d = make_design(Config(plant, dp, ctl))
         checked.append(d)
     # ---- stage 2: nonlinear on Dask
@@ -401,7 +401,7 @@ def write_report(path, result, rows, best, n_fin) -> None:
     def fmt(v, spec="+.2f"):
         return "—" if v is None else format(v, spec)
     pick = [best] + [j for j in range(n_fin, len(rows)) if j != best]
-    L = [f"# tmd-tune report", "",
+    L = ["# tmd-tune report", "",
          f"Scenario: {result['scenario']}; seed {result['seed']}; {result['rate_hz']:g} Hz, delay "
          f"{result['delay_steps']} sample(s) (+{result['settings']['delay_margin']} margin required); "
          f"uncertainty box: {result['box']}.", "",
