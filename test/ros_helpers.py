@@ -39,8 +39,16 @@ def flatten(d: dict, prefix: str = "") -> dict:
 
 
 def yaml_params(path: str, node: str) -> dict:
+    """``node``'s flat parameters in the file at ``path``, under any key that matches it (``/**/node``, ...)."""
+    from tmd_control.core.params import node_section
+
     with open(path) as f:
-        return flatten(yaml.safe_load(f)[node]["ros__parameters"])
+        return flatten(node_section(yaml.safe_load(f), node))
+
+
+def controller_params(**over) -> dict:
+    """The shipped controller's flat parameters (config/controller.yaml), with ``over`` ('control.law': ...)."""
+    return {**yaml_params(os.path.join(ROOT, "config", "controller.yaml"), "tmd_controller"), **over}
 
 
 def overrides(values: dict):

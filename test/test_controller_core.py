@@ -4,7 +4,7 @@ import math
 import pytest
 
 from conftest import cfg
-from tmd_control.core.controller import Active, ControllerCore, parse_joints
+from tmd_control.core.controller import Active, ControllerCore, InputPolicy, parse_joints
 from tmd_control.core.design import make_design
 
 NAMES = ["main_mass", "tmd"]
@@ -14,7 +14,7 @@ MS = 1_000_000  # ns
 @pytest.fixture
 def core():
     d = make_design(cfg(design=dict(r2=1e-3, c1a=50.0), control=dict(rate_hz=1000.0, force_limit=100.0)))
-    return ControllerCore(Active.build(d, sensor_timeout=0.02, max_stamp_skew=0.0015))
+    return ControllerCore(Active.build(d, InputPolicy(sensor_timeout=0.02, max_stamp_skew=0.0015)))
 
 
 def put(core, stamp, x, v, now=None):
@@ -145,6 +145,6 @@ def test_swap_is_whole(core):
     assert core.tick(1 + MS)[0] == pytest.approx((10 - 50) * 0.01 + 2002 * -0.01)  # c1a = 50
     old = core.active
     d = make_design(cfg(design=dict(r2=1e-3, c1a=60.0), control=dict(rate_hz=1000.0)))
-    core.swap(Active.build(d, 0.02, 0.0015))
+    core.swap(Active.build(d, InputPolicy(0.02, 0.0015)))
     assert core.active is not old and core.active.design.params.c1a == 60.0
     assert core.tick(1 + MS)[0] == pytest.approx((10 - 60) * 0.01 + 2002 * -0.01)  # the next tick: c1a = 60

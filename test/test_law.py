@@ -146,6 +146,7 @@ def test_excitation_law_is_the_signal_of_the_sample_time_and_has_no_feedback():
 
 
 def test_skyhook_refused_by_design_and_by_the_node_rules_with_one_message():
+    from ros_helpers import controller_params
     from tmd_control.core.controller import active_from_params
     from tmd_control.core.law import LAWS
     from tmd_control.core.params import ParameterError
@@ -154,7 +155,7 @@ def test_skyhook_refused_by_design_and_by_the_node_rules_with_one_message():
     assert not d.valid
     assert [(f.name, f.detail) for f in d.failures] == [("law_runs_on_rig", LAWS["skyhook"].rig_refusal)]
     with pytest.raises(ParameterError) as e:
-        active_from_params({"control.law": "skyhook", "control.c_sky": 30.0})
+        active_from_params(controller_params(**{"control.law": "skyhook", "control.c_sky": 30.0}))
     assert LAWS["skyhook"].rig_refusal in str(e.value)
 
 

@@ -71,10 +71,14 @@ def test_flat_parameters_rebuild_the_run_without_ros():
     import subprocess
     import sys
 
+    from ros_helpers import ROOT
+
     code = ("import sys\n"
             "from tmd_control.core.controller import active_from_params\n"
             "from tmd_plant_sim.rig import rig_from_params\n"
-            "a = active_from_params({'control.law': 'pd', 'control.kp': 5.0})\n"
+            "from tmd_control.core.params import flatten, load_yaml\n"
+            f"base = flatten(load_yaml({ROOT + '/config/controller.yaml'!r}))\n"
+            "a = active_from_params({**base, 'control.law': 'pd', 'control.kp': 5.0})\n"
             "r = rig_from_params({'sim.rate_hz': 500.0})\n"
             "assert a.law(0.0, 0.1, 0.0, 0.0, 0.0, 0.0) == -0.5 and r.period == 0.002\n"
             "assert not [m for m in sys.modules if m.startswith(('rclpy', 'rcl_interfaces'))]\n")

@@ -28,9 +28,9 @@ from typing import Any, Mapping, Sequence
 from tmd_control.core.design import Design, make_design
 from tmd_control.core.frequency import log_grid
 from tmd_control.core.law import Law, make_law, saturate
-from tmd_control.core.params import ParameterError, config_from_dict, nest, number
+from tmd_control.core.params import ParameterError, config_from_dict, nest
 from tmd_control.core.report import design_json
-from tmd_control.core.schema import CONTROLLER, defaults
+from tmd_control.core.schema import CONTROLLER, default, defaults, require
 
 JOINTS = ("main_mass", "tmd")  #: joint names of relative_displacement / relative_velocity
 #: a well-formed 2-joint JointState is about 100 bytes; anything much larger is refused unread
@@ -72,11 +72,18 @@ def parse_joints(stamp_ns: int, received_ns: int, names: Sequence[str], values: 
 class InputPolicy:
     """What the core accepts as a sensor sample (the limits of the time base and of the readings)."""
 
-    sensor_timeout: float = 0.02  #: [s] realtime: a pair older than this (now - stamp) is stale
-    max_stamp_skew: float = 0.0015  #: [s] displacement and velocity stamps must agree this closely
-    max_future: float = 0.005  #: [s] realtime: a stamp further ahead of now is refused
-    max_position: float = 1.0  #: [m] |x1|, |x2| beyond this is implausible (the rig's travel)
-    max_velocity: float = 10.0  #: [m/s] |ẋ1|, |ẋ2| beyond this is implausible
+    sensor_timeout: float = default("control.sensor_timeout")  #: [s] realtime: an older pair is stale
+    max_stamp_skew: float = default("control.max_stamp_skew")  #: [s] displacement/velocity stamps agree this closely
+    max_future: float = default("control.max_future_stamp")  #: [s] realtime: a stamp further ahead of now is refused
+    max_position: float = default("control.max_position")  #: [m] |x1|, |x2| beyond this is implausible
+    max_velocity: float = default("control.max_velocity")  #: [m/s] |ẋ1|, |ẋ2| beyond this is implausible
+
+    @classmethod
+    def from_control(cls, control: Mapping[str, Any]) -> "InputPolicy":
+        """The policy of a ``control`` section (values already checked by the schema)."""
+        return cls(float(control["sensor_timeout"]), float(control["max_stamp_skew"]),
+                   float(control["max_future_stamp"]), float(control["max_position"]),
+                   float(control["max_velocity"]))
 
 
 @dataclass(frozen=True)
@@ -97,31 +104,28 @@ class Active:
         return self.policy.max_stamp_skew
 
     @classmethod
-    def build(cls, design: Design, sensor_timeout: float = 0.02, max_stamp_skew: float = 0.0015,
-              **policy) -> "Active":
-        return cls(design, make_law(design.control, design.gains), design.control.force_limit,
-                   InputPolicy(sensor_timeout, max_stamp_skew, **policy))
+    def build(cls, design: Design, policy: InputPolicy = InputPolicy()) -> "Active":
+        return cls(design, make_law(design.control, design.gains), design.control.force_limit, policy)
 
 
-def active_from_params(values: Mapping[str, Any]) -> Active:
+def active_from_params(values: Mapping[str, Any], node: str | None = None) -> Active:
     """The validated Active from the controller's flat ROS parameter values ('plant.m1': 10.0, ...).
 
-    Missing names take the node's defaults (:data:`tmd_control.core.schema.CONTROLLER`), so
-    offline code rebuilds a run without ROS. Raises ParameterError listing every failure,
-    including a law the rig cannot run.
+    The plant and design are required (:func:`tmd_control.core.schema.require`; ``node``, the node's
+    full name, for its message); other missing names take the schema's defaults, so offline code
+    rebuilds a run without ROS. Every value is checked against the schema's ranges as on the node.
+    Raises ParameterError listing every failure, including a law the rig cannot run.
     """
-    n = nest({**defaults(CONTROLLER), **values})
+    merged = {**defaults(CONTROLLER), **{k: v for k, v in values.items() if v is not None}}
+    require(CONTROLLER, merged, node)
+    n = nest(merged)
     control = n["control"]
     cfg = config_from_dict({"plant": n["plant"], "design": n["design"], "control": control,
                             "excitation": n.get("excitation", {})})
     design = make_design(cfg)
     if not design.valid:
         raise ParameterError("design refused: " + "; ".join(f"{c.name}: {c.detail}" for c in design.failures))
-    return Active.build(design, number("control.sensor_timeout", control["sensor_timeout"], minimum=0.0),
-                        number("control.max_stamp_skew", control["max_stamp_skew"], minimum=0.0),
-                        max_future=number("control.max_future_stamp", control["max_future_stamp"], minimum=0.0),
-                        max_position=number("control.max_position", control["max_position"], minimum=0.0),
-                        max_velocity=number("control.max_velocity", control["max_velocity"], minimum=0.0))
+    return Active.build(design, InputPolicy.from_control(control))
 
 
 def derive_for_tuning(values: Mapping[str, Any]) -> tuple:

@@ -13,12 +13,13 @@ noise (see docs/identification.md):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any, Mapping
 
 import numpy as np
 
-from tmd_control.core.params import ParameterError, _number, _positive
+from tmd_control.core.errors import ParameterError, check_keys, number, positive
+from tmd_control.core.schema import EXCITATION, default, validate
 
 TYPES = ("multisine", "chirp")
 
@@ -27,11 +28,11 @@ TYPES = ("multisine", "chirp")
 class ExcitationParams:
     """excitation.*: the open-loop identification signal."""
 
-    type: str = "multisine"  #: one of TYPES
-    amplitude: float = 0.0  #: peak force [N]; 0 = not set (the law refuses)
-    f_min: float = 0.05  #: lowest line and line spacing [Hz]; the period is 1/f_min
-    f_max: float = 2.0  #: highest line [Hz]
-    seed: int = 1  #: random phases of the multisine
+    type: str = default("excitation.type")  #: one of TYPES
+    amplitude: float = default("excitation.amplitude")  #: peak force [N]; 0 = not set (the law refuses)
+    f_min: float = default("excitation.f_min")  #: lowest line and line spacing [Hz]; the period is 1/f_min
+    f_max: float = default("excitation.f_max")  #: highest line [Hz]
+    seed: int = default("excitation.seed")  #: random phases of the multisine
 
     @property
     def period(self) -> float:
@@ -41,25 +42,27 @@ class ExcitationParams:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "ExcitationParams":
         """Validate excitation.* (types, f_min < f_max, amplitude > 0)."""
-        allowed = {"type", "amplitude", "f_min", "f_max", "seed"}
-        unknown = sorted(set(data) - allowed)
-        if unknown:
-            raise ParameterError(f"excitation: unknown parameter(s) {unknown}; allowed are {sorted(allowed)}")
-        typ = data.get("type", "multisine")
+        check_keys("excitation", data, [f.name for f in fields(cls)])
+        validate(EXCITATION, {f"excitation.{k}": v for k, v in data.items()})
+        typ = data.get("type", cls.type)
         if typ not in TYPES:
             raise ParameterError(f"excitation.type = {typ!r}: expected one of {list(TYPES)}")
-        amplitude = _number("excitation", "amplitude", data.get("amplitude", 0.0))
+        amplitude = number("excitation.amplitude", data.get("amplitude", cls.amplitude))
         if amplitude <= 0.0:
             raise ParameterError(f"excitation.amplitude = {amplitude:g}: the excitation law needs a peak "
                                  f"force > 0 [N]; set excitation.amplitude, e.g. 5.0")
-        f_min = _positive("excitation", "f_min", data.get("f_min", 0.05))
-        f_max = _positive("excitation", "f_max", data.get("f_max", 2.0))
+        f_min = positive("excitation.f_min", data.get("f_min", cls.f_min))
+        f_max = positive("excitation.f_max", data.get("f_max", cls.f_max))
         if f_max <= f_min:
             raise ParameterError(f"excitation.f_max = {f_max:g} Hz must be above excitation.f_min = {f_min:g} Hz")
-        seed = data.get("seed", 1)
+        seed = data.get("seed", cls.seed)
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ParameterError(f"excitation.seed = {seed!r}: expected a whole number >= 0")
         return cls(typ, amplitude, f_min, f_max, seed)
+
+    def signal(self, rate_hz: float) -> "Excitation":
+        """u(t) of this excitation at the control rate ``rate_hz`` (law 'excitation')."""
+        return Excitation(self, rate_hz)
 
 
 def lines(p: ExcitationParams) -> np.ndarray:

@@ -16,10 +16,12 @@ analysis), its parameters and whether the rig can run it.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import TYPE_CHECKING, Callable
+from typing import Any, Callable
 
-if TYPE_CHECKING:  # params imports this module; only the type is needed here
-    from tmd_control.core.params import ControlParams
+from tmd_control.core.errors import ParameterError
+
+Control = Any
+"""A :class:`tmd_control.core.params.ControlParams` (params builds on this module, so it is not imported)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,11 +50,6 @@ def ida_pbc_force(x1: float, x2: float, v1: float, v2: float, g: Gains) -> float
     dv = v2 - v1
     return (g.beta_delta * d * d * d + g.beta_x1 * x1 * x1 * x1
             + g.k_delta * d + g.k_x1 * x1 + g.c_delta * dv + g.c_x1 * v1)
-
-
-def passive_force(x1: float, x2: float, v1: float, v2: float) -> float:
-    """The bare passive TMD, the open loop of the paper: u = 0."""
-    return 0.0
 
 
 def pd_force(x1: float, v1: float, kp: float, kd: float) -> float:
@@ -99,34 +96,31 @@ class LawSpec:
 
     name: str  #: the value of control.law
     summary: str  #: one line for parameter descriptions and reports
-    force: Callable[["ControlParams", Gains], Law]  #: the force function for these parameters
-    row: Callable[["ControlParams", Gains], Row]  #: its linear state-feedback row
+    force: Callable[[Control, Gains], Law]  #: the force function for these parameters
+    row: Callable[[Control, Gains], Row]  #: its linear state-feedback row
     params: tuple[LawParam, ...] = ()
     rig_refusal: str | None = None  #: why the rig cannot run it (None: it can)
 
 
-def _ida_pbc(control: "ControlParams", g: Gains) -> Law:
+def _ida_pbc(control: Control, g: Gains) -> Law:
     return lambda t, x1, x2, v1, v2, z1dot: ida_pbc_force(x1, x2, v1, v2, g)
 
 
-def _pd(control: "ControlParams", g: Gains) -> Law:
+def _pd(control: Control, g: Gains) -> Law:
     kp, kd = control.kp, control.kd
     return lambda t, x1, x2, v1, v2, z1dot: pd_force(x1, v1, kp, kd)
 
 
-def _skyhook(control: "ControlParams", g: Gains) -> Law:
+def _skyhook(control: Control, g: Gains) -> Law:
     c = control.c_sky
     return lambda t, x1, x2, v1, v2, z1dot: skyhook_force(z1dot, c)
 
 
-def _excitation(control: "ControlParams", g: Gains) -> Law:
-    from tmd_control.core.excitation import Excitation  # excitation imports params, which imports this
-
+def _excitation(control: Control, g: Gains) -> Law:
     if control.excitation is None:
-        from tmd_control.core.params import ParameterError
         raise ParameterError("control.law = 'excitation' needs the excitation.* parameters "
                              "(at least excitation.amplitude > 0 [N]); see config/identify.yaml")
-    u = Excitation(control.excitation, control.rate_hz)
+    u = control.excitation.signal(control.rate_hz)  # ExcitationParams (tmd_control.core.excitation)
     return lambda t, x1, x2, v1, v2, z1dot: u(t)
 
 
@@ -148,14 +142,14 @@ LAWS: dict[str, LawSpec] = {spec.name: spec for spec in (
     LawSpec("excitation", "open loop: u = the excitation signal of the sample time (identification, "
             "needs excitation.*)", _excitation, lambda c, g: ((0.0, 0.0, 0.0, 0.0), 0.0)),
 )}
-"""Every law by name: the one place a law is defined."""
+"""Every law by name: the definition of every law. :mod:`tmd_plant_sim.batch` holds an optimised
+mirror of the IDA-PBC force (vectorised over lanes), kept equal to it by test_batch."""
 
 
 def law_spec(name: str) -> LawSpec:
     """The registry entry of law ``name``; raises ParameterError listing the known laws."""
     spec = LAWS.get(name)
     if spec is None:
-        from tmd_control.core.params import ParameterError  # params imports this module
         raise ParameterError(f"control.law = {name!r}: expected one of {list(LAWS)}")
     return spec
 
@@ -169,11 +163,11 @@ def law_params() -> tuple[LawParam, ...]:
     return tuple(seen.values())
 
 
-def make_law(control: "ControlParams", g: Gains | None) -> Law:
+def make_law(control: Control, g: Gains | None) -> Law:
     """The law ``control.law`` selects, as one function of (t, x1, x2, ẋ1, ẋ2, ż1)."""
     return law_spec(control.law).force(control, g)
 
 
-def state_feedback_row(control: "ControlParams", g: Gains | None) -> Row:
+def state_feedback_row(control: Control, g: Gains | None) -> Row:
     """Linear part of the selected law as (row on (x1, x2, ẋ1, ẋ2), coefficient on ż1)."""
     return law_spec(control.law).row(control, g)

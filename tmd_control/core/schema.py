@@ -1,17 +1,36 @@
-"""The controller's and plant's parameter schema without ROS: names, defaults, meaning, ranges.
+"""The controller's and plant's parameter schema without ROS: the one definition of every parameter.
 
-Names follow the core's YAML: ``plant.*``, ``design.*``, ``control.*``. The ROS shells
-declare these (:mod:`tmd_control.ros.params`); offline code takes the same defaults with
-:func:`defaults`, so a run is rebuilt from its parameters without importing ROS.
+In the spirit of generate_parameter_library (ros2_controllers' ``pid_controller.yaml``): each
+:class:`P` holds a parameter's name, type, default (or :data:`REQUIRED`), inclusive range,
+read-only flag and one-line description, and everything else is derived from it:
+
+- the ROS declarations and their descriptors (:func:`tmd_control.ros.params.declare`);
+- the offline dataclasses' defaults (:func:`default`, used by :mod:`tmd_control.core.params`,
+  :mod:`tmd_control.core.excitation` and the loop's :class:`~tmd_control.core.controller.InputPolicy`);
+- the validation of every value (:func:`validate`, :func:`require`), called by the offline loaders
+  and by the nodes alike, so a value out of range gets the same message in ``tmd-design`` as on the node;
+- the table of docs/parameters.md (:func:`markdown_table`; test_schema checks the file matches).
+
+Names follow the core's YAML: ``plant.*``, ``design.*``, ``control.*``, ...
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, replace
+from typing import Any, Iterable, Mapping
 
+from tmd_control.core.errors import ParameterError, in_range, number
 from tmd_control.core.law import LAWS, law_params
-from tmd_control.core.params import PAPER_PLANT
+
+
+class _Required:
+    """The default of a parameter that has none: it must be given (the controller's plant and design)."""
+
+    def __repr__(self) -> str:
+        return "REQUIRED"
+
+
+REQUIRED = _Required()
 
 
 @dataclass(frozen=True)
@@ -25,18 +44,63 @@ class P:
     read_only: bool = False
     tunable: bool = True  #: a design/limit parameter (frozen when tuning.allow_runtime is false)
     safety: bool = False  #: a safety limit: read-only at run time unless safety.allow_runtime is true
+    kind: type | None = None  #: the value's type; None: the default's
+
+    @property
+    def type(self) -> type:
+        """float, int, bool, str or list."""
+        return self.kind or type(self.default)
+
+    @property
+    def required(self) -> bool:
+        return self.default is REQUIRED
+
+    @property
+    def nan_unset(self) -> bool:
+        """NaN means 'not set' (design.c4a, design.k1a with use_recommended)."""
+        return isinstance(self.default, float) and math.isnan(self.default)
+
+    def rule(self) -> str:
+        """The range as text, for the descriptor's additional_constraints and the docs."""
+        return "" if self.range is None else f"{self.range[0]:g} <= value <= {self.range[1]:g}"
+
+    def check(self, value: Any) -> Any:
+        """``value`` validated against this entry (type, finiteness, range); raises ParameterError."""
+        t = self.type
+        if t is float or t is int:
+            if t is float and self.nan_unset and isinstance(value, float) and math.isnan(value):
+                return value
+            v = number(self.name, value, integer=t is int)
+            if self.range is not None:
+                in_range(self.name, v, *self.range)
+            return v
+        if t is bool and not isinstance(value, bool):
+            raise ParameterError(f"{self.name} = {value!r}: expected true or false")
+        if t is str and not isinstance(value, str):
+            raise ParameterError(f"{self.name} = {value!r}: expected a string")
+        if t is list and (isinstance(value, (str, bytes)) or not hasattr(value, "__len__")):
+            raise ParameterError(f"{self.name} = {value!r}: expected a list")
+        return value
+
+
+def required(schema: Iterable[P], names: Iterable[str]) -> list[P]:
+    """``schema`` with the entries ``names`` made :data:`REQUIRED` (no built-in value)."""
+    names = set(names)
+    return [replace(p, default=REQUIRED, kind=p.type) if p.name in names else p for p in schema]
 
 
 PLANT = [
-    P("plant.m1", PAPER_PLANT.m1, "main mass m1 [kg], > 0", (0.0, 1e9)),
-    P("plant.m2", PAPER_PLANT.m2, "TMD mass m2 [kg], > 0", (0.0, 1e9)),
-    P("plant.k1", PAPER_PLANT.k1, "floor-to-main-mass spring k1 [N/m], > 0", (0.0, 1e12)),
-    P("plant.k2", PAPER_PLANT.k2, "main-mass-to-TMD spring k2 [N/m], > 0", (0.0, 1e12)),
-    P("plant.c1", PAPER_PLANT.c1, "floor-to-main-mass damper c1 [N s/m], > 0", (0.0, 1e12)),
-    P("plant.c2", PAPER_PLANT.c2, "main-mass-to-TMD damper c2 [N s/m], > 0", (0.0, 1e12)),
+    P("plant.m1", 10.0, "main mass m1 [kg], > 0", (0.0, 1e9)),
+    P("plant.m2", 0.2, "TMD mass m2 [kg], > 0", (0.0, 1e9)),
+    P("plant.k1", 10.0, "floor-to-main-mass spring k1 [N/m], > 0", (0.0, 1e12)),
+    P("plant.k2", 3.0, "main-mass-to-TMD spring k2 [N/m], > 0", (0.0, 1e12)),
+    P("plant.c1", 10.0, "floor-to-main-mass damper c1 [N s/m], > 0", (0.0, 1e12)),
+    P("plant.c2", 2.0, "main-mass-to-TMD damper c2 [N s/m], > 0", (0.0, 1e12)),
     P("plant.beta1", 0.0, "cubic term of spring 1 beta1 [N/m^3], >= 0 (Section 5)", (0.0, 1e15)),
     P("plant.beta2", 0.0, "cubic term of spring 2 beta2 [N/m^3], >= 0 (Section 5)", (0.0, 1e15)),
 ]
+"""The plant of Figure 4; the defaults are the paper's plant (Section 4.4, Figure 6), which only the
+simulator takes as its built-in plant: the controller requires them (:data:`CONTROLLER_REQUIRED`)."""
 
 DESIGN = [
     P("design.r1", 1.0, "r1 = m1a/m1 > 0 (24): larger gives a larger skyhook damper c3a"),
@@ -53,7 +117,7 @@ CONTROL = [
       read_only=True, tunable=False),
     P("control.delay_steps", 1, "samples of delay assumed by the sampled-data check", (0, 50),
       read_only=True, tunable=False),
-    P("control.force_limit", 200.0, "actuator saturation |u| <= force_limit [N] (safety limit: read-only "
+    P("control.force_limit", 200.0, "actuator saturation |u| <= force_limit [N], > 0 (safety limit: read-only "
       "unless safety.allow_runtime)", (0.0, 1000.0), safety=True),
     P("control.law", "ida_pbc", "; ".join(f"{s.name}: {s.summary}" for s in LAWS.values())),
     *(P(f"control.{p.key}", p.default, p.description, (p.minimum, 1e12)) for p in law_params()),
@@ -104,10 +168,80 @@ NODE = [
       "range checks) change at run time, within their bounds", read_only=True),
 ]
 
-CONTROLLER = PLANT + DESIGN + CONTROL + EXCITATION + REALTIME
+CONTROLLER_REQUIRED = tuple(f"plant.{k}" for k in ("m1", "m2", "k1", "k2", "c1", "c2")) + tuple(
+    f"design.{k}" for k in ("r1", "r2", "c1a"))
+"""The controller's plant and design: no built-in value, so it never runs a design nobody chose."""
+
+CONTROLLER = required(PLANT + DESIGN, CONTROLLER_REQUIRED) + CONTROL + EXCITATION + REALTIME
 """Every parameter of tmd_controller except :data:`NODE` (declared first, see the node)."""
+
+_ALL = {p.name: p for p in PLANT + DESIGN + CONTROL + EXCITATION + REALTIME + NODE}
+
+
+def default(name: str) -> Any:
+    """The schema's default of ``name`` (plant, design, control, excitation, realtime, node):
+    what the offline dataclasses take, so they cannot differ from what the node declares."""
+    return _ALL[name].default
 
 
 def defaults(schema: list[P]) -> dict[str, Any]:
-    """{name: default} of ``schema``, flat as ROS parameters."""
-    return {p.name: p.default for p in schema}
+    """{name: default} of ``schema``'s entries that have one, flat as ROS parameters."""
+    return {p.name: p.default for p in schema if not p.required}
+
+
+def validate(schema: Iterable[P], values: Mapping[str, Any]) -> None:
+    """Check every value of ``values`` that ``schema`` defines (type, range); raises ParameterError
+    naming each failure. Unset values (None) are :func:`require`'s business."""
+    problems = []
+    for p in schema:
+        if values.get(p.name) is not None:
+            try:
+                p.check(values[p.name])
+            except ParameterError as e:
+                problems.append(str(e))
+    if problems:
+        raise ParameterError("; ".join(problems))
+
+
+def require(schema: Iterable[P], values: Mapping[str, Any], node: str | None = None) -> None:
+    """Refuse a :data:`REQUIRED` entry of ``schema`` that ``values`` leaves unset (missing or None).
+
+    ``node``: the node's full name (``/rig1/tmd_controller``); the message then says how a parameter
+    file's keys are matched, since a file keyed for another name is the usual reason.
+    """
+    missing = [p.name for p in schema if p.required and values.get(p.name) is None]
+    if not missing:
+        return
+    if node is None:
+        how = "so give them in the controller's parameter file (see config/controller.yaml)"
+    else:
+        base = node.rpartition("/")[2]
+        how = (f"and a parameters file applies to this node only under the key '/**/{base}' or its full name "
+               f"'{node}' (a bare '{base}:' matches it only in the root namespace): give them there or with "
+               f"-p name:=value")
+    raise ParameterError(f"no value for {', '.join(missing)}: the plant and the design have no built-in "
+                         f"value, {how}")
+
+
+def yaml_text(value: Any) -> str:
+    """``value`` as it is written in a YAML parameter file (``true``, ``.nan``, ``"ida_pbc"``, ``[0.0, 0.0]``)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float) and math.isnan(value):
+        return ".nan"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(yaml_text(v) for v in value) + "]"
+    return repr(value)
+
+
+def markdown_table(schema: Iterable[P]) -> str:
+    """The parameters of ``schema`` as a Markdown table (docs/parameters.md); defaults as in YAML."""
+    rows = ["| name | type | default | range | read-only | description |", "|---|---|---|---|---|---|"]
+    for p in schema:
+        d = "**required**" if p.required else f"`{yaml_text(p.default)}`"
+        rows.append(f"| `{p.name}` | {p.type.__name__} | {d} | {p.rule() or '-'} | "
+                    f"{'yes' if p.read_only else ('safety' if p.safety else 'no')} | "
+                    f"{p.description.replace('|', chr(92) + '|')} |")
+    return "\n".join(rows)

@@ -1,50 +1,67 @@
 """ROS side of the parameter schema: declare the parameters of :mod:`tmd_control.core.schema`,
 read them back, and refuse an override (command line, params file) no parameter matches.
 
-``collect`` gives the flat values that :func:`tmd_control.core.controller.active_from_params`
-and :func:`tmd_plant_sim.rig.rig_from_params` validate, so the nodes and offline code check
-the same thing.
+Each declaration and its descriptor (type, description, read-only, the range as
+``additional_constraints``) come from the schema entry. The range is enforced by the schema's
+own check (:meth:`tmd_control.core.schema.P.check`), at declaration and on every set request,
+not by rclpy's numeric range fields: rclpy would refuse first with a message of its own, and the
+node must refuse a value with the words ``tmd-design`` uses offline. A :data:`REQUIRED` entry is
+declared by type without a value; ``collect`` gives None for it until it is set, and the node's
+configure refuses to start (:func:`tmd_control.core.schema.require`).
 """
 from __future__ import annotations
 
 from typing import Any
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.parameter import Parameter
 
-from tmd_control.core.schema import CONTROL, DESIGN, NODE, PLANT, REALTIME, P  # noqa: F401 (re-exported)
+from tmd_control.core.errors import ParameterError
+from tmd_control.core.schema import CONTROL, DESIGN, NODE, PLANT, REALTIME, P, validate  # noqa: F401 (re-exported)
+
+_TYPES = {float: Parameter.Type.DOUBLE, int: Parameter.Type.INTEGER, bool: Parameter.Type.BOOL,
+          str: Parameter.Type.STRING}
+
 
 def descriptor(p: P, read_only: bool) -> ParameterDescriptor:
-    """A ParameterDescriptor with description, range and read-only flag."""
-    d = ParameterDescriptor(description=p.description, read_only=read_only)
-    if p.range is not None:
-        if isinstance(p.default, bool):
-            pass
-        elif isinstance(p.default, int):
-            d.integer_range = [IntegerRange(from_value=int(p.range[0]), to_value=int(p.range[1]), step=1)]
-        elif isinstance(p.default, float):
-            d.floating_point_range = [FloatingPointRange(from_value=float(p.range[0]),
-                                                         to_value=float(p.range[1]), step=0.0)]
-    return d
+    """A ParameterDescriptor with description, the range as text and the read-only flag."""
+    return ParameterDescriptor(description=p.description, read_only=read_only, additional_constraints=p.rule())
 
 
 def declare(node, schema: list[P], frozen: bool = False, safety_frozen: bool = True) -> None:
     """Declare every parameter of ``schema``; tunable ones are read-only when ``frozen``, safety
-    limits unless ``safety_frozen`` is False (the explicit opt-in).
+    limits unless ``safety_frozen`` is False (the explicit opt-in). Every later set request is
+    checked against the schema too.
 
     Raises ValueError with a clear message for a value of the wrong type or out of range.
     """
+    overrides = node._parameter_overrides
     for p in schema:
+        if p.name in overrides:
+            try:
+                p.check(overrides[p.name].value)
+            except ParameterError as e:
+                raise ValueError(str(e)) from None
         try:
-            node.declare_parameter(p.name, p.default, descriptor(
+            node.declare_parameter(p.name, _TYPES[p.type] if p.required else p.default, descriptor(
                 p, p.read_only or (frozen and p.tunable) or (safety_frozen and p.safety)))
         except Exception as e:  # rclpy raises several types here; all mean a bad override
-            raise ValueError(f"parameter {p.name}: {e} (expected a {type(p.default).__name__}"
-                             f"{', e.g. 10.0 not 10' if isinstance(p.default, float) else ''})") from None
+            raise ValueError(f"parameter {p.name}: {e} (expected a {p.type.__name__}"
+                             f"{', e.g. 10.0 not 10' if p.type is float else ''})") from None
+    node.add_on_set_parameters_callback(lambda params: _check_set(schema, params))
+
+
+def _check_set(schema: list[P], params) -> SetParametersResult:
+    try:
+        validate(schema, {p.name: p.value for p in params})
+    except ParameterError as e:
+        return SetParametersResult(successful=False, reason=str(e))
+    return SetParametersResult(successful=True)
 
 
 def collect(node, schema: list[P]) -> dict[str, Any]:
-    """Current values of ``schema``'s parameters, flat by name."""
-    return {p.name: node.get_parameter(p.name).value for p in schema}
+    """Current values of ``schema``'s parameters, flat by name; None for a required one left unset."""
+    return {p.name: node.get_parameter_or(p.name).value for p in schema}
 
 
 def refuse_undeclared(node) -> None:
@@ -56,3 +73,9 @@ def refuse_undeclared(node) -> None:
     if unknown:
         raise ValueError(f"unknown parameter(s) {unknown} for node {node.get_name()} (misspelt?); "
                          f"known are {sorted(declared)}")
+
+
+def used_overrides(node, schema: list[P]) -> list[str]:
+    """'name=value' of each parameter of ``schema`` whose value came from an override (params file or -p)."""
+    return [f"{p.name}={node._parameter_overrides[p.name].value!r}" for p in schema
+            if p.name in node._parameter_overrides]
