@@ -41,7 +41,7 @@ def test_reference_metrics(analysed):
     assert counts["/actuator_force"] == 6001  # one per step, and zero force at stop
     ida = offline("ida_pbc")
     assert m["z1"]["rms"] == pytest.approx(np.sqrt(np.mean(ida.z1 ** 2)), rel=1e-9)
-    assert m["u"]["peak"] == pytest.approx(np.max(np.abs(ida.u)), rel=1e-9)
+    assert m["u"]["peak"] == pytest.approx(np.max(np.abs(ida.u_cmd)), rel=1e-9)
     # attenuation against the passive TMD under the same chirp, from the offline Rig
     passive = offline("passive")
     want = np.sqrt(np.mean(ida.z1 ** 2)) / np.sqrt(np.mean(passive.z1 ** 2))

@@ -57,7 +57,8 @@ def test_each_lane_equals_the_scalar_loop(sensor, actuator):
         ref = _scalar(designs[i], floors[j], forces[j], sensor, actuator, s, steps, 8.0)
         np.testing.assert_array_equal(r.t, ref.t)
         for name in ("z1", "x1", "x2", "u", "u_applied"):
-            assert _close(getattr(r, name)[n], getattr(ref, name)) < 1e-12, (n, name)
+            ref_name = "u_cmd" if name == "u" else name  # the batch's u is the commanded force
+            assert _close(getattr(r, name)[n], getattr(ref, ref_name)) < 1e-12, (n, name)
         # metrics from the recorded trajectory, computed here by hand
         assert r.z1_rms[n] == pytest.approx(math.sqrt(np.mean(ref.z1 ** 2)), rel=1e-12)
         assert r.u_peak[n] == pytest.approx(np.max(np.abs(ref.u_applied)), rel=1e-12)

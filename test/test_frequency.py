@@ -7,7 +7,7 @@ from tmd_control.core import frequency as fr
 from tmd_control.core.design import make_design
 from tmd_control.core.law import make_law
 from tmd_plant_sim.disturbances import make_profile
-from tmd_plant_sim.plant import simulate
+from tmd_plant_sim.rig import simulate
 
 W = fr.log_grid(1e-3, 1e4, 500)
 

@@ -9,7 +9,8 @@ from tmd_control.core.design import make_design
 from tmd_control.core.law import make_law
 from tmd_plant_sim.disturbances import make_floor, make_profile
 from tmd_plant_sim.plant import (DivergenceError, PlantIntegrator, StepSizeError, hamiltonian,
-                                 local_jacobian, max_eigen_modulus, rhs, rk4_step, substeps_for, simulate, simulate_continuous)
+                                 local_jacobian, max_eigen_modulus, rhs, rk4_step, substeps_for, simulate_continuous)
+from tmd_plant_sim.rig import simulate
 
 
 def Hd_spec(p, r1, r2, k1a, beta1a, x):
@@ -89,8 +90,8 @@ def test_zoh_delay_applies_the_force_later():
     d = make_design(cfg(design=dict(r2=1e-3, c1a=50.0), control=dict(rate_hz=1000.0)))
     r = simulate(d.plant, make_law(d.control, d.gains), 1000.0, 0.05, delay_steps=3,
                  x0=(0.01, 0.0, 0.0, 0.0))
-    assert np.all(r.u[:3] == 0.0)
-    assert np.array_equal(r.u[3:], r.u_cmd[:-3])
+    assert np.all(r.u_applied[:3] == 0.0)
+    assert np.array_equal(r.u_applied[3:], r.u_cmd[:-3])
 
 
 def test_unstable_sampled_loop_is_reported_as_divergence():

@@ -1,4 +1,4 @@
-"""The nonlinear 2-DOF plant (docs/ida-pbc-spec.md §1), its integrator and an offline closed loop.
+"""The nonlinear 2-DOF plant (docs/ida-pbc-spec.md §1), its integrator and the continuous closed loop.
 
 State x = (x1, x2, p1, p2): relative displacements x_i = z_i - z0 and absolute momenta
 p_i = m_i ż_i. Inputs: actuator force u (held between control samples), force
@@ -11,7 +11,6 @@ disturbance F(t) and floor motion z0(t) with its velocity v0 = ż0(t). No ROS im
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -82,7 +81,8 @@ def substeps_for(h: float, lam: float, substeps: int | None, what: str) -> int:
 
 
 def rk4_step(f: Callable, t: float, x: tuple, h: float) -> tuple:
-    """One classical Runge-Kutta step of ẋ = f(t, x) for a 4-tuple x: the one RK4 of the project."""
+    """One classical Runge-Kutta step of ẋ = f(t, x) for a 4-tuple x: the reference RK4 of the project
+    (:func:`_rk4_substeps` and :mod:`tmd_plant_sim.batch` are optimised mirrors of it, tested equal)."""
     th = t + 0.5 * h
     k1 = f(t, x)
     k2 = f(th, tuple(x[i] + 0.5 * h * k1[i] for i in range(4)))
@@ -125,7 +125,7 @@ class _StepTable:
 
 
 def _rk4_substeps(p: PlantParams, x: tuple, u: float, h: float, stages) -> tuple:
-    """:func:`rk4_step` of :func:`rhs` over the sub-steps of one period, written out.
+    """An optimised mirror of :func:`rk4_step` of :func:`rhs` over the sub-steps of one period, written out.
 
     The same operations in the same order as those two functions (so the same floats),
     with F and ż0 at each stage given (``stages``: (F, ż0) at t_i, t_i + h/2, t_i + h).
@@ -293,66 +293,6 @@ class PlantIntegrator:
         th = t + 0.5 * h
         F, v0 = self.force.value(th), self.floor.rate(th)
         return tuple(self._Ad @ np.asarray(x) + self._Bu * (u + F) + self._Bv * v0)
-
-
-@dataclass
-class SimResult:
-    """Offline closed-loop run, sampled at the control instants t_k = k Ts."""
-
-    t: np.ndarray  #: sample times [s]
-    state: np.ndarray  #: (N, 4) plant state (x1, x2, p1, p2) at t_k
-    z0: np.ndarray  #: floor displacement [m]
-    v0: np.ndarray  #: floor velocity [m/s]
-    F: np.ndarray  #: force disturbance at t_k [N]
-    u: np.ndarray  #: force applied over [t_k, t_k+1) [N]
-    u_cmd: np.ndarray  #: force computed from the sample at t_k [N]
-    saturated: np.ndarray  #: the computed force hit the limit
-    plant: PlantParams
-
-    @property
-    def x1(self) -> np.ndarray:
-        return self.state[:, 0]
-
-    @property
-    def x2(self) -> np.ndarray:
-        return self.state[:, 1]
-
-    @property
-    def z1(self) -> np.ndarray:
-        """Absolute main-mass displacement y = x1 + z0 (11)."""
-        return self.state[:, 0] + self.z0
-
-    @property
-    def delta(self) -> np.ndarray:
-        """TMD stroke δ = x2 - x1."""
-        return self.state[:, 1] - self.state[:, 0]
-
-    @property
-    def v1(self) -> np.ndarray:
-        """Relative velocity ẋ1 = p1/m1 - v0."""
-        return self.state[:, 2] / self.plant.m1 - self.v0
-
-    @property
-    def v2(self) -> np.ndarray:
-        return self.state[:, 3] / self.plant.m2 - self.v0
-
-
-def simulate(plant: PlantParams, law: Law, rate_hz: float, duration: float, *,
-             delay_steps: int = 0, floor: Profile | None = None, force: Profile | None = None,
-             x0=(0.0, 0.0, 0.0, 0.0), substeps: int | None = None, integrator: str = "rk4",
-             force_limit: float = math.inf, progress: Callable[[float], None] | None = None
-             ) -> SimResult:
-    """Closed loop offline: sample at rate_hz, saturate at force_limit, apply the force
-    delay_steps samples later, held (ZOH). The ideal Rig (exact sensors, an actuator with
-    only that delay) in :func:`tmd_plant_sim.rig.run_lockstep`, the one offline loop; the
-    law also gets the true ż1 (the skyhook baseline needs it)."""
-    from tmd_plant_sim.rig import ActuatorModel, Rig, run_lockstep  # rig builds on this module
-
-    n = int(round(duration * rate_hz))
-    rig = Rig(plant, rate_hz, floor, force, actuator=ActuatorModel(delay_steps=delay_steps), x0=x0,
-              substeps=substeps, integrator=integrator)
-    r = run_lockstep(rig, law, n + 1, force_limit, absolute_velocity=True, progress=progress)
-    return SimResult(r.t, r.state, r.z0, r.v0, r.F, r.u_applied, r.u, r.saturated, plant)
 
 
 def simulate_continuous(plant: PlantParams, law: Law, duration: float, h: float, *,

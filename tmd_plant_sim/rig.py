@@ -24,57 +24,108 @@ import numpy as np
 import yaml
 
 from tmd_control.core.law import Law, saturate
-from tmd_control.core.params import ParameterError, PlantParams, check_keys, nest, number
-from tmd_control.core.schema import PLANT, REALTIME, P, defaults
+from tmd_control.core.errors import ParameterError, check_keys, no_limit_if_zero, number
+from tmd_control.core.params import PlantParams, nest
+from tmd_control.core.schema import PLANT, REALTIME, P, defaults, validate
 
 from tmd_plant_sim.disturbances import Profile, make_floor, make_profile
 from tmd_plant_sim.plant import TABLE_STEPS, PlantIntegrator, StepSizeError
 
 
-def _value(section: str, data: Mapping[str, Any], key: str, default, *, minimum=0.0, integer=False):
-    return number(f"{section}.{key}", data.get(key, default), minimum=minimum, integer=integer)
+SIM = [
+    P("sim.mode", "realtime", "realtime (wall clock) | lockstep (simulated time, waits for each force)",
+      read_only=True),
+    P("sim.rate_hz", 1000.0, "integration and sensor rate [Hz]", (1.0, 100000.0), read_only=True),
+    P("sim.duration", 0.0, "stop after this simulated time [s]; 0 = run until stopped", (0.0, 1e9),
+      read_only=True),
+    P("sim.peer_wait", 1.0, "lockstep: wait this long [s of wall clock] for each force, then count a miss "
+      "(the drive holds the last force until its watchdog, actuator.command_timeout)", (0.0, 60.0)),
+    P("sim.wait_for_controller", 10.0, "wait this long [s, wall] for a controller to connect before "
+      "step 0 (then start anyway, with a warning); 0 = start at once", (0.0, 600.0), read_only=True),
+    P("sim.wait_for_recorder", False, "also wait for a recorder (a second subscriber of the sensors and "
+      "one of ground_truth) before step 0, so a bag holds the run from its start", read_only=True),
+    P("sim.recorder_lag", 50, "lockstep: publish step k only once a recorder has written step k - this "
+      "(its recorder_progress), so no queue (100 deep) wraps and the bag holds every step; 0 = never "
+      "wait for a recorder. Without a recorder it costs nothing; realtime never waits", (0, 90),
+      read_only=True),
+    P("sim.integrator", "rk4", "rk4 | exact (linear plant only)", read_only=True),
+    P("sim.substeps", 0, "integration sub-steps per period, 0 = automatic from the stiffness", (0, 100000),
+      read_only=True),
+    P("sim.initial_state", [0.0, 0.0, 0.0, 0.0], "initial (x1 [m], x2 [m], p1 [kg m/s], p2 [kg m/s])",
+      read_only=True),
+    P("sim.seed", 0, "seed of the sensor noise and of disturbances that give none", (0, 2 ** 31 - 1),
+      read_only=True),
+    P("disturbance.floor", "", "floor displacement z0: a YAML mapping (or list) of the disturbance "
+      "library, e.g. '{type: noise, rms: 0.005, f_max: 5}'; empty = none", read_only=True),
+    P("disturbance.force", "", "force F on the main mass: a YAML mapping (or list), e.g. "
+      "'{type: pulse, amplitude: 20, width: 0.1, period: 5, count: 3, t0: 1}'", read_only=True),
+    P("sensor.noise_position", 0.0, "sensor noise standard deviation [m]", (0.0, 1.0), read_only=True),
+    P("sensor.noise_velocity", 0.0, "sensor noise standard deviation [m/s]", (0.0, 10.0), read_only=True),
+    P("sensor.quantization_position", 0.0, "quantisation step [m], 0 = none", (0.0, 1.0), read_only=True),
+    P("sensor.quantization_velocity", 0.0, "quantisation step [m/s], 0 = none", (0.0, 10.0), read_only=True),
+    P("sensor.delay_steps", 0, "sensor delay [samples]", (0, 1000), read_only=True),
+    P("actuator.force_limit", 0.0, "actuator saturation [N], 0 = none (infinite)", (0.0, 1e9), read_only=True),
+    P("actuator.time_constant", 0.0, "first-order lag [s], 0 = none", (0.0, 10.0), read_only=True),
+    P("actuator.delay_steps", 0, "actuator delay [samples]", (0, 1000), read_only=True),
+    P("actuator.command_timeout", 0.05, "the drive's command watchdog [s of plant time]: no new command for "
+      "this long and the command drops to zero (a fault, in /diagnostics) until commands return; "
+      "0 disables it (warned)", (0.0, 1.0), read_only=True),
+    P("sim.max_lag", 2.0, "realtime: stop with an error when the plant falls this far [s] behind physical "
+      "time (it catches up in whole steps below it; a loaded shared machine stalls a process for 0.5 s)",
+      (0.01, 60.0), read_only=True),
+]
+PLANT_SIM = PLANT + SIM + REALTIME
+"""Every parameter of the tmd_plant_sim node."""
+
+
+_SIM = {p.name: p for p in PLANT_SIM}
+
+
+def sim_default(name: str) -> Any:
+    """The schema's default of the plant node's parameter ``name`` (the dataclasses below take theirs so)."""
+    return _SIM[name].default
+
+
+def _value(section: str, data: Mapping[str, Any], key: str, *, minimum=0.0):
+    p = _SIM[f"{section}.{key}"]
+    return number(p.name, data.get(key, p.default), minimum=minimum, integer=p.type is int)
 
 
 @dataclass(frozen=True)
 class SensorModel:
     """Noise (standard deviation), quantisation step (0 = none) and delay of the sensors."""
 
-    noise_position: float = 0.0  #: [m]
-    noise_velocity: float = 0.0  #: [m/s]
-    quantization_position: float = 0.0  #: [m]
-    quantization_velocity: float = 0.0  #: [m/s]
-    delay_steps: int = 0
+    noise_position: float = sim_default("sensor.noise_position")  #: [m]
+    noise_velocity: float = sim_default("sensor.noise_velocity")  #: [m/s]
+    quantization_position: float = sim_default("sensor.quantization_position")  #: [m]
+    quantization_velocity: float = sim_default("sensor.quantization_velocity")  #: [m/s]
+    delay_steps: int = sim_default("sensor.delay_steps")
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "SensorModel":
         check_keys("sensor", d, [f.name for f in fields(cls)])
-        return cls(*(_value("sensor", d, k, 0.0) for k in ("noise_position", "noise_velocity",
-                                                            "quantization_position",
-                                                            "quantization_velocity")),
-                   _value("sensor", d, "delay_steps", 0, integer=True))
+        validate(SIM, {f"sensor.{k}": v for k, v in d.items()})
+        return cls(*(_value("sensor", d, f.name) for f in fields(cls)))
 
 
 @dataclass(frozen=True)
 class ActuatorModel:
     """Saturation, first-order lag time constant (0 = none), delay and command watchdog of the drive."""
 
-    force_limit: float = math.inf  #: [N]
-    time_constant: float = 0.0  #: [s]
-    delay_steps: int = 0
-    #: [s] no new command for this long: the drive's command drops to zero; 0 = no watchdog
-    command_timeout: float = 0.05
+    force_limit: float = no_limit_if_zero(sim_default("actuator.force_limit"))  #: [N]
+    time_constant: float = sim_default("actuator.time_constant")  #: [s]
+    delay_steps: int = sim_default("actuator.delay_steps")
+    #: [s of plant time] no new command for this long: the drive's command drops to zero; 0 = no watchdog
+    command_timeout: float = sim_default("actuator.command_timeout")
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "ActuatorModel":
         check_keys("actuator", d, [f.name for f in fields(cls)])
-        limit = d.get("force_limit", math.inf)
-        if limit is None or (isinstance(limit, float) and (math.isinf(limit) or limit <= 0)):
-            limit = math.inf
-        else:
-            limit = _value("actuator", d, "force_limit", math.inf, minimum=1e-12)
-        return cls(limit, _value("actuator", d, "time_constant", 0.0),
-                   _value("actuator", d, "delay_steps", 0, integer=True),
-                   _value("actuator", d, "command_timeout", 0.05))
+        limit = no_limit_if_zero(d.get("force_limit"))
+        d = {k: v for k, v in d.items() if k != "force_limit"}
+        validate(SIM, {f"actuator.{k}": v for k, v in d.items()})
+        return cls(limit if math.isinf(limit) else number("actuator.force_limit", limit, minimum=1e-12),
+                   *(_value("actuator", d, k) for k in ("time_constant", "delay_steps", "command_timeout")))
 
 
 def _quantise(v: float, q: float) -> float:
@@ -170,9 +221,10 @@ class RigRun:
     z0: np.ndarray  #: floor displacement [m]
     v0: np.ndarray  #: floor velocity [m/s]
     F: np.ndarray  #: force disturbance at t_k [N]
-    u: np.ndarray  #: force computed by the law from the sample at t_k (after its saturation) [N]
-    saturated: np.ndarray  #: the computed force hit force_limit
+    u_cmd: np.ndarray  #: force commanded: the law's, from the sample at t_k, after its saturation [N]
+    saturated: np.ndarray  #: the commanded force hit force_limit
     u_applied: np.ndarray  #: force the actuator applied over [t_k, t_k+1) [N]
+    plant: PlantParams  #: the simulated plant (for the velocities)
 
     @property
     def x1(self) -> np.ndarray:
@@ -184,8 +236,23 @@ class RigRun:
 
     @property
     def z1(self) -> np.ndarray:
-        """Absolute main-mass displacement z1 = x1 + z0."""
+        """Absolute main-mass displacement z1 = x1 + z0 (11)."""
         return self.state[:, 0] + self.z0
+
+    @property
+    def delta(self) -> np.ndarray:
+        """TMD stroke δ = x2 - x1."""
+        return self.state[:, 1] - self.state[:, 0]
+
+    @property
+    def v1(self) -> np.ndarray:
+        """Relative velocity ẋ1 = p1/m1 - v0."""
+        return self.state[:, 2] / self.plant.m1 - self.v0
+
+    @property
+    def v2(self) -> np.ndarray:
+        """Relative velocity ẋ2 = p2/m2 - v0."""
+        return self.state[:, 3] / self.plant.m2 - self.v0
 
 
 def run_lockstep(rig: Rig, law: Law, steps: int, force_limit: float = math.inf, *,
@@ -207,52 +274,20 @@ def run_lockstep(rig: Rig, law: Law, steps: int, force_limit: float = math.inf, 
         ua[i] = rig.advance(u[i])
         if progress and i % 1000 == 0:
             progress(i / steps)
-    return RigRun(t, state, z0, v0, F, u, sat, ua)
+    return RigRun(t, state, z0, v0, F, u, sat, ua, rig.sim.plant)
 
 
-SIM = [
-    P("sim.mode", "realtime", "realtime (wall clock) | lockstep (simulated time, waits for each force)",
-      read_only=True),
-    P("sim.rate_hz", 1000.0, "integration and sensor rate [Hz]", (1.0, 100000.0), read_only=True),
-    P("sim.duration", 0.0, "stop after this simulated time [s]; 0 = run until stopped", (0.0, 1e9),
-      read_only=True),
-    P("sim.command_timeout", 1.0, "lockstep: wait this long [s, wall] for each force", (0.0, 60.0)),
-    P("sim.wait_for_controller", 10.0, "wait this long [s, wall] for a controller to connect before "
-      "step 0 (then start anyway, with a warning); 0 = start at once", (0.0, 600.0), read_only=True),
-    P("sim.wait_for_recorder", False, "also wait for a recorder (a second subscriber of the sensors and "
-      "one of ground_truth) before step 0, so a bag holds the run from its start", read_only=True),
-    P("sim.recorder_lag", 50, "lockstep: publish step k only once a recorder has written step k - this "
-      "(its recorder_progress), so no queue (100 deep) wraps and the bag holds every step; 0 = never "
-      "wait for a recorder. Without a recorder it costs nothing; realtime never waits", (0, 90),
-      read_only=True),
-    P("sim.integrator", "rk4", "rk4 | exact (linear plant only)", read_only=True),
-    P("sim.substeps", 0, "integration sub-steps per period, 0 = automatic from the stiffness", (0, 100000),
-      read_only=True),
-    P("sim.initial_state", [0.0, 0.0, 0.0, 0.0], "initial (x1 [m], x2 [m], p1 [kg m/s], p2 [kg m/s])",
-      read_only=True),
-    P("sim.seed", 0, "seed of the sensor noise and of disturbances that give none", (0, 2 ** 31 - 1),
-      read_only=True),
-    P("disturbance.floor", "", "floor displacement z0: a YAML mapping (or list) of the disturbance "
-      "library, e.g. '{type: noise, rms: 0.005, f_max: 5}'; empty = none", read_only=True),
-    P("disturbance.force", "", "force F on the main mass: a YAML mapping (or list), e.g. "
-      "'{type: pulse, amplitude: 20, width: 0.1, period: 5, count: 3, t0: 1}'", read_only=True),
-    P("sensor.noise_position", 0.0, "sensor noise standard deviation [m]", (0.0, 1.0), read_only=True),
-    P("sensor.noise_velocity", 0.0, "sensor noise standard deviation [m/s]", (0.0, 10.0), read_only=True),
-    P("sensor.quantization_position", 0.0, "quantisation step [m], 0 = none", (0.0, 1.0), read_only=True),
-    P("sensor.quantization_velocity", 0.0, "quantisation step [m/s], 0 = none", (0.0, 10.0), read_only=True),
-    P("sensor.delay_steps", 0, "sensor delay [samples]", (0, 1000), read_only=True),
-    P("actuator.force_limit", 0.0, "actuator saturation [N], 0 = none", (0.0, 1e9), read_only=True),
-    P("actuator.time_constant", 0.0, "first-order lag [s], 0 = none", (0.0, 10.0), read_only=True),
-    P("actuator.delay_steps", 0, "actuator delay [samples]", (0, 1000), read_only=True),
-    P("actuator.command_timeout", 0.05, "the drive's command watchdog [s of plant time]: no new command for "
-      "this long and the command drops to zero (a fault, in /diagnostics) until commands return; "
-      "0 disables it (warned)", (0.0, 1.0), read_only=True),
-    P("sim.max_lag", 2.0, "realtime: stop with an error when the plant falls this far [s] behind physical "
-      "time (it catches up in whole steps below it; a loaded shared machine stalls a process for 0.5 s)",
-      (0.01, 60.0), read_only=True),
-]
-PLANT_SIM = PLANT + SIM + REALTIME
-"""Every parameter of the tmd_plant_sim node."""
+def simulate(plant: PlantParams, law: Law, rate_hz: float, duration: float, *,
+             delay_steps: int = 0, floor: Profile | None = None, force: Profile | None = None,
+             x0=(0.0, 0.0, 0.0, 0.0), substeps: int | None = None, integrator: str = "rk4",
+             force_limit: float = math.inf, progress: Callable[[float], None] | None = None) -> RigRun:
+    """Closed loop offline with the ideal Rig: exact sensors, an actuator with only ``delay_steps``
+    of delay, the force held (ZOH), saturated at ``force_limit``; :func:`run_lockstep` over
+    duration·rate_hz + 1 steps, the law also given the true ż1 (the skyhook baseline needs it)."""
+    n = int(round(duration * rate_hz))
+    rig = Rig(plant, rate_hz, floor, force, actuator=ActuatorModel(delay_steps=delay_steps), x0=x0,
+              substeps=substeps, integrator=integrator)
+    return run_lockstep(rig, law, n + 1, force_limit, absolute_velocity=True, progress=progress)
 
 
 def _profile(text: str, seed: int, floor: bool):
@@ -277,8 +312,10 @@ def _profile(text: str, seed: int, floor: bool):
 def rig_from_params(values: Mapping[str, Any]) -> Rig:
     """A Rig from the plant node's flat parameter values ('plant.m1': 10.0, ...); missing names
     take the node's defaults (:data:`PLANT_SIM`). Raises ParameterError on bad input."""
-    n = nest({**defaults(PLANT_SIM), **values})
+    values = {**defaults(PLANT_SIM), **values}
+    n = nest(values)
     plant = PlantParams.from_dict(n["plant"])
+    validate(PLANT_SIM, values)
     sim = n["sim"]
     if sim["mode"] not in ("realtime", "lockstep"):
         raise ParameterError(f"sim.mode = {sim['mode']!r}: expected realtime or lockstep")
@@ -287,8 +324,6 @@ def rig_from_params(values: Mapping[str, Any]) -> Rig:
         raise ParameterError(f"sim.initial_state = {x0}: expected 4 finite numbers (x1, x2, p1, p2)")
     seed = int(sim["seed"])
     act = dict(n["actuator"])
-    if act.get("force_limit", 0.0) == 0.0:
-        act["force_limit"] = math.inf
     try:
         return Rig(plant, float(sim["rate_hz"]), _profile(n["disturbance"]["floor"], seed, True),
                    _profile(n["disturbance"]["force"], seed, False), SensorModel.from_dict(n["sensor"]),

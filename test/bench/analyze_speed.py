@@ -97,7 +97,7 @@ def make_bag(path: str, seconds: float) -> None:
                 s + 170_000, s + 120_000)
         w.write("/disturbance_force", cdr.encode_wrench_stamped(s, (r.F[k], 0.0, 0.0), frame_id="main_mass"),
                 s + 180_000, s + 130_000)
-        w.write("/actuator_force", cdr.encode_wrench_stamped(s, (r.u[k], 0.0, 0.0), frame_id="main_mass"),
+        w.write("/actuator_force", cdr.encode_wrench_stamped(s, (r.u_cmd[k], 0.0, 0.0), frame_id="main_mass"),
                 s + 400_000, s + 350_000)
         if k % 1000 == 0:
             w.write("/diagnostics", diag, s + 200_000, s + 190_000)

@@ -109,7 +109,7 @@ def worker(seconds: float, repeats: int = 1) -> None:
                 if wall < dt:
                     dt, tables = wall, spent[0]  # the split of the best run
             h = hashlib.sha256()
-            for a in (r.t, r.x1, r.x2, r.z1, r.u, r.u_applied):
+            for a in (r.t, r.x1, r.x2, r.z1, r.u_cmd, r.u_applied):
                 h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
             z1 = np.asarray(r.z1)
             if row.endswith("direct sum"):

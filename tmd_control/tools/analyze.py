@@ -59,7 +59,7 @@ def offline_open_loop(run: RunData, design: Design) -> np.ndarray | None:
     the ground truth is still used as recorded.
     """
     from tmd_plant_sim.disturbances import Recorded
-    from tmd_plant_sim.plant import simulate
+    from tmd_plant_sim.rig import simulate
 
     g, f, Ts = run.series.get("ground_truth"), run.series.get("disturbance_force"), plant_period(run)
     if g is None or f is None or Ts is None or len(g) < 10 or len(f) < 2:
