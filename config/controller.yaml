@@ -10,7 +10,7 @@
 # pulses excite; k1a = 4 k1/r1 with c1a = 100 gives -16.1 dB (F), -7.3 dB (floor band),
 # |Gz| peak +3.0 dB (as with (29)), and -13.9 dB RMS z1 in tmd-run's default scenario.
 # `tmd-design config/controller.yaml` prints every number.
-tmd_controller:
+/**/tmd_controller:
   ros__parameters:
     plant: {m1: 10.0, m2: 0.2, k1: 10.0, k2: 3.0, c1: 10.0, c2: 2.0, beta1: 0.0, beta2: 0.0}
     design: {r1: 1.0, r2: 0.001, c1a: 100.0, c4a: -2.0, k1a: 40.0, beta1a: 0.0, use_recommended: false}

@@ -1,12 +1,12 @@
 # Simulated plant: the paper's plant (k2 = 3) under floor noise and force pulses.
-tmd_plant_sim:
+/**/tmd_plant_sim:
   ros__parameters:
     plant: {m1: 10.0, m2: 0.2, k1: 10.0, k2: 3.0, c1: 10.0, c2: 2.0, beta1: 0.0, beta2: 0.0}
     sim:
       mode: realtime
       rate_hz: 1000.0
       duration: 0.0          # 0 = until stopped
-      command_timeout: 1.0
+      peer_wait: 1.0         # lockstep: wall-clock wait for each force
       integrator: rk4
       seed: 1
     disturbance:

@@ -135,7 +135,9 @@ def test_through_ros_lockstep(tmp_path, capsys):
 
     import yaml
 
-    doc = yaml.safe_load(open(os.path.join(ROOT, "config", "identify.yaml")))
+    from tmd_control.core.scenario import by_node_name
+
+    doc = by_node_name(yaml.safe_load(open(os.path.join(ROOT, "config", "identify.yaml"))))
     plant = {"m1": 1.0, "m2": 0.2, "k1": 40.0, "k2": 20.0, "c1": 4.0, "c2": 2.0, "beta1": 0.0, "beta2": 0.0}
     c, p = doc["tmd_controller"]["ros__parameters"], doc["tmd_plant_sim"]["ros__parameters"]
     c["plant"], p["plant"] = dict(plant), dict(plant)  # two dicts: ROS parameter files refuse YAML aliases

@@ -6,7 +6,7 @@ was held, each step's ground truth stamped with its own time), publishes the sen
 the newest step, takes the newest force and integrates one period; more than
 ``sim.max_lag`` behind, it stops with an error. The simulated drive has a command
 watchdog (``actuator.command_timeout``). lockstep: publishes /clock and the sensors for step k, waits for the force
-stamped for step k (or ``sim.command_timeout``, then counts a miss and holds the last
+stamped for step k (or ``sim.peer_wait``, then counts a miss and holds the last
 force), integrates one period; with a recorder (its ``recorder_progress``) step k waits
 until the recorder has written step k - ``sim.recorder_lag``, so the bag holds every step. ``sim.duration`` ends the run by itself; divergence
 stops it with an error instead of publishing garbage. No physics lives here.
@@ -64,6 +64,7 @@ class PlantNode(Node):
         rp.declare(self, SCHEMA)
         rp.refuse_undeclared(self)
         values = rp.collect(self, SCHEMA)
+        self.get_logger().info(f"parameters given: {', '.join(rp.used_overrides(self, SCHEMA)) or 'none: built-in'}")
         try:
             self.rig = rig_from_params(values)
         except ParameterError as e:
@@ -81,7 +82,7 @@ class PlantNode(Node):
         self.period_ns = int(round(1e9 / self.rate))
         self.duration = float(values["sim.duration"])
         self.steps = int(round(self.duration * self.rate)) if self.duration > 0 else None
-        self.timeout = float(values["sim.command_timeout"])
+        self.timeout = float(values["sim.peer_wait"])
         self.wait_connect = float(values["sim.wait_for_controller"])
         self.wait_recorder = bool(values["sim.wait_for_recorder"])
         self.max_lag = float(values["sim.max_lag"])
@@ -464,7 +465,7 @@ class PlantNode(Node):
 
     def _wait_for_force(self, k: int, stamp: int) -> bool:
         """Wait for the force stamped for step k (it becomes ``_force``): True when it came, False
-        after ``sim.command_timeout`` (a miss: the drive holds the last one until its watchdog)."""
+        after ``sim.peer_wait`` (a miss: the drive holds the last one until its watchdog)."""
         deadline = time.monotonic() + self.timeout
         while not self._stop.is_set():
             for raw, _ in self.poll_force.take_all():  # every force, in order

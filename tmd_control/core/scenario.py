@@ -10,9 +10,10 @@ from __future__ import annotations
 import os
 import sys
 
-from tmd_control.core.params import ParameterError
+from tmd_control.core.params import ParameterError, by_node
 
 PACKAGE = "tmd_control"
+NODES = ("tmd_controller", "tmd_plant_sim", "tmd_recorder")  #: the node names of a scenario's sections
 
 
 def config_dir() -> str:
@@ -55,10 +56,23 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
+def by_node_name(doc, where: str = "scenario", extra: tuple[str, ...] = ()) -> dict:
+    """A scenario (a ROS parameter file for the nodes of :data:`NODES`, and ``extra`` sections) keyed by
+    bare node name, whichever key matched each node (``/**/tmd_controller``, ``tmd_controller``, ...):
+    the offline tools' view of it."""
+    return by_node(doc, NODES + extra, where)
+
+
+def as_param_file(doc: dict) -> dict:
+    """The offline view back as a parameter file that matches the nodes in any namespace: key ``/**/name``."""
+    return {f"/**/{name}": section for name, section in doc.items()}
+
+
 def default_scenario() -> dict:
-    """tmd-run's default: controller.yaml + plant.yaml + run_default.yaml, one ROS parameter
-    document with a section per node; both nodes get controller.yaml's plant."""
-    ctrl, plant, run = _read("controller.yaml"), _read("plant.yaml"), _read("run_default.yaml")
+    """tmd-run's default: controller.yaml + plant.yaml + run_default.yaml, keyed by bare node name
+    (:func:`by_node_name`; :func:`as_param_file` gives the file for the nodes); both nodes get
+    controller.yaml's plant."""
+    ctrl, plant, run = (by_node_name(_read(n), n) for n in ("controller.yaml", "plant.yaml", "run_default.yaml"))
     doc = _merge({"tmd_controller": ctrl["tmd_controller"], "tmd_plant_sim": plant["tmd_plant_sim"]}, run)
     doc["tmd_plant_sim"]["ros__parameters"]["plant"] = dict(ctrl["tmd_controller"]["ros__parameters"]["plant"])
     return doc

@@ -126,7 +126,7 @@ class ControllerNode(LifecycleNode):
         # here through interrupt()); nothing else in configure may be interrupted half way
         self._interruptible = threading.current_thread() is threading.main_thread()
         try:
-            active = active_from_params(self._values)
+            active = active_from_params(self._values, self.get_fully_qualified_name())  # plant, design required
             design_text = design_topic_text(active.design)  # the design topic's report (~30-100 ms)
         except ParameterError as e:
             for part in str(e).split("; "):

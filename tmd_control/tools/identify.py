@@ -103,7 +103,7 @@ def carried_design(template: dict, plant: PlantParams) -> dict:
 
 
 def write_params(path: str, r: Identification, bag: str, template: dict | None, template_path: str | None) -> None:
-    """Write the controller parameter file (tmd_controller: ros__parameters: plant: ...)."""
+    """Write the controller parameter file (/**/tmd_controller: ros__parameters: plant: ...)."""
     import yaml
 
     plant = r.plant
@@ -116,7 +116,7 @@ def write_params(path: str, r: Identification, bag: str, template: dict | None, 
                 f"(not controller parameters)")
     if template:
         head.append(f"# design and control from {template_path}, c4a/c2 and k1a/k1 kept; check it with tmd-design.")
-    text = "\n".join(head) + "\n" + yaml.safe_dump({"tmd_controller": {"ros__parameters": params}},
+    text = "\n".join(head) + "\n" + yaml.safe_dump({"/**/tmd_controller": {"ros__parameters": params}},
                                                     default_flow_style=None, sort_keys=False)
     with open(path, "w", encoding="utf-8") as fh:
         fh.write(text)

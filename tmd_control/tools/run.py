@@ -21,7 +21,7 @@ import time
 
 import yaml
 
-from tmd_control.core.scenario import default_scenario
+from tmd_control.core.scenario import as_param_file, by_node_name, default_scenario
 
 NODES = (("recorder", "tmd_control.ros.recorder_node"), ("controller", "tmd_control.ros.controller_node"),
          ("plant", "tmd_plant_sim.node"))
@@ -162,8 +162,8 @@ def read_scenario(path: str | None, controller: str | None = None) -> tuple[str,
         text = open(path, encoding="utf-8").read()
     else:
         text = ("# tmd-run's default scenario: config/controller.yaml + plant.yaml + run_default.yaml\n"
-                + yaml.safe_dump(default_scenario(), sort_keys=False))
-    doc = yaml.safe_load(text)
+                + yaml.safe_dump(as_param_file(default_scenario()), sort_keys=False))
+    doc = by_node_name(yaml.safe_load(text), path or "default scenario")
     missing = [n for n in ("tmd_controller", "tmd_plant_sim") if n not in (doc or {})]
     if missing:
         raise ValueError(f"no section(s) {missing}")
@@ -175,7 +175,8 @@ def read_scenario(path: str | None, controller: str | None = None) -> tuple[str,
         except ParameterError as e:
             raise ValueError(f"--controller: {e}") from None
         with_controller(doc, given)
-        text = f"# {path or 'default scenario'}, controller from {controller}\n" + yaml.safe_dump(doc, sort_keys=False)
+        text = (f"# {path or 'default scenario'}, controller from {controller}\n"
+                + yaml.safe_dump(as_param_file(doc), sort_keys=False))
     return text, doc
 
 

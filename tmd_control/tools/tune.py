@@ -51,12 +51,12 @@ class TuneError(RuntimeError):
 
 
 def load_scenario(path: str | None) -> tuple[str, dict]:
-    from tmd_control.core.scenario import default_scenario
+    from tmd_control.core.scenario import by_node_name, default_scenario
 
     try:
         text = open(path, encoding="utf-8").read() if path else yaml.safe_dump(default_scenario(), sort_keys=False)
-        doc = yaml.safe_load(text)
-    except (OSError, yaml.YAMLError) as e:
+        doc = by_node_name(yaml.safe_load(text), path or "default scenario", ("tmd_tune",))
+    except (OSError, yaml.YAMLError, ParameterError) as e:
         raise TuneError(f"scenario {path!r} unusable: {e}") from None
     missing = [n for n in ("tmd_controller", "tmd_plant_sim") if n not in (doc or {})]
     if missing:
@@ -188,9 +188,7 @@ def tune(scenario_path: str | None, *, uncertainty=None, plant_from=None, budget
     steps = int(round(duration * rate))
     from tmd_plant_sim.rig import ActuatorModel, SensorModel
     sensor = SensorModel.from_dict(sim_sec.get("sensor", {}) or {})
-    act = dict(sim_sec.get("actuator", {}) or {})
-    if act.get("force_limit", 0.0) in (0, 0.0, None):
-        act["force_limit"] = math.inf
+    act = dict(sim_sec.get("actuator", {}) or {})  # force_limit 0: none (ActuatorModel.from_dict)
     act["delay_steps"] = max(int(act.get("delay_steps", 0)), ctl.delay_steps - sensor.delay_steps)
     actuator = ActuatorModel.from_dict(act)
     rng = np.random.default_rng(np.random.SeedSequence([seed, 7]))
