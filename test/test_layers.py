@@ -124,3 +124,81 @@ def test_the_checker_allows_the_permitted_directions():
                                  "from tmd_plant_sim.rig import Rig", "tmd_control.ros.controller_node")) == []
     assert violations("tmd_control.tools.run", imports_of("from tmd_plant_sim.node import main",
                                                           "tmd_control.tools.run")) == []
+
+
+def project_graph(root: pathlib.Path, packages=("tmd_control", "tmd_plant_sim")) -> dict[str, set[str]]:
+    """module → the project modules it imports, every import counted (module level or inside a function,
+    under TYPE_CHECKING or not); ``from pkg import name`` counts as pkg.name when that is a module."""
+    paths = {}
+    for pkg in packages:
+        for path in sorted((root / pkg).rglob("*.py")):
+            rel = path.relative_to(root).with_suffix("")
+            parts = list(rel.parts)
+            if parts[-1] == "__init__":
+                parts.pop()
+            paths[".".join(parts)] = path
+    graph = {}
+    for name, path in paths.items():
+        targets = set()
+        for imported in imports_of(path.read_text(), name, path.name == "__init__.py"):
+            while imported and imported not in paths:  # pkg.module.symbol → pkg.module
+                imported = imported.rpartition(".")[0]
+            # a package's own __init__ is imported by every submodule: not an edge of the cycle check
+            if imported and imported != name and not name.startswith(imported + "."):
+                targets.add(imported)
+        graph[name] = targets
+    return graph
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The import cycles of ``graph``: one list of modules per strongly connected component of more than one
+    module (Tarjan's algorithm), each sorted."""
+    index, low, stack, on_stack, found = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_no_import_cycle_in_the_tree():
+    """No module imports (directly or through others) a module that imports it: the layers' modules form a
+    hierarchy, function-level imports included."""
+    assert cycles(project_graph(ROOT)) == []
+
+
+def test_the_cycle_checker_finds_a_deliberate_cycle(tmp_path):
+    """A small package whose a → b → c → a cycle hides in a function-level import and a TYPE_CHECKING block."""
+    pkg = tmp_path / "tmd_control" / "core"
+    pkg.mkdir(parents=True)
+    (tmp_path / "tmd_control" / "__init__.py").write_text("")
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from tmd_control.core.b import g\n")
+    (pkg / "b.py").write_text("def g():\n    from tmd_control.core import c\n    return c\n")
+    (pkg / "c.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from .a import g\n")
+    (pkg / "leaf.py").write_text("import math\n")
+    graph = project_graph(tmp_path, ("tmd_control",))
+    assert cycles(graph) == [["tmd_control.core.a", "tmd_control.core.b", "tmd_control.core.c"]]
+    (pkg / "b.py").write_text("def g():\n    from tmd_control.core import leaf\n    return leaf\n")
+    assert cycles(project_graph(tmp_path, ("tmd_control",))) == []
