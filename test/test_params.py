@@ -36,6 +36,16 @@ def test_yaml_layouts(tmp_path):
     p = tmp_path / "c.yaml"
     p.write_text("/**:\n  ros__parameters:\n    plant: {m1: 1}\n")
     assert load_yaml(str(p)) == {"plant": {"m1": 1}}
+    for key in ("tmd_controller", "/tmd_controller", "/**/tmd_controller", "/rig1/tmd_controller"):
+        p.write_text(f"{key}:\n  ros__parameters:\n    plant: {{m1: 2}}\n")
+        assert load_yaml(str(p)) == {"plant": {"m1": 2}}, key
+    # the more specific section over the more general, as rcl applies them
+    p.write_text("/**:\n  ros__parameters:\n    plant: {m1: 1, m2: 1}\n"
+                 "/**/tmd_controller:\n  ros__parameters:\n    plant: {m1: 2}\n")
+    assert load_yaml(str(p)) == {"plant": {"m1": 2, "m2": 1}}
+    p.write_text("/rig1/tmd_controller:\n  ros__parameters: {}\n/rig2/tmd_controller:\n  ros__parameters: {}\n")
+    with pytest.raises(ParameterError, match="several namespaces"):
+        load_yaml(str(p))
     p.write_text("other_node:\n  ros__parameters: {}\n")
     with pytest.raises(ParameterError, match="no 'tmd_controller' section"):
         load_yaml(str(p))

@@ -200,17 +200,27 @@ def config_from_dict(params: Mapping[str, Any]) -> Config:
 
 def node_keys(node_name: str) -> tuple[str, ...]:
     """The top-level keys of a ROS 2 parameter file that apply to node ``node_name`` in any namespace,
-    most specific first: its bare name (a node in the root namespace), ``/name``, ``/**/name`` and ``/**``."""
-    return (node_name, "/" + node_name, "/**/" + node_name, "/**")
+    most general first: ``/**``, ``/**/name``, ``/name`` and the bare name (the root namespace)."""
+    return ("/**", "/**/" + node_name, "/" + node_name, node_name)
 
 
 def node_section(doc: Any, node_name: str, where: str = "parameter file") -> dict | None:
-    """``node_name``'s ``ros__parameters`` in a parameter-file document, under any of :func:`node_keys`
-    (the sections that match are laid on each other, the most specific last, as rcl does); None if none does."""
+    """``node_name``'s ``ros__parameters`` in a parameter-file document, None if no key applies to it.
+
+    The keys of :func:`node_keys` apply, and one key for the node in a given namespace
+    (``/rig1/tmd_controller``, ``/*/tmd_controller``); the sections are laid on each other, the more
+    specific over the more general, as rcl applies them. Two namespaced keys are ambiguous offline
+    (which rig?) and refused.
+    """
     if not isinstance(doc, dict):
         raise ParameterError(f"{where}: expected a mapping with a '/**/{node_name}' key")
+    general = node_keys(node_name)
+    namespaced = [k for k in doc if isinstance(k, str) and k.endswith("/" + node_name) and k not in general]
+    if len(namespaced) > 1:
+        raise ParameterError(f"{where}: sections {namespaced} name {node_name} in several namespaces; the "
+                             f"offline tools need one: keep one, or key it '/**/{node_name}'")
     found = None
-    for key in reversed(node_keys(node_name)):
+    for key in general[:2] + tuple(namespaced) + general[2:]:
         if key in doc:
             section = doc[key]
             if not isinstance(section, dict) or "ros__parameters" not in section:
@@ -240,8 +250,8 @@ def by_node(doc: Any, names: tuple[str, ...], where: str = "parameter file") -> 
 def load_yaml(path: str, node_name: str = "tmd_controller") -> dict:
     """Read a ROS 2 parameter file and return ``node_name``'s ``ros__parameters`` mapping.
 
-    Accepts the keys a node in any namespace takes (:func:`node_keys`: ``/**/node_name``,
-    ``node_name``, ``/node_name``, ``/**``).
+    Accepts the keys that apply to the node (:func:`node_section`: ``/**/node_name``,
+    ``node_name``, ``/node_name``, ``/**``, or one namespaced ``/ns/node_name``).
     """
     import yaml  # local import: the pure core stays importable without PyYAML
 

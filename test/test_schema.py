@@ -1,0 +1,214 @@
+"""One schema, one default and one range per parameter: what the nodes declare, what the offline code
+takes and what docs/parameters.md says are the same, and a value out of range is refused by
+``tmd-design`` and by the node with the same message."""
+import math
+import os
+import re
+import subprocess
+import sys
+from dataclasses import MISSING, fields
+
+import pytest
+import yaml
+
+from ros_helpers import ROOT, Ros, controller_params, overrides
+from tmd_control.core.controller import InputPolicy
+from tmd_control.core.excitation import ExcitationParams
+from tmd_control.core.params import ControlParams, DesignParams, PlantParams
+from tmd_control.core.schema import CONTROLLER, NODE, REQUIRED
+from tmd_plant_sim.rig import PLANT_SIM, ActuatorModel, SensorModel
+
+CONTROLLER_ALL = NODE + CONTROLLER
+
+# schema name → (offline dataclass, its field): where the offline tools take a default from
+OFFLINE = {
+    **{f"plant.{f.name}": (PlantParams, f.name) for f in fields(PlantParams)},
+    **{f"design.{f.name}": (DesignParams, f.name) for f in fields(DesignParams)},
+    **{f"control.{f.name}": (ControlParams, f.name) for f in fields(ControlParams) if f.name != "excitation"},
+    **{f"excitation.{f.name}": (ExcitationParams, f.name) for f in fields(ExcitationParams)},
+    "control.sensor_timeout": (InputPolicy, "sensor_timeout"),
+    "control.max_stamp_skew": (InputPolicy, "max_stamp_skew"),
+    "control.max_future_stamp": (InputPolicy, "max_future"),
+    "control.max_position": (InputPolicy, "max_position"),
+    "control.max_velocity": (InputPolicy, "max_velocity"),
+}
+PLANT_OFFLINE = {**{f"sensor.{f.name}": (SensorModel, f.name) for f in fields(SensorModel)},
+                 **{f"actuator.{f.name}": (ActuatorModel, f.name) for f in fields(ActuatorModel)}}
+
+
+def same(a, b) -> bool:
+    """Equal values, NaN equal to NaN, a list equal to a tuple or array of the same numbers."""
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    if hasattr(a, "__len__") and not isinstance(a, str):
+        return not isinstance(b, str) and list(a) == list(b)
+    return type(a) is type(b) and a == b
+
+
+def field_default(cls, name):
+    f = {f.name: f for f in fields(cls)}[name]
+    return REQUIRED if f.default is MISSING else f.default
+
+
+def documented() -> dict[str, dict[str, str]]:
+    """docs/parameters.md's rows: {node: {name: default text}}."""
+    text = open(os.path.join(ROOT, "docs", "parameters.md"), encoding="utf-8").read()
+    out, node = {}, None
+    for line in text.splitlines():
+        if line.startswith("## "):
+            node = out.setdefault(line[3:].strip(), {})
+        m = re.match(r"\| `([^`]+)` \| \w+ \| (\*\*required\*\*|`[^`]*`) \|", line)
+        if m and node is not None:
+            node[m.group(1)] = m.group(2)
+    return out
+
+
+def doc_value(text: str):
+    return REQUIRED if text == "**required**" else yaml.safe_load(text.strip("`"))
+
+
+def test_the_document_is_the_schemas():
+    """docs/parameters.md is what param_docs writes from the schema today (regenerate it if this fails:
+    python -m tmd_control.tools.param_docs docs/parameters.md)."""
+    from tmd_control.tools.param_docs import render
+
+    assert open(os.path.join(ROOT, "docs", "parameters.md"), encoding="utf-8").read() == render()
+
+
+@pytest.fixture(scope="module")
+def declared():
+    """{node: {name: (declared value, descriptor)}} of a real ControllerNode and PlantNode, started
+    with no overrides at all (the controller is constructed, not configured: it has no design)."""
+    from tmd_control.ros.controller_node import ControllerNode
+    from tmd_plant_sim.node import PlantNode
+
+    ros = Ros()
+    try:
+        out = {}
+        for key, cls, schema in (("tmd_controller", ControllerNode, CONTROLLER_ALL),
+                                 ("tmd_plant_sim", PlantNode, PLANT_SIM)):
+            node = ros.add(cls(context=ros.context))
+            names = [p.name for p in schema]
+            assert set(names) <= set(node._parameters)
+            out[key] = {n: (node.get_parameter_or(n).value, node.describe_parameter(n)) for n in names}
+        yield out
+    finally:
+        ros.close()
+
+
+@pytest.mark.parametrize("node, schema, offline", [("tmd_controller", CONTROLLER_ALL, OFFLINE),
+                                                   ("tmd_plant_sim", PLANT_SIM, PLANT_OFFLINE)])
+def test_every_entry_has_one_default_declared_offline_and_documented(declared, node, schema, offline):
+    docs = documented()[node]
+    assert list(docs) == [p.name for p in schema]  # every entry documented, in the schema's order
+    for p in schema:
+        value, desc = declared[node][p.name]
+        doc = doc_value(docs[p.name])
+        if p.required:  # declared by type only, documented as required, no offline default
+            assert value is None and doc is REQUIRED, p.name
+        else:
+            assert same(value, doc), (p.name, value, doc)
+        assert desc.read_only == (p.read_only or p.safety), p.name  # the controller's defaults: safety frozen
+        if p.range is not None:
+            lo, hi = (f"{v:g}" for v in p.range)
+            assert desc.additional_constraints == f"{lo} <= value <= {hi}", p.name
+        if p.name in offline:
+            cls, name = offline[p.name]
+            off = field_default(cls, name)
+            if p.name == "actuator.force_limit":  # 0 means none: the offline model holds it as infinity
+                assert value == 0.0 and off == math.inf
+            elif p.nan_unset:  # NaN declared means unset: None offline
+                assert math.isnan(value) and off is None, p.name
+            else:
+                assert same(off, REQUIRED if p.required else value), (p.name, off, value)
+
+
+def test_the_limits_the_issue_found_are_one_value_each(declared):
+    """control.force_limit was 200 N declared and 100 N offline; the input limits were written three times."""
+    assert declared["tmd_controller"]["control.force_limit"][0] == 200.0 == ControlParams().force_limit
+    assert declared["tmd_controller"]["control.sensor_timeout"][0] == 0.02 == InputPolicy().sensor_timeout
+    assert declared["tmd_controller"]["control.max_stamp_skew"][0] == 0.0015 == InputPolicy().max_stamp_skew
+
+
+def _above(p):
+    """A value just outside ``p``'s range, of its type."""
+    hi = p.range[1]
+    return int(hi) + 1 if p.type is int else float(hi) * 2.0 + 1.0
+
+
+RANGED = [p for p in CONTROLLER_ALL if p.range is not None]
+
+
+def _design_file(tmp_path, name, value) -> str:
+    """config/controller.yaml with ``name`` set to ``value``."""
+    doc = yaml.safe_load(open(os.path.join(ROOT, "config", "controller.yaml")))
+    section, _, key = name.rpartition(".")
+    params = doc["/**/tmd_controller"]["ros__parameters"]
+    (params.setdefault(section, {}) if section else params)[key] = value
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return str(path)
+
+
+@pytest.mark.parametrize("p", RANGED, ids=lambda p: p.name)
+def test_out_of_range_is_refused_offline_and_by_the_node_with_one_message(p, tmp_path, capsys):
+    """tmd-design (its main, as the CLI runs it) and a ControllerNode given the same value as an override
+    (what a params file or -p gives it) both refuse it, with the same words: name, value, range."""
+    from tmd_control.ros.controller_node import ControllerNode
+    from tmd_control.tools import design
+
+    value = _above(p)
+    assert design.main([_design_file(tmp_path, p.name, value)]) == 1
+    offline = capsys.readouterr().err
+    expected = f"{p.name} = {value:g}: must be in [{p.range[0]:g}, {p.range[1]:g}]"
+    assert expected in offline
+    ros = Ros()
+    try:
+        with pytest.raises(ValueError) as e:
+            ControllerNode(context=ros.context, parameter_overrides=overrides({**controller_params(), p.name: value}))
+    finally:
+        ros.close()
+    assert expected in str(e.value) and str(e.value) in offline
+
+
+@pytest.mark.parametrize("name, value", [("control.force_limit", 5000.0), ("control.sensor_timeout", 0.5)])
+def test_the_processes_refuse_the_issues_values_alike(name, value, tmp_path):
+    """The CLI tmd-design and the tmd-controller executable on one parameter file: exit 1, one message, no
+    traceback; offline active_from_params refuses it too."""
+    from tmd_control.core.controller import active_from_params
+    from tmd_control.core.params import ParameterError
+
+    path = _design_file(tmp_path, name, value)
+    exe = os.path.dirname(sys.executable)
+    r_design = subprocess.run([os.path.join(exe, "tmd-design"), path], capture_output=True, text=True, timeout=120)
+    r_node = subprocess.run([os.path.join(exe, "tmd-controller"), "--ros-args", "--params-file", path],
+                            capture_output=True, text=True, timeout=120)
+    lo, hi = {"control.force_limit": ("0", "1000"), "control.sensor_timeout": ("0.001", "0.1")}[name]
+    expected = f"{name} = {value:g}: must be in [{lo}, {hi}]"
+    for r in (r_design, r_node):
+        assert r.returncode == 1 and expected in r.stderr and "Traceback" not in r.stderr, r.stderr
+    with pytest.raises(ParameterError, match=re.escape(expected)):
+        active_from_params(controller_params(**{name: value}))
+
+
+def test_a_configured_node_refuses_a_set_request_out_of_range_with_the_same_message(tmp_path, capsys):
+    """set_parameters on a configured controller (control.min_box may change at run time: live tuning
+    derives it in its worker) and tmd-design."""
+    from rclpy.lifecycle import TransitionCallbackReturn
+    from rclpy.parameter import Parameter
+
+    from tmd_control.ros.controller_node import ControllerNode
+    from tmd_control.tools import design
+
+    assert design.main([_design_file(tmp_path, "control.min_box", 2.0)]) == 1
+    offline = capsys.readouterr().err
+    ros = Ros()
+    try:
+        node = ros.add(ControllerNode(context=ros.context, parameter_overrides=overrides(
+            {**controller_params(), "control.mode": "lockstep", "autostart": False})))
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        res = node.set_parameters([Parameter("control.min_box", value=2.0)])[0]
+    finally:
+        ros.close()
+    assert not res.successful and "control.min_box = 2: must be in [0, 0.99]" in res.reason
+    assert res.reason in offline
