@@ -51,6 +51,7 @@ def make_bag(path: str, seconds: float) -> None:
     from tmd_control.core.controller import active_from_params
     from tmd_control.core.frequency import log_grid
     from tmd_control.core.report import design_json
+    from tmd_control.core.params import node_section
     from tmd_control.core.scenario import config_path
     from tmd_control.recording import cdr
     from tmd_control.recording.bag import BagWriter
@@ -63,8 +64,8 @@ def make_bag(path: str, seconds: float) -> None:
             out.update(flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k: v})
         return out
 
-    ctrl = flat(yaml.safe_load(open(config_path("controller.yaml")))["tmd_controller"]["ros__parameters"])
-    plant = flat(yaml.safe_load(open(config_path("plant.yaml")))["tmd_plant_sim"]["ros__parameters"])
+    ctrl = flat(node_section(yaml.safe_load(open(config_path("controller.yaml"))), "tmd_controller"))
+    plant = flat(node_section(yaml.safe_load(open(config_path("plant.yaml"))), "tmd_plant_sim"))
     active = active_from_params(ctrl)
     rig = rig_from_params({**plant, "sim.mode": "lockstep"})
     steps = int(seconds * 1000)
