@@ -11,7 +11,7 @@ DESIGN = dict(r1=1.0, r2=1e-3, c1a=50.0)
     ({**PLANT, "m2": 0.0}, r"plant.m2 = 0: must be > 0"),
     ({**PLANT, "k1": float("inf")}, r"plant.k1 = inf: must be finite"),
     ({**PLANT, "c2": True}, r"plant.c2 = True \(bool\): expected a number"),
-    ({**PLANT, "beta1": -1.0}, r"plant.beta1 = -1: must be >= 0"),
+    ({**PLANT, "beta1": -1.0}, r"plant.beta1 = -1: must be in \[0, 1e\+15\]"),
     ({k: v for k, v in PLANT.items() if k != "k2"}, r"missing parameter\(s\) \['k2'\]"),
     ({**PLANT, "mass": 3}, r"unknown parameter\(s\) \['mass'\]"),
 ])

@@ -111,7 +111,7 @@ def test_every_entry_has_one_default_declared_offline_and_documented(declared, n
         assert desc.read_only == (p.read_only or p.safety), p.name  # the controller's defaults: safety frozen
         if p.range is not None:
             lo, hi = (f"{v:g}" for v in p.range)
-            assert desc.additional_constraints == f"{lo} <= value <= {hi}", p.name
+            assert desc.additional_constraints == f"{lo} {'<' if p.above else '<='} value <= {hi}", p.name
         if p.name in offline:
             cls, name = offline[p.name]
             off = field_default(cls, name)
@@ -160,7 +160,7 @@ def test_out_of_range_is_refused_offline_and_by_the_node_with_one_message(p, tmp
     value = _above(p)
     assert design.main([_design_file(tmp_path, p.name, value)]) == 1
     offline = capsys.readouterr().err
-    expected = f"{p.name} = {value:g}: must be in [{p.range[0]:g}, {p.range[1]:g}]"
+    expected = f"{p.name} = {value:g}: must be in {'(' if p.above else '['}{p.range[0]:g}, {p.range[1]:g}]"
     assert expected in offline
     ros = Ros()
     try:
@@ -183,8 +183,8 @@ def test_the_processes_refuse_the_issues_values_alike(name, value, tmp_path):
     r_design = subprocess.run([os.path.join(exe, "tmd-design"), path], capture_output=True, text=True, timeout=120)
     r_node = subprocess.run([os.path.join(exe, "tmd-controller"), "--ros-args", "--params-file", path],
                             capture_output=True, text=True, timeout=120)
-    lo, hi = {"control.force_limit": ("0", "1000"), "control.sensor_timeout": ("0.001", "0.1")}[name]
-    expected = f"{name} = {value:g}: must be in [{lo}, {hi}]"
+    expected = {"control.force_limit": "control.force_limit = 5000: must be in (0, 1000]",  # > 0: a limit
+                "control.sensor_timeout": "control.sensor_timeout = 0.5: must be in [0.001, 0.1]"}[name]
     for r in (r_design, r_node):
         assert r.returncode == 1 and expected in r.stderr and "Traceback" not in r.stderr, r.stderr
     with pytest.raises(ParameterError, match=re.escape(expected)):

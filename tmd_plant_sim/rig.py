@@ -121,9 +121,8 @@ class ActuatorModel:
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "ActuatorModel":
         check_keys("actuator", d, [f.name for f in fields(cls)])
-        limit = no_limit_if_zero(d.get("force_limit"))
-        d = {k: v for k, v in d.items() if k != "force_limit"}
-        validate(SIM, {f"actuator.{k}": v for k, v in d.items()})
+        limit = no_limit_if_zero(d.get("force_limit"))  # offline code may give math.inf for none
+        validate(SIM, {f"actuator.{k}": v for k, v in d.items() if not (k == "force_limit" and math.isinf(limit))})
         return cls(limit if math.isinf(limit) else number("actuator.force_limit", limit, minimum=1e-12),
                    *(_value("actuator", d, k) for k in ("time_constant", "delay_steps", "command_timeout")))
 
@@ -313,9 +312,9 @@ def rig_from_params(values: Mapping[str, Any]) -> Rig:
     """A Rig from the plant node's flat parameter values ('plant.m1': 10.0, ...); missing names
     take the node's defaults (:data:`PLANT_SIM`). Raises ParameterError on bad input."""
     values = {**defaults(PLANT_SIM), **values}
+    validate(PLANT_SIM, values)  # types and ranges first, as the node checks them
     n = nest(values)
     plant = PlantParams.from_dict(n["plant"])
-    validate(PLANT_SIM, values)
     sim = n["sim"]
     if sim["mode"] not in ("realtime", "lockstep"):
         raise ParameterError(f"sim.mode = {sim['mode']!r}: expected realtime or lockstep")

@@ -44,11 +44,12 @@ def nonnegative(name: str, value: Any) -> float:
     return number(name, value, minimum=0.0, hint="give 0 for none")
 
 
-def in_range(name: str, value: float, low: float, high: float, meaning: str = "") -> None:
-    """Refuse ``value`` outside [low, high]: the schema's range, the same message offline and on the node."""
-    if not low <= value <= high:
-        raise ParameterError(f"{name} = {value:g}: must be in [{low:g}, {high:g}]"
-                             f"{' (' + meaning + ')' if meaning else ''}; give a value in that range")
+def in_range(name: str, value: float, low: float, high: float, above: bool = False) -> None:
+    """Refuse ``value`` outside [low, high] ((low, high] with ``above``): the schema's range, one message
+    offline and on the node."""
+    if not ((low < value) if above else (low <= value)) or not value <= high:
+        raise ParameterError(f"{name} = {value:g}: must be in {'(' if above else '['}{low:g}, {high:g}]; "
+                             f"give a value in that range")
 
 
 def check_keys(section: str, data: Mapping[str, Any], allowed, required=()) -> None:

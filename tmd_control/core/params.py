@@ -190,12 +190,11 @@ def config_from_dict(params: Mapping[str, Any]) -> Config:
             raise ParameterError(f"missing section '{section}' in ros__parameters; "
                                  f"see config/controller.yaml for the layout")
     check_keys("ros__parameters", params, ("plant", "design", "control", "excitation") + NODE_SECTIONS)
+    validate(CONTROLLER + NODE, flatten(params))  # types and ranges first, in the order the node checks them
     control = ControlParams.from_dict(params.get("control", {}) or {})
     if control.law == "excitation":  # open loop: refused unless excitation.* is set (amplitude > 0)
         control = replace(control, excitation=ExcitationParams.from_dict(params.get("excitation") or {}))
-    config = Config(PlantParams.from_dict(params["plant"]), DesignParams.from_dict(params["design"]), control)
-    validate(CONTROLLER + NODE, flatten(params))  # the ranges, as the node checks them
-    return config
+    return Config(PlantParams.from_dict(params["plant"]), DesignParams.from_dict(params["design"]), control)
 
 
 def node_keys(node_name: str) -> tuple[str, ...]:

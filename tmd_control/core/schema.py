@@ -45,6 +45,7 @@ class P:
     tunable: bool = True  #: a design/limit parameter (frozen when tuning.allow_runtime is false)
     safety: bool = False  #: a safety limit: read-only at run time unless safety.allow_runtime is true
     kind: type | None = None  #: the value's type; None: the default's
+    above: bool = False  #: the lower end of the range is excluded (value > low: a mass, a stiffness)
 
     @property
     def type(self) -> type:
@@ -62,7 +63,9 @@ class P:
 
     def rule(self) -> str:
         """The range as text, for the descriptor's additional_constraints and the docs."""
-        return "" if self.range is None else f"{self.range[0]:g} <= value <= {self.range[1]:g}"
+        if self.range is None:
+            return ""
+        return f"{self.range[0]:g} {'<' if self.above else '<='} value <= {self.range[1]:g}"
 
     def check(self, value: Any) -> Any:
         """``value`` validated against this entry (type, finiteness, range); raises ParameterError."""
@@ -71,8 +74,10 @@ class P:
             if t is float and self.nan_unset and isinstance(value, float) and math.isnan(value):
                 return value
             v = number(self.name, value, integer=t is int)
+            if self.above:  # the message of errors.positive
+                number(self.name, v, minimum=self.range[0], strict=True, hint="give a positive value")
             if self.range is not None:
-                in_range(self.name, v, *self.range)
+                in_range(self.name, v, *self.range, above=self.above)
             return v
         if t is bool and not isinstance(value, bool):
             raise ParameterError(f"{self.name} = {value!r}: expected true or false")
@@ -90,12 +95,12 @@ def required(schema: Iterable[P], names: Iterable[str]) -> list[P]:
 
 
 PLANT = [
-    P("plant.m1", 10.0, "main mass m1 [kg], > 0", (0.0, 1e9)),
-    P("plant.m2", 0.2, "TMD mass m2 [kg], > 0", (0.0, 1e9)),
-    P("plant.k1", 10.0, "floor-to-main-mass spring k1 [N/m], > 0", (0.0, 1e12)),
-    P("plant.k2", 3.0, "main-mass-to-TMD spring k2 [N/m], > 0", (0.0, 1e12)),
-    P("plant.c1", 10.0, "floor-to-main-mass damper c1 [N s/m], > 0", (0.0, 1e12)),
-    P("plant.c2", 2.0, "main-mass-to-TMD damper c2 [N s/m], > 0", (0.0, 1e12)),
+    P("plant.m1", 10.0, "main mass m1 [kg], > 0", (0.0, 1e9), above=True),
+    P("plant.m2", 0.2, "TMD mass m2 [kg], > 0", (0.0, 1e9), above=True),
+    P("plant.k1", 10.0, "floor-to-main-mass spring k1 [N/m], > 0", (0.0, 1e12), above=True),
+    P("plant.k2", 3.0, "main-mass-to-TMD spring k2 [N/m], > 0", (0.0, 1e12), above=True),
+    P("plant.c1", 10.0, "floor-to-main-mass damper c1 [N s/m], > 0", (0.0, 1e12), above=True),
+    P("plant.c2", 2.0, "main-mass-to-TMD damper c2 [N s/m], > 0", (0.0, 1e12), above=True),
     P("plant.beta1", 0.0, "cubic term of spring 1 beta1 [N/m^3], >= 0 (Section 5)", (0.0, 1e15)),
     P("plant.beta2", 0.0, "cubic term of spring 2 beta2 [N/m^3], >= 0 (Section 5)", (0.0, 1e15)),
 ]
@@ -118,7 +123,7 @@ CONTROL = [
     P("control.delay_steps", 1, "samples of delay assumed by the sampled-data check", (0, 50),
       read_only=True, tunable=False),
     P("control.force_limit", 200.0, "actuator saturation |u| <= force_limit [N], > 0 (safety limit: read-only "
-      "unless safety.allow_runtime)", (0.0, 1000.0), safety=True),
+      "unless safety.allow_runtime)", (0.0, 1000.0), safety=True, above=True),
     P("control.law", "ida_pbc", "; ".join(f"{s.name}: {s.summary}" for s in LAWS.values())),
     *(P(f"control.{p.key}", p.default, p.description, (p.minimum, 1e12)) for p in law_params()),
     P("control.min_box", 0.0, "sampled loop must stay stable for ±min_box on m1..c2 at once "
@@ -152,8 +157,9 @@ REALTIME = [
 EXCITATION = [  # law 'excitation' (identification run, tmd_control/core/excitation.py)
     P("excitation.type", "multisine", "multisine (random phases) | chirp (log sweep), period 1/f_min"),
     P("excitation.amplitude", 0.0, "peak force [N]; 0 = unset: law excitation is refused", (0.0, 1e9)),
-    P("excitation.f_min", 0.05, "lowest line and line spacing [Hz]; the period is 1/f_min", (0.0, 1e6)),
-    P("excitation.f_max", 2.0, "highest line [Hz]", (0.0, 1e6)),
+    P("excitation.f_min", 0.05, "lowest line and line spacing [Hz]; the period is 1/f_min", (0.0, 1e6),
+      above=True),
+    P("excitation.f_max", 2.0, "highest line [Hz]", (0.0, 1e6), above=True),
     P("excitation.seed", 1, "seed of the multisine's random phases", (0, 2 ** 31 - 1)),
 ]
 

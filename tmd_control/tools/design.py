@@ -17,7 +17,7 @@ from tmd_control.core.report import design_json, load_design, text_report
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="tmd-design", description=__doc__.splitlines()[0])
-    ap.add_argument("config", help="controller parameter file (tmd_controller: ros__parameters: ...)")
+    ap.add_argument("config", help="controller parameter file (/**/tmd_controller: ros__parameters: ...)")
     ap.add_argument("--rate", type=float, help="control rate [Hz] (overrides control.rate_hz)")
     ap.add_argument("--delay-steps", type=int, help="samples of delay (overrides control.delay_steps)")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of text")
