@@ -36,7 +36,7 @@ def test_a_namespaced_controller_runs_the_files_design(procs, ros):
     design = got[-1]["design"]
     assert (design["c1a"], design["k1a"], design["c4a"], design["r2"]) == (100.0, 40.0, -2.0, 0.001)
     assert got[-1]["plant"]["k2"] == 3.0 and got[-1]["valid"]
-    assert "c1a=100" in p.text()
+    assert wait_for(lambda: "design valid: r1=1 r2=0.001 c1a=100" in p.text(), 30), p.text()  # logged after
 
 
 @pytest.mark.parametrize("key", ["tmd_controller", "/rig2/tmd_controller", None])
