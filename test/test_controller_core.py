@@ -148,3 +148,36 @@ def test_swap_is_whole(core):
     core.swap(Active.build(d, 0.02, 0.0015))
     assert core.active is not old and core.active.design.params.c1a == 60.0
     assert core.tick(1 + MS)[0] == pytest.approx((10 - 60) * 0.01 + 2002 * -0.01)  # the next tick: c1a = 60
+
+
+def test_lockstep_answers_each_step_once_when_its_pair_is_complete(core):
+    """The pairing rule (answer_pair): a step is answered when its second message arrives, in
+    either order, with that step's values; never twice. u = k_delta (x2 - x1), k_delta = 2997."""
+    core.put_disp(parse_joints(1 * MS, 0, NAMES, (0.01, 0.0), "d"))
+    assert core.answer_pair() is None  # its velocity is not here yet
+    core.put_vel(parse_joints(1 * MS, 0, NAMES, (0.0, 0.0), "v"))
+    assert core.answer_pair() == (pytest.approx(-29.97), 1 * MS, "ok")
+    assert core.answer_pair() is None  # answered already
+    core.put_vel(parse_joints(2 * MS, 0, NAMES, (0.0, 0.0), "v"))  # velocity first this time
+    assert core.answer_pair() is None
+    core.put_disp(parse_joints(2 * MS, 0, NAMES, (0.02, 0.0), "d"))
+    assert core.answer_pair() == (pytest.approx(-59.94), 2 * MS, "ok")
+    assert core.last_answered == 2 * MS
+
+
+def test_lockstep_does_not_answer_a_mixed_or_repeated_pair(core):
+    put(core, 5 * MS, (0.01, 0.0), (0.0, 0.0))
+    assert core.answer_pair()[1] == 5 * MS
+    core.put_disp(parse_joints(6 * MS, 0, NAMES, (0.03, 0.0), "d"))  # step 6's displacement, step 5's velocity
+    assert core.answer_pair() is None
+    put(core, 5 * MS, (0.05, 0.0), (0.0, 0.0))  # step 5 again: ignored by the core, not answered twice
+    assert core.answer_pair() is None
+    core.put_vel(parse_joints(6 * MS, 0, NAMES, (0.0, 0.0), "v"))
+    assert core.answer_pair() == (pytest.approx(-2997 * 0.03), 6 * MS, "ok")
+
+
+def test_lockstep_answers_a_refused_sample_with_zero_force(core):
+    """A step whose sample is bad still gets its answer (zero force), so the plant never waits for it."""
+    core.put_disp(parse_joints(7 * MS, 0, NAMES, (math.nan, 0.0), "d"))
+    core.put_vel(parse_joints(7 * MS, 0, NAMES, (0.0, 0.0), "v"))
+    assert core.answer_pair() == (0.0, 7 * MS, "bad")

@@ -181,6 +181,7 @@ class ControllerCore:
         self._dh: dict[int, Sample] = {}
         self._vh: dict[int, Sample] = {}
         self._last = [-1, -1]  # newest accepted stamp per topic (displacement, velocity)
+        self.last_answered = -1  #: lockstep: the stamp of the newest pair answered by :meth:`answer_pair`
         self.counters = Counters()
 
     def put_disp(self, s: Sample, now_ns: int | None = None) -> None:
@@ -237,6 +238,20 @@ class ControllerCore:
             return None
         s = max(common)
         return self._dh[s], self._vh[s]
+
+    def answer_pair(self) -> tuple[float, int, str] | None:
+        """Lockstep's pairing rule: (u, stamp, status) for the newest displacement and velocity when
+        their stamps are equal and newer than the last pair answered, else None (no answer yet).
+
+        One force per simulated step: a step's second message completes its pair, a repeated
+        or older pair is not answered twice. Simulated time: never stale by the wall clock.
+        """
+        d, v = self.disp, self.vel
+        if d is None or v is None or d.stamp_ns != v.stamp_ns or d.stamp_ns <= self.last_answered:
+            return None
+        self.last_answered = d.stamp_ns
+        u, _, status = self.tick(None)
+        return u, d.stamp_ns, status
 
     def swap(self, active: Active) -> None:
         """Install a new validated design; the next tick uses it (one attribute store: atomic)."""
