@@ -5,7 +5,8 @@ that into the message, so every node reports the same way.
 """
 from __future__ import annotations
 
-from typing import Any, Mapping
+import threading
+from typing import Any, Callable, Mapping
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
@@ -36,3 +37,47 @@ def controller_health(fatal: str | None, active: bool, counters) -> tuple[str, s
     if c.stale or c.bad or c.missing or c.skew:
         return "warn", f"zero force on bad input: {c.last_problem}"
     return "ok", "running"
+
+
+def controller_counts(counters) -> dict[str, Any]:
+    """The controller core's counters under their /diagnostics keys: ticks per status, refused
+    samples, transport latency (DDS receive time - header stamp)."""
+    c = counters
+    out: dict[str, Any] = dict(ok_ticks=c.ok, saturated=c.saturated, stale_input=c.stale, bad_input=c.bad,
+                               missing_input=c.missing, stamp_skew=c.skew, future_stamp=c.future_stamp,
+                               out_of_order=c.out_of_order, implausible=c.implausible, malformed=c.malformed)
+    if c.latency_count:
+        out.update(transport_latency_mean_us=round(c.latency_sum_ns / c.latency_count / 1e3, 1),
+                   transport_latency_max_us=round(c.latency_max_ns / 1e3, 1))
+    return out
+
+
+class Periodic:
+    """Calls ``publish`` every ``period`` seconds on a thread of its own, not an executor timer:
+    a live-tuning request holds the executor while the worker derives, and /diagnostics must
+    go on. A publisher destroyed under it at shutdown ends it quietly."""
+
+    def __init__(self, publish: Callable[[], None], period: float, name: str, logger):
+        self.publish, self.period, self.name, self.logger = publish, period, name, logger
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> None:
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.period):
+            try:
+                self.publish()
+            except Exception as e:
+                if not self._stop.is_set():
+                    self.logger.error(f"diagnostics stopped: {type(e).__name__}: {e}")
+                return
+
+    def stop(self) -> None:
+        if self._thread is not None:
+            self._stop.set()
+            self._thread.join(2.0)
+            self._thread = None
