@@ -1,0 +1,148 @@
+"""The controller's output parts without a node: the publishing gate, the realtime tick and the
+lockstep responder, on fake subscriptions carrying real CDR. With the schema's default design
+(r2 = 1e-3, recommended gains) a displacement (x1, 0) at rest gives u = -2997 x1 (k_delta =
+k2 (r1/r2 - 1) = 3 * 999, k_x1 = k1 - r1 k1a = 0)."""
+import threading
+import time
+
+import pytest
+
+from tmd_control.core.controller import ControllerCore, active_from_params
+from tmd_control.recording import cdr
+from tmd_control.ros.controller_tick import RealtimeTick, ZeroForceWarning
+from tmd_control.ros.force_output import ForceOutput
+from tmd_control.ros.lockstep_responder import LockstepResponder
+
+NAMES = ("main_mass", "tmd")
+MS = 1_000_000
+
+
+class Publisher:
+    def __init__(self):
+        self.sent = []  # (stamp, u)
+
+    def publish(self, data):
+        stamp, _, force, _ = cdr.decode_wrench_stamped(data)
+        self.sent.append((stamp, force[0]))
+
+
+class Poll:
+    """A polled subscription's two ways of taking, on a queue of (bytes, receive time)."""
+
+    def __init__(self):
+        self.queue = []
+
+    def take_all(self):
+        out, self.queue = [(raw, {"received_timestamp": t}) for raw, t in self.queue], []
+        return out
+
+    def drain_with_time(self):
+        out, self.queue = (self.queue[-1] if self.queue else None), []
+        return out
+
+
+class Log:
+    def __init__(self):
+        self.lines = []
+
+    def warning(self, text):
+        self.lines.append(text)
+
+
+def disp(stamp, x1):
+    return cdr.encode_joint_state(stamp, NAMES, (x1, 0.0))
+
+
+def vel(stamp):
+    return cdr.encode_joint_state(stamp, NAMES, (), (0.0, 0.0))
+
+
+def parts():
+    core = ControllerCore(active_from_params({}))
+    pub = Publisher()
+    return core, pub, ForceOutput(pub), Poll(), Poll()
+
+
+def test_final_zero_closes_the_gate():
+    pub = Publisher()
+    out = ForceOutput(pub)
+    assert out.publish(5.0, 1) and out.close_with_zero(2)
+    assert not out.publish(7.0, 3) and not out.close_with_zero(4)  # nothing after the final zero
+    assert pub.sent == [(1, 5.0), (2, 0.0)]
+    out.reopen()
+    assert out.publish(float("nan"), 5) and pub.sent[-1] == (5, 0.0)  # never a non-finite force
+
+
+def test_realtime_tick_publishes_the_newest_pair_stamped_with_it():
+    core, pub, out, d, v = parts()
+    tick = RealtimeTick(core, d, v, out, ZeroForceWarning(Log(), core))
+    now = time.time_ns()
+    d.queue = [(disp(now - 2 * MS, 0.02), now), (disp(now - MS, 0.01), now)]  # the newest of each is taken
+    v.queue = [(vel(now - MS), now)]
+    tick.tick(0, 0.0)
+    assert pub.sent == [(now - MS, pytest.approx(-29.97))]
+    assert tick.phases.summary()  # the tick's phase times are counted
+    log = Log()
+    tick.warn = ZeroForceWarning(log, core)
+    for _ in range(3):  # no new input: stale after 20 ms; warned once (at most once a second)
+        time.sleep(0.025)
+        tick.tick(1, 0.0)
+    assert [u for _, u in pub.sent[1:]] == [0.0, 0.0, 0.0] and len(log.lines) == 1 and "stale" in log.lines[0]
+    out.close_with_zero(now)
+    tick.tick(2, 0.0)
+    assert len(pub.sent) == 5  # a closed gate: the tick does nothing
+
+
+def test_responder_answers_each_pair_once_and_only_while_active():
+    core, pub, out, d, v = parts()
+    r = LockstepResponder(core, d, v, None, out, ZeroForceWarning(Log(), core), on_error=None)
+    d.queue, v.queue = [(disp(1 * MS, 0.01), 0)], [(vel(1 * MS), 0)]
+    assert r.take()
+    r.answer()
+    assert pub.sent == []  # inactive: the pair waits
+    r.active = True
+    r.answer()
+    r.answer()
+    assert pub.sent == [(1 * MS, pytest.approx(-29.97))]
+    d.queue, v.queue = [(disp(2 * MS, 0.02), 0), (disp(3 * MS, 0.03), 0)], [(vel(2 * MS), 0)]
+    r.take()  # displacement of step 3 is newest, velocity of step 2: no equal pair yet
+    r.answer()
+    v.queue = [(vel(3 * MS), 0)]
+    r.take()
+    r.answer()
+    assert pub.sent[1:] == [(3 * MS, pytest.approx(-2997 * 0.03))]
+    assert r.final_stamp() == 3 * MS + 1
+    assert not r.take()
+
+
+def test_responder_thread_answers_as_messages_come_and_stops():
+    core, pub, out, d, v = parts()
+    woke = threading.Event()
+
+    class Waiter:
+        destroyed = False
+
+        def wait(self, timeout):
+            woke.wait(timeout)
+            woke.clear()
+
+        def wake(self):
+            woke.set()
+
+        def destroy(self):
+            Waiter.destroyed = True
+
+    errors = []
+    r = LockstepResponder(core, d, v, Waiter(), out, ZeroForceWarning(Log(), core), on_error=errors.append)
+    r.active = True
+    r.start()
+    for k in range(1, 4):
+        d.queue, v.queue = [(disp(k * MS, 0.01 * k), 0)], [(vel(k * MS), 0)]
+        r.waiter.wake()
+        deadline = time.monotonic() + 5
+        while len(pub.sent) < k and time.monotonic() < deadline:
+            time.sleep(0.001)
+    r.stop()
+    assert [s for s, _ in pub.sent] == [1 * MS, 2 * MS, 3 * MS] and errors == []
+    assert Waiter.destroyed and r.waiter is None
+    r.stop()  # a second stop: nothing left to do
