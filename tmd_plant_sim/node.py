@@ -133,6 +133,21 @@ class ForceInput:
                 "command_latency_p99_us": float(np.percentile(lat, 99))}
 
 
+def progress_reader(poll: PolledSubscription, period_ns: int, logger):
+    """A function giving the newest recorder_progress (the stamp of the newest step the recorder
+    has written) as that step, or None when none came."""
+    def take() -> int | None:
+        got = poll.drain_with_time()
+        if got is None:
+            return None
+        try:
+            return cdr.decode_stamp(got[0]) // period_ns
+        except cdr.CdrError as e:
+            logger.error(f"undecodable recorder_progress ignored: {e}")
+            return None
+    return take
+
+
 class PlantNode(Node):
     """Publishes sensors and ground truth, takes the actuator force, integrates the Rig.
 
@@ -196,7 +211,7 @@ class PlantNode(Node):
         self.forces = ForceInput(self.poll_force, log, WINDOW if self.mode == "realtime" else 1)
         self.flow = None
         if self.poll_progress is not None:
-            self.flow = RecorderFlow(self.recorder_lag, self._take_progress,
+            self.flow = RecorderFlow(self.recorder_lag, progress_reader(self.poll_progress, self.period_ns, log),
                                      self.poll_progress.sub.get_publisher_count, self.progress_waiter.wait,
                                      self._stop, log)
         if self.mode == "realtime":
@@ -254,9 +269,7 @@ class PlantNode(Node):
             if not self.loop.stop(1.0):
                 self.get_logger().error("plant loop thread did not stop within 1 s; waiting for it")
                 self.loop.stop(5.0)
-            st = {**self.loop.stats.summary(), **self.forces.latency_summary(), **self.driver.lag_summary(),
-                  **self.driver.phases.summary(), "watchdog_faults": self.rig.watchdog_faults}
-            self.get_logger().info("loop summary: " + json.dumps({k: round(v, 3) for k, v in st.items()}))
+            self.get_logger().info("loop summary: " + json.dumps(self._loop_summary()))
         if self.mode == "lockstep" and not self.driver.join(1.5):
             self.get_logger().error("lockstep thread did not stop within 1.5 s; waiting for it")
             self.driver.join(5.0)
@@ -270,6 +283,11 @@ class PlantNode(Node):
         self.get_logger().info(f"stopped at t = {self.rig.t:.3f} s after {self.rig.k} steps, "
                                f"{self._missed()} missed commands"
                                + (f", {self.flow.waits} steps held for the recorder" if self.flow else ""))
+
+    def _loop_summary(self) -> dict[str, float]:
+        st = {**self.loop.stats.summary(), **self.forces.latency_summary(), **self.driver.lag_summary(),
+              **self.driver.phases.summary(), "watchdog_faults": self.rig.watchdog_faults}
+        return {k: round(v, 3) for k, v in st.items()}
 
     def _failed(self, e: BaseException) -> None:
         self.fatal = str(e) if isinstance(e, (DivergenceError, LagError)) else f"{type(e).__name__}: {e}"
@@ -290,17 +308,6 @@ class PlantNode(Node):
                 f"time: the drive's command is zero (fault {rig.watchdog_faults})")
         elif tripped and not rig.watchdog_tripped:
             self.get_logger().info("actuator commands again: command watchdog cleared")
-
-    def _take_progress(self) -> int | None:
-        """The newest recorder_progress (stamp of the newest step the recorder has written) → its step."""
-        got = self.poll_progress.drain_with_time()
-        if got is None:
-            return None
-        try:
-            return cdr.decode_stamp(got[0]) // self.period_ns
-        except cdr.CdrError as e:
-            self.get_logger().error(f"undecodable recorder_progress ignored: {e}")
-            return None
 
     # --- the peers ----------------------------------------------------------------------------
     def _connected(self) -> bool:

@@ -40,7 +40,7 @@ from tmd_control.core.schema import CONTROLLER
 from tmd_control.core.params import ParameterError
 from tmd_control.runtime.rate_loop import FixedRateLoop, renice_threads
 from tmd_control.ros.controller_tick import RealtimeTick, ZeroForceWarning, sample_from_cdr  # noqa: F401 (API)
-from tmd_control.ros.diagnostics import Periodic, controller_counts, controller_health, diagnostic_array
+from tmd_control.ros.diagnostics import Periodic, controller_health, controller_summary, diagnostic_array
 from tmd_control.ros.force_output import ForceOutput
 from tmd_control.ros.live_tuning import REPORT_THREAD, DesignReports, LiveTuning
 from tmd_control.ros.lockstep_responder import LockstepResponder
@@ -53,6 +53,14 @@ DIAG_THREAD = "tmd_control_diag"
 #: the threads the loop waits for when they hold the GIL: the executor (tmd_control.ros.process),
 #: diagnostics, design reports (realtime.helper_nice)
 HELPER_THREADS = ("ros_spin", DIAG_THREAD, REPORT_THREAD)
+
+
+def design_line(active: Active, mode: str) -> str:
+    """The log line of a design that validated."""
+    d = active.design
+    return (f"design valid: r1={d.params.r1:g} r2={d.params.r2:g} c1a={d.params.c1a:g}, "
+            f"{d.control.rate_hz:g} Hz, spectral radius {d.sampled.spectral_radius:.6f}, "
+            f"largest stable delay {d.sampled.max_stable_delay_steps}, law {d.control.law}, mode {mode}")
 
 
 class ControllerNode(LifecycleNode):
@@ -109,7 +117,7 @@ class ControllerNode(LifecycleNode):
         self.tuning.start(self.core, values)  # its worker (when tuning is allowed); the reporter on first use
         self.output = ForceOutput(self._create_publishers(design_text))
         self._create_parts(*self._create_inputs())
-        self._log_design(active)
+        self.get_logger().info(design_line(active, self.mode))
         return TransitionCallbackReturn.SUCCESS
 
     def _create_publishers(self, design_text: str):
@@ -139,13 +147,6 @@ class ControllerNode(LifecycleNode):
             self.ticker = RealtimeTick(self.core, disp, vel, self.output, warn)
         self.diagnostics.start()
         self.reports.start()
-
-    def _log_design(self, active: Active) -> None:
-        d = active.design
-        self.get_logger().info(
-            f"design valid: r1={d.params.r1:g} r2={d.params.r2:g} c1a={d.params.c1a:g}, "
-            f"{d.control.rate_hz:g} Hz, spectral radius {d.sampled.spectral_radius:.6f}, "
-            f"largest stable delay {d.sampled.max_stable_delay_steps}, law {d.control.law}, mode {self.mode}")
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         if self.mode == "realtime":
@@ -253,18 +254,9 @@ class ControllerNode(LifecycleNode):
     # --- diagnostics -------------------------------------------------------------------------
     def _summary(self, last: int | None = None) -> dict:
         """Loop statistics (the newest ``last`` ticks) and every counter: loop summary and /diagnostics."""
-        out = {}
-        if self.loop is not None and self.ticker is not None:
-            try:
-                out.update({k: round(v, 3) for k, v in {**self.loop.stats.summary(last),
-                                                        **self.ticker.phases.summary(last)}.items()})
-            except RuntimeError:
-                pass  # a buffer changed under us; next time
-        if self.core is not None:
-            out.update(controller_counts(self.core.counters))
-        t = self.tuning.counts
-        out.update(tuning_accepted=t["accepted"], tuning_refused=t["refused"], design_worker_errors=t["worker_errors"])
-        return out
+        running = self.loop is not None and self.ticker is not None  # realtime, since activation
+        return controller_summary(self.loop.stats if running else None, self.ticker.phases if running else None,
+                                  self.core.counters if self.core else None, self.tuning.counts, last)
 
     def _publish_diagnostics(self) -> None:
         core = self.core

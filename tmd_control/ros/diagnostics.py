@@ -52,6 +52,23 @@ def controller_counts(counters) -> dict[str, Any]:
     return out
 
 
+def controller_summary(stats, phases, counters, tuning: Mapping[str, int], last: int | None = None) -> dict[str, Any]:
+    """The controller's loop summary and /diagnostics values: the loop's statistics and the tick's
+    phase times over the newest ``last`` ticks (realtime, while running), the core's counters
+    (configured), the live-tuning outcomes."""
+    out: dict[str, Any] = {}
+    if stats is not None:
+        try:
+            out.update({k: round(v, 3) for k, v in {**stats.summary(last), **phases.summary(last)}.items()})
+        except RuntimeError:
+            pass  # a buffer changed under us; next time
+    if counters is not None:
+        out.update(controller_counts(counters))
+    out.update(tuning_accepted=tuning["accepted"], tuning_refused=tuning["refused"],
+               design_worker_errors=tuning["worker_errors"])
+    return out
+
+
 class Periodic:
     """Calls ``publish`` every ``period`` seconds on a thread of its own, not an executor timer:
     a live-tuning request holds the executor while the worker derives, and /diagnostics must
