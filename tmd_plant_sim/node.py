@@ -54,7 +54,8 @@ WINDOW = 120_000
 
 
 class StepOutputs:
-    """The messages of a plant step, pre-encoded CDR (a few µs each instead of rclpy's conversion)."""
+    """The messages of a plant step, encoded to CDR here: rclpy's own message conversion would be
+    the larger part of a 1 kHz step's time."""
 
     def __init__(self, rig, disp, vel, truth, dist, clock=None):
         self.rig, self.disp, self.vel, self.truth, self.dist, self.clock = rig, disp, vel, truth, dist, clock
