@@ -305,3 +305,21 @@ def test_destroy_node_takes_every_entity_off_the_graph(ros):
     node.destroy_node()  # `node` is still referenced: nothing here is left to the garbage collector
     assert wait_for(lambda: not on_graph(), 10), on_graph()
     assert watcher.count_subscribers("relative_displacement") == 0
+
+
+def test_one_way_down_final_zero_is_last_and_every_thread_ends(ros):
+    """The lifecycle's shutdown, a second stop and destroy_node all take the one path: one final
+    zero, stamped just after the last step answered, then nothing; the node's threads are gone."""
+    node, rig = lockstep_pair(ros)
+    for k in (1, 2, 3):
+        rig.send(k * 1_000_000, (0.01 * k, 0.0), (0.0, 0.0))
+        assert wait_for(lambda: len(rig.forces) >= k, 2.0)
+    assert node.trigger_shutdown() == TransitionCallbackReturn.SUCCESS
+    assert wait_for(lambda: len(rig.forces) >= 4, 2.0)
+    rig.send(4_000_000, (0.04, 0.0), (0.0, 0.0))  # after the final zero: never answered
+    node.stop()
+    time.sleep(0.3)
+    assert [(s, u) for s, u, _ in rig.forces] == [
+        (k * 1_000_000, pytest.approx(hand_force(0.01 * k, 0.0, 0.0, 0.0))) for k in (1, 2, 3)] + [(3_000_001, 0.0)]
+    names = {t.name for t in threading.enumerate()}
+    assert not names & {"tmd_control_lockstep", "tmd_control_diag", "tmd_control_report"}, names
