@@ -51,6 +51,17 @@ def controller_params(**over) -> dict:
     return {**yaml_params(os.path.join(ROOT, "config", "controller.yaml"), "tmd_controller"), **over}
 
 
+def paper_values(**over) -> dict:
+    """The paper's plant with r1 = 1, r2 = 1e-3, c1a = 50 (the design the parts' hand calculations use),
+    as flat controller parameters: the controller has no built-in design."""
+    import dataclasses
+
+    from tmd_control.core.params import PAPER_PLANT
+
+    plant = {f"plant.{k}": v for k, v in dataclasses.asdict(PAPER_PLANT).items()}
+    return {**plant, "design.r1": 1.0, "design.r2": 1e-3, "design.c1a": 50.0, **over}
+
+
 def overrides(values: dict):
     from rclpy.parameter import Parameter
 

@@ -7,6 +7,8 @@ import time
 
 import pytest
 
+from ros_helpers import paper_values
+
 from tmd_control.core.controller import ControllerCore, active_from_params
 from tmd_control.recording import cdr
 from tmd_control.ros.controller_tick import RealtimeTick, ZeroForceWarning
@@ -58,7 +60,7 @@ def vel(stamp):
 
 
 def parts():
-    core = ControllerCore(active_from_params({}))
+    core = ControllerCore(active_from_params(paper_values()))
     pub = Publisher()
     return core, pub, ForceOutput(pub), Poll(), Poll()
 

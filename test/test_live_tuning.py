@@ -5,6 +5,8 @@ from types import SimpleNamespace
 
 import pytest
 
+from ros_helpers import paper_values
+
 from tmd_control.core.controller import ControllerCore, active_from_params, derive_for_tuning
 from tmd_control.runtime.design_worker import WorkerError
 from tmd_control.ros.live_tuning import DesignReports, LiveTuning, RateLimit
@@ -75,9 +77,9 @@ def tuning(allow=True, worker=None, clock=None):
     reports = SimpleNamespace(queued=[], close=lambda: None)
     reports.queue = reports.queued.append
     lt = LiveTuning(Log(), allow, 0.5, {"design.c1a", "control.force_limit"}, reports, clock or FakeClock())
-    core = ControllerCore(active_from_params({}))
+    core = ControllerCore(active_from_params(paper_values()))
     lt.worker = worker or InProcessWorker()  # start() would spawn the worker process
-    lt.start(core, {"design.c1a": 50.0, "design.r2": 1e-3, "control.force_limit": 200.0})
+    lt.start(core, paper_values(**{"control.force_limit": 200.0}))
     return lt, core, reports
 
 
