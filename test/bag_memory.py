@@ -31,7 +31,8 @@ def kept_bytes(chunks: int, per_chunk: int, rate: float, max_bag_duration: float
         bag = BagWriter(os.path.join(d, "bag"), flush_s=1e9, max_bag_duration=max_bag_duration)  # flushes: ours
         for name, typ in topics:
             bag.add_topic(name, typ)
-        data = random.Random(0).randbytes(size)  # incompressible: the index's sizes and offsets above Python's cached small ints
+        # incompressible: the index's sizes and offsets above Python's cached small ints
+        data = random.Random(0).randbytes(size)
         t0, dt = 1_700_000_000 * 10**9, int(1e9 / rate)
         was = tracemalloc.is_tracing()
         tracemalloc.start(1)

@@ -109,7 +109,8 @@ def test_mcap_reader_validates_every_chunk_crc_the_summary_and_the_times(tmp_pat
         assert {t: c.message_encoding for t, c in chans.items()} == {t: "cdr" for t in TYPES}
         assert {t: c.metadata["topic_type_hash"] for t, c in chans.items()} == \
             {t: installed_type_hash(ty) for t, ty in TYPES.items()}
-        times = [(m.log_time, m.publish_time, m.sequence) for _, c, m in reader.iter_messages(topics=["/relative_displacement"])]
+        times = [(m.log_time, m.publish_time, m.sequence)
+                 for _, c, m in reader.iter_messages(topics=["/relative_displacement"])]
     assert times == [(_log(k), _pub(k), 0) for k in range(3000)]
 
 
@@ -164,7 +165,8 @@ def test_lost_messages_are_custom_data_that_rosbags_reads(tmp_path):
 def test_rosbags_converts_the_bag_to_sqlite3_and_back_with_identical_messages(tmp_path):
     bag = tmp_path / "sample"
     _write_sample_bag(bag, n=200)
-    for src, dst, storage in ((bag, tmp_path / "as_sqlite", "sqlite3"), (tmp_path / "as_sqlite", tmp_path / "back", "mcap")):
+    for src, dst, storage in ((bag, tmp_path / "as_sqlite", "sqlite3"),
+                              (tmp_path / "as_sqlite", tmp_path / "back", "mcap")):
         r = subprocess.run([sys.executable, "-m", "rosbags.convert", "--src", str(src), "--dst", str(dst),
                             "--dst-storage", storage], capture_output=True, text=True, timeout=120)
         assert r.returncode == 0, r.stderr
@@ -225,7 +227,8 @@ def test_split_by_size_keeps_files_near_the_limit(tmp_path):
 
 
 #: two of the rig's topics, incompressible 300-byte messages 1 ms of log time apart (bag_memory.kept_bytes)
-TWO_TOPICS = (("/relative_displacement", "sensor_msgs/msg/JointState"), ("/actuator_force", "geometry_msgs/msg/WrenchStamped"))
+TWO_TOPICS = (("/relative_displacement", "sensor_msgs/msg/JointState"),
+              ("/actuator_force", "geometry_msgs/msg/WrenchStamped"))
 
 
 def _kept_bytes(chunks: int, per_chunk: int, max_bag_duration: float = 0.0) -> int:

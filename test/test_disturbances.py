@@ -274,7 +274,8 @@ def test_interpolated_sum_keeps_the_fade_envelopes_exact():
     tau = t - t0
     s, ds = _defining_sum(amps, freqs, phases, tau)
     u_in = np.clip(tau / fi, 0, 1)
-    e_in, de_in = (1 - np.cos(np.pi * u_in)) / 2, np.where((u_in > 0) & (u_in < 1), np.pi / (2 * fi) * np.sin(np.pi * u_in), 0)
+    e_in = (1 - np.cos(np.pi * u_in)) / 2
+    de_in = np.where((u_in > 0) & (u_in < 1), np.pi / (2 * fi) * np.sin(np.pi * u_in), 0)
     u_out = np.clip((tau - (te - fo)) / fo, 0, 1)
     off, doff = (1 - np.cos(np.pi * u_out)) / 2, np.where((u_out > 0) & (u_out < 1),
                                                           np.pi / (2 * fo) * np.sin(np.pi * u_out), 0)
@@ -301,7 +302,8 @@ def test_block_coefficients_of_one_cosine_are_bessel_functions():
     psi = w * (m + 0.5) * b.T + phi
     k = np.arange(b.n + 1)
     J = jv(k, a)
-    want = np.where(k % 2 == 0, 2 * (-1.0) ** (k // 2) * J * np.cos(psi), -2 * (-1.0) ** ((k - 1) // 2) * J * np.sin(psi))
+    want = np.where(k % 2 == 0, 2 * (-1.0) ** (k // 2) * J * np.cos(psi),
+                    -2 * (-1.0) ** ((k - 1) // 2) * J * np.sin(psi))
     want[0] /= 2
     cf, cg = b.coefficients(m)
     assert np.max(np.abs(np.array(cf) - want)) <= 1e-14

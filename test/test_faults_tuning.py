@@ -9,8 +9,9 @@ with the last design accepted. The loop's own tick count (from /diagnostics) giv
 rate in an undisturbed window and then during the storm, in the same run: the storm must
 keep RATE_KEPT of the undisturbed rate and add no zero-force ticks to those of the
 undisturbed window (a few: the stand-in plant runs SCHED_FIFO where permitted, as the real
-plant does, but its messages still cross a loaded machine). Windows end on conditions (diagnostics time and answered requests), not on the wall clock; a busy
-machine gets three tries at the pair of windows.
+plant does, but its messages still cross a loaded machine). Windows end on conditions
+(diagnostics time and answered requests), not on the wall clock; a busy machine gets three
+tries at the pair of windows.
 """
 import json
 import math
@@ -119,8 +120,9 @@ def test_tuning_storm_never_runs_an_invalid_design_and_does_not_disturb_the_loop
             th = threading.Thread(target=_storm, args=(cli, stop, answers)) if storm else None
             if th:
                 th.start()
-            assert wait_for(lambda: diag.rows[-1][0] >= t0 + WINDOW_S and (not storm or len(answers) - a0 >= MIN_ANSWERS),
-                            90), f"{len(answers) - a0} requests answered in {diag.rows[-1][0] - t0:.1f} s"
+            assert wait_for(lambda: diag.rows[-1][0] >= t0 + WINDOW_S
+                            and (not storm or len(answers) - a0 >= MIN_ANSWERS), 90), \
+                f"{len(answers) - a0} requests answered in {diag.rows[-1][0] - t0:.1f} s"
             t1, k1, z1 = diag.ticks_and_zeros()
             kinds = {k: v - kinds0[k] for k, v in diag.zeros_by_kind().items()}
             print("zero-force ticks by kind:", kinds)

@@ -124,7 +124,8 @@ def test_excitation_law_is_the_signal_of_the_sample_time_and_has_no_feedback():
     from tmd_control.core.law import state_feedback_row
     from tmd_control.core.params import ParameterError, config_from_dict
 
-    base = {"plant": dict(m1=10.0, m2=0.2, k1=10.0, k2=3.0, c1=10.0, c2=2.0), "design": dict(r1=1.0, r2=1e-3, c1a=100.0),
+    base = {"plant": dict(m1=10.0, m2=0.2, k1=10.0, k2=3.0, c1=10.0, c2=2.0),
+            "design": dict(r1=1.0, r2=1e-3, c1a=100.0),
             "control": dict(law="excitation", rate_hz=100.0)}
     with pytest.raises(ParameterError, match="excitation.amplitude"):
         config_from_dict(base)  # refused unless excitation.* is set

@@ -9,7 +9,8 @@ from tmd_control.core.design import make_design
 from tmd_control.core.law import make_law
 from tmd_plant_sim.disturbances import make_floor, make_profile
 from tmd_plant_sim.plant import (DivergenceError, PlantIntegrator, StepSizeError, hamiltonian,
-                                 local_jacobian, max_eigen_modulus, rhs, rk4_step, substeps_for, simulate, simulate_continuous)
+                                 local_jacobian, max_eigen_modulus, rhs, rk4_step, substeps_for, simulate,
+                                 simulate_continuous)
 
 
 def Hd_spec(p, r1, r2, k1a, beta1a, x):

@@ -27,7 +27,7 @@ def test_stacked_frf_equals_the_single_design_frf(delay):
     ds, rows = _rows(DESIGNS)
     w = np.array([0.5, 3.0, 20.0, 300.0])
     GF, Gz = tuning.sampled_frf(PLANT, rows, 1000.0, delay, w)
-    for i in range(len(ds)):
+    for i, d in enumerate(ds):
         Kx, Kv = model.law_state_gain(PLANT, d.control, d.gains)
         gf, gz = sampled_responses(PLANT, Kx, Kv, 1000.0, delay, w)
         np.testing.assert_allclose(GF[i], gf, rtol=1e-9)
@@ -59,7 +59,7 @@ def test_box_vertex_check_is_the_worst_vertex_of_the_scalar_check():
     box = tuning.Box.percent(PLANT, 20.0)
     assert len(box.vertices()) == 64
     ok, worst = tuning.box_vertex_stable(box, rows, 1000.0, 1)
-    for i, d in enumerate(ds):
+    for i in range(len(ds)):
         r = 0.0
         for p in box.vertices():  # the true plant is the vertex; the gains stay the nominal design's
             A, b, _ = model.plant_matrices(p)
@@ -103,7 +103,8 @@ def test_cubic_plants_search_beta1a_and_linear_plants_keep_it():
 
 
 def test_identification_box_nested_flat_and_bad():
-    nested = {"parameters": {"m1": {"estimate": 10.2, "ci95": [9.9, 10.5]}, "k2": {"estimate": 3.1, "ci95": [3.0, 3.3]}}}
+    nested = {"parameters": {"m1": {"estimate": 10.2, "ci95": [9.9, 10.5]},
+                             "k2": {"estimate": 3.1, "ci95": [3.0, 3.3]}}}
     box = tuning.plant_from_identification(nested, PLANT)
     assert box.nominal.m1 == 10.2 and box.lo["m1"] == 9.9 and box.hi["k2"] == 3.3
     assert box.lo["c1"] == box.hi["c1"] == PLANT.c1  # not identified: nominal, no width

@@ -46,7 +46,8 @@ def main():
     d0 = design(1.0)
     steps_scalar = max(200, a.steps // 4)
     t0 = time.perf_counter()
-    run_lockstep(Rig(d0.plant, 1000.0, floors[0], forces[0], seed=1), make_law(d0.control, d0.gains), steps_scalar, 200.0)
+    run_lockstep(Rig(d0.plant, 1000.0, floors[0], forces[0], seed=1), make_law(d0.control, d0.gains),
+                 steps_scalar, 200.0)
     scalar = steps_scalar / (time.perf_counter() - t0)
     print(f"scalar Rig + run_lockstep:          {scalar:12,.0f} steps/s")
     rng = np.random.default_rng(0)

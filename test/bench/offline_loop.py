@@ -12,8 +12,8 @@ default; its trajectory is compared with the direct one: max |Δz1| / max |z1|).
 commits (4b0cd3f, the issue's baseline, and fbda540, the trajectory reference) run in their own
 processes, interleaved over N rounds so all see the same machine load (this tree's rows R times
 a round). Prints steps/s (best run; wall clock, and per CPU second of the process, which a
-loaded machine disturbs less), the ratios, the SHA-256 of the trajectory arrays. Exit 1 when the direct sum's trajectory differs
-from fbda540's or the Chebyshev one departs from it by more than 1e-12 relative.
+loaded machine disturbs less), the ratios, the SHA-256 of the trajectory arrays. Exit 1 when the
+direct sum's trajectory differs from fbda540's or the Chebyshev one departs from it by more than 1e-12 relative.
 """
 from __future__ import annotations
 
@@ -161,8 +161,9 @@ def main() -> int:
         print(f"  round {r + 1}/{a.rounds} done (load {load()})", flush=True)
     ok = True
     print(f"\nOffline closed loop, {a.seconds:g} s simulated at 1 kHz per scenario, best of {a.rounds}:\n")
-    print("| scenario | tree / floor evaluation | steps/s (wall) | steps/CPU s | × direct sum (wall, CPU) | × 4b0cd3f | target "
-          "| µs/step: disturbance tables + loop | trajectory sha256 | = fbda540 | max abs Δz1 / max abs z1 |")
+    print("| scenario | tree / floor evaluation | steps/s (wall) | steps/CPU s | × direct sum (wall, CPU) "
+          "| × 4b0cd3f | target | µs/step: disturbance tables + loop | trajectory sha256 | = fbda540 "
+          "| max abs Δz1 / max abs z1 |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for sc in SCENARIOS:
         base = best["4b0cd3f"][sc]["steps_per_s"]
@@ -185,15 +186,16 @@ def main() -> int:
                      else f"{v['total_us']:.1f} (not split)")
             cpu = f"{v['steps_per_cpu_s']:,.0f}"
             vs_direct = (f"{v['steps_per_s'] / direct['steps_per_s']:.2f}, "
-                         f"{v['steps_per_cpu_s'] / direct['steps_per_cpu_s']:.2f}" if direct and label.startswith("this") else "")
+                         f"{v['steps_per_cpu_s'] / direct['steps_per_cpu_s']:.2f}"
+                         if direct and label.startswith("this") else "")
             print(f"| {sc} | {label} | {v['steps_per_s']:,.0f} | {cpu} | {vs_direct} | {v['steps_per_s'] / base:.1f} "
                   f"| {tgt} | {split} | {v['sha256']} | {'yes' if same else 'no'} | "
                   f"{'' if dev is None else f'{dev:.1e}'} |")
     print("\nDirect sum: the floor noise's 400 cosines (and sines) at each distinct RK4 stage time, about 2"
           "\nper step, by numpy's cos/sin, as the branch point does. Chebyshev: the sum and its rate from"
           "\ndegree-32 interpolants on blocks of 0.51 s (the sum at 33 points per block, by angle addition;"
-          "\nerror bound 4e-17 of sum |a_i|), a function of t alone, so the ROS lockstep plant computes the same floats; its"
-          "\ntrajectory differs from the direct sum's only by rounding. The loop is sample, law,"
+          "\nerror bound 4e-17 of sum |a_i|), a function of t alone, so the ROS lockstep plant computes the"
+          "\nsame floats; its trajectory differs from the direct sum's only by rounding. The loop is sample, law,"
           "\nactuator and the written-out RK4.")
     print(f"\nload average at end: {load()}")
     if not ok:

@@ -38,7 +38,8 @@ def main(argv=None) -> int:
     chunks = max(8, round(a.minutes * 60.0 / a.flush))
     t = time.perf_counter()
     print(f"recorder memory: {chunks} chunks of {per_chunk} messages ({chunks * per_chunk:,} messages, "
-          f"{chunks * a.flush / 60:.1f} min at {a.rate:g}/s), random 120-byte messages on {len(TOPICS)} topics", flush=True)
+          f"{chunks * a.flush / 60:.1f} min at {a.rate:g}/s), random 120-byte messages on {len(TOPICS)} topics",
+          flush=True)
     rig = kept_bytes(chunks, per_chunk, a.rate)
     few = kept_bytes(chunks, max(1, per_chunk // 10), a.rate / 10)
     split = kept_bytes(chunks, per_chunk, a.rate, max_bag_duration=chunks * a.flush / 4)

@@ -127,8 +127,8 @@ def fault_episodes(logs: list[str], stalls: list[list[tuple[float, float]]], t_f
                 "no machine stall              "
             rows.append((t, f"  {t - t_from:8.3f} s  {stall}  {m[3]}: {m[4][:100]}"))
     rows.sort()
-    return "\n".join([r for _, r in rows] + [f"  {len(rows)} episodes, {len(rows) - unexplained} after a machine stall, "
-                                               f"{unexplained} without one"])
+    total = f"  {len(rows)} episodes, {len(rows) - unexplained} after a machine stall, {unexplained} without one"
+    return "\n".join([r for _, r in rows] + [total])
 
 
 def rss_kb(pid: int) -> int:
@@ -222,8 +222,9 @@ def chunk_index_line(bag: str, growth_mb: float) -> str:
         return f"  (recorder's chunk index not counted: {type(e).__name__}: {e})"
     per_chunk = kept_bytes(200, max(1, round(stats.message_count / max(chunks, 1))), 5000.0)["all"] / 199  # as recorded
     index = chunks * per_chunk / 1e6
-    return (f"  of the recorder's {growth_mb:+.1f} MB: its last file's MCAP chunk index, {chunks} chunks x {per_chunk:.0f} B "
-            f"= {index:.1f} MB, which the mcap Writer keeps until the file closes (a split resets it: "
+    return (f"  of the recorder's {growth_mb:+.1f} MB: its last file's MCAP chunk index, "
+            f"{chunks} chunks x {per_chunk:.0f} B = {index:.1f} MB, which the mcap Writer keeps until the file closes "
+            f"(a split resets it: "
             f"max_bag_duration); the rest {growth_mb - index:+.1f} MB")
 
 
@@ -309,7 +310,8 @@ def main(argv=None) -> int:
     print("the machine itself, ROS-free SCHED_FIFO probes (1 ms sleeps), gaps:\n" + probe_report(probes))
     stepping = re.findall(r"\[(\d+\.\d+)\] \[tmd_plant_sim\]: stepping from t = 0", open(procs["plant"][1]).read())
     if stepping:  # the plant's run in wall time: its first step plus the duration
-        print("the nodes' warnings and errors from warm-up to the plant's last step, and the probes' time lost before each:")
+        print("the nodes' warnings and errors from warm-up to the plant's last step, "
+              "and the probes' time lost before each:")
         print(fault_episodes([procs[n][1] for n in ("plant", "controller", "recorder")],
                              probe_gaps([path for _, path in probes]), wall0, float(stepping[-1]) + seconds))
     codes = {n: p.returncode for n, (p, _) in procs.items()}

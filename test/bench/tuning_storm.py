@@ -134,8 +134,8 @@ def _run(a, tmp: str, probes) -> int:
                 i0 = len(rows) - 1
                 t0, v0 = rows[i0]
                 cpu0 = _cpu_s(ctrl.p.pid)
-                spy = subprocess.Popen([a.py_spy, "record", "--gil", "--nonblocking", "--threads", "-r", "1000", "-f", "raw", "-o",
-                                        a.profile, "-d", str(int(a.seconds)), "-p", str(ctrl.p.pid)],
+                spy = subprocess.Popen([a.py_spy, "record", "--gil", "--nonblocking", "--threads", "-r", "1000",
+                                        "-f", "raw", "-o", a.profile, "-d", str(int(a.seconds)), "-p", str(ctrl.p.pid)],
                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) \
                     if storm and a.profile else None
                 stop, answers = threading.Event(), []

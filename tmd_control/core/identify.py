@@ -316,7 +316,8 @@ def _estimate(rec: Record, N: int, first: int, cubic: bool):
     theta, _ = _wls(A, _rhs(sp, T, 0.0, 0).mean(axis=0), np.ones(A.shape[0]))
     w = _row_weights(Ap, _rhs(sp, T, 0.0, 0), theta)
     S = _noise_gram(Ap, w)
-    costs = [_fit_tau(A, lambda tau, d=d: _rhs(sp, T, tau, d).mean(axis=0), w, S, tau_max)[2] for d in range(MAX_DELAY + 1)]
+    costs = [_fit_tau(A, lambda tau, d=d: _rhs(sp, T, tau, d).mean(axis=0), w, S, tau_max)[2]
+             for d in range(MAX_DELAY + 1)]
     delay = int(np.argmin(costs))  # whole samples of actuator delay, then the lag τ
 
     def bp_of(tau):
@@ -387,7 +388,8 @@ def identify(rec: Record, cubic: bool = False) -> Identification:
     j = idx // N
     complete = np.flatnonzero(np.bincount(j) == N)
     keep = np.isin(j, complete)
-    rec = Record(rec.sample_time, *(np.asarray(getattr(rec, c), dtype=float)[keep] for c in ("u", "x1", "x2", "v1", "v2")))
+    rec = Record(rec.sample_time,
+                 *(np.asarray(getattr(rec, c), dtype=float)[keep] for c in ("u", "x1", "x2", "v1", "v2")))
     u, n = rec.u, len(rec.u)
     starts = complete * N * rec.sample_time  #: start time of each whole period [s]
     periods = len(complete)
@@ -439,7 +441,8 @@ def identify(rec: Record, cubic: bool = False) -> Identification:
         Ap = _regressors(sp, cubic)
         r_eq = Ap.mean(axis=0) @ theta - _rhs(sp, rec.sample_time, tau, delay).mean(axis=0)
         L = len(sp.omega)
-        residual = np.array([np.linalg.norm(r_eq[:L]) / np.linalg.norm(_rhs(sp, rec.sample_time, tau, delay).mean(axis=0)[:L]),
+        rhs_F = _rhs(sp, rec.sample_time, tau, delay).mean(axis=0)[:L]
+        residual = np.array([np.linalg.norm(r_eq[:L]) / np.linalg.norm(rhs_F),
                              np.linalg.norm(r_eq[L:]) / np.linalg.norm(theta[1] * sp.omega ** 2 * sp.X2.mean(axis=0))])
     else:
         residual = np.sqrt(np.mean(np.abs(G_model - G_meas) ** 2 / np.abs(G_meas) ** 2, axis=1))
@@ -467,7 +470,8 @@ def identify(rec: Record, cubic: bool = False) -> Identification:
         warnings.append(f"{odd} force sample(s) differ from the periodic excitation (zero-force ticks of the "
                         f"controller? see its log); they are used as recorded")
     if residual.max() > 0.05:
-        warnings.append(f"the {'cubic' if cubic else 'linear'} model leaves a normalised residual of {residual.max():.3f} (> 0.05): "
+        warnings.append(f"the {'cubic' if cubic else 'linear'} model leaves a normalised residual of "
+                        f"{residual.max():.3f} (> 0.05): "
                         f"the rig may be nonlinear (try --cubic) or the actuator more than a lag")
     if cubic and np.any(theta[6:] < 0):
         warnings.append("a cubic coefficient came out negative (softening spring?); the design needs β >= 0")

@@ -261,7 +261,10 @@ def _usable(d) -> bool:
 
 
 def peak_to_peak_gains(plant, d) -> dict | None:
-    """Exact peak-to-peak gains {"x1": {"F", "z0dot"}, "delta": {...}} of the linear desired system (None if unstable)."""
+    """Exact peak-to-peak gains {"x1": {"F", "z0dot"}, "delta": {...}} of the linear desired system.
+
+    None if that system is unstable.
+    """
     if not _usable(d):
         return None
     A, b, dd = desired_matrices(plant, d)

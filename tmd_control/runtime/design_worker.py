@@ -75,8 +75,8 @@ class DesignWorker:
 
     def _start(self) -> None:
         self._conn, child = self._ctx.Pipe()
-        self._proc = self._ctx.Process(target=_serve, args=(child, self.derive, self.niceness), name="tmd_design_worker",
-                                       daemon=True)
+        self._proc = self._ctx.Process(target=_serve, args=(child, self.derive, self.niceness),
+                                       name="tmd_design_worker", daemon=True)
         # the child inherits this thread's signal mask across exec: with SIGINT/SIGTERM blocked,
         # a Ctrl-C to the process group while it is still starting up cannot interrupt it
         old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})

@@ -162,8 +162,9 @@ def _header(m: dict) -> list[str]:
     d = m.get("design")
     if d:
         c, p = d["control"], d["design"]
-        lines += [f"Law **{c['law']}** at {c['rate_hz']:g} Hz (delay {c['delay_steps']} sample), design r1 = {p['r1']:g}, "
-                  f"r2 = {p['r2']:g}, c1a = {p['c1a']:g}; skyhook c3a = {d['derived']['c3a']:.6g}; "
+        lines += [f"Law **{c['law']}** at {c['rate_hz']:g} Hz (delay {c['delay_steps']} sample), "
+                  f"design r1 = {p['r1']:g}, r2 = {p['r2']:g}, c1a = {p['c1a']:g}; "
+                  f"skyhook c3a = {d['derived']['c3a']:.6g}; "
                   f"sampled-data spectral radius {d['sampled']['spectral_radius']:.6f}. "
                   f"Design changes during the run: {m['design_changes']}.", ""]
     return lines
@@ -193,7 +194,8 @@ def _timing(m: dict) -> list[str]:
     lines += ["", "## Control-loop timing (from the recorded actuator_force)", ""]
     if t.get("available"):
         lines += [f"{t['messages']} commands, achieved {_fmt(t['achieved_rate_hz'], ' Hz')}; period error p50 "
-                  f"{t['period_err_p50_us']:.0f} µs, p99 {t['period_err_p99_us']:.0f} µs, max {t['period_err_max_us']:.0f} µs; "
+                  f"{t['period_err_p50_us']:.0f} µs, p99 {t['period_err_p99_us']:.0f} µs, "
+                  f"max {t['period_err_max_us']:.0f} µs; "
                   f"{t['deadline_misses']} periods over 1.5× nominal."]
         if "latency_p50_us" in t:
             lines.append(f"Sensor stamp → command at the recorder: p50 {t['latency_p50_us']:.0f} µs, "
@@ -214,9 +216,9 @@ def _frequency(fdata) -> list[str]:
             if name in fdata and "agreement" in fdata[name]:
                 a = fdata[name]["agreement"]
                 band = f"{a['band_hz'][0]:.3g}-{a['band_hz'][1]:.3g} Hz" if a["band_hz"] else "no band"
-                lines.append(f"- {label}: {a['bins_with_coherence_over_0.9']} excited bins ({band}) with coherence > 0.9; "
-                             f"|estimate - sampled-data model| median {_fmt(a['median_abs_error_db'], ' dB', digits=2)}, "
-                             f"max {_fmt(a['max_abs_error_db'], ' dB', digits=2)}.")
+                med, top = _fmt(a['median_abs_error_db'], ' dB', digits=2), _fmt(a['max_abs_error_db'], ' dB', digits=2)
+                lines.append(f"- {label}: {a['bins_with_coherence_over_0.9']} excited bins ({band}) "
+                             f"with coherence > 0.9; |estimate - sampled-data model| median {med}, max {top}.")
     else:
         lines.append("Too short or no excitation for an estimate.")
     return lines
@@ -229,14 +231,17 @@ def _passivity(pas) -> list[str]:
     if pas.get("available") and pas["segments"]:
         lines.append(f"Storage {pas['storage']} along the ground truth in the unforced parts (F = 0, ż0 = 0):")
         lines.append("")
-        lines += ["| from [s] | to [s] | end/start | steps increasing | largest step increase |", "|---|---|---|---|---|"]
+        lines += ["| from [s] | to [s] | end/start | steps increasing | largest step increase |",
+                  "|---|---|---|---|---|"]
         for s in pas["segments"]:
             lines.append(f"| {s['t_start_s']:.2f} | {s['t_end_s']:.2f} | {_fmt(s['end_over_start'])} | "
-                         f"{s['steps_increasing_fraction'] * 100:.2f} % | {_fmt(s['largest_step_increase_relative'])} |")
+                         f"{s['steps_increasing_fraction'] * 100:.2f} % | "
+                         f"{_fmt(s['largest_step_increase_relative'])} |")
         lines += ["", "Continuous-time passivity (Theorems 1, 2) says the storage never increases; the sampled loop "
                   "with ZOH and delay only approximates it, so a small fraction of increasing steps is expected."]
     else:
-        lines.append("No unforced segment of 0.5 s or more in this run." if pas.get("available") else pas.get("reason", ""))
+        lines.append("No unforced segment of 0.5 s or more in this run." if pas.get("available")
+                     else pas.get("reason", ""))
     return lines
 
 
