@@ -14,8 +14,10 @@ stops it with an error instead of publishing garbage. No physics lives here.
 from __future__ import annotations
 
 from tmd_control.ros.quiet_start import quiet_until_running
+from tmd_control.ros.usage import exit_on_help
 
 quiet_until_running(__name__)  # first: a Ctrl-C during the heavy imports below exits quietly
+exit_on_help(__name__, "plant_sim")  # --help: usage, exit 0, before rclpy is imported
 
 import json
 import math

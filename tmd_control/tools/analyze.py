@@ -4,11 +4,9 @@
 
 Reads any rosbag2 MCAP (unknown topics ignored, missing ones reported) and writes
 DIR/metrics.json, PNG plots and DIR/report.md (default DIR: BAG/analysis).
-Exit 0 on success, 1 when the bag cannot be read.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -22,6 +20,7 @@ from tmd_control.core.design import Design, desired_hamiltonian
 from tmd_control.core.params import ParameterError
 from tmd_control.recording.rundata import RunData, load
 from tmd_control.tools.analysis_report import plots, write_report
+from tmd_control.tools import cli
 
 
 def design_from_json(d: dict | None) -> Design | None:
@@ -254,7 +253,7 @@ def analyze(bag: str, compare: list[str] = (), out: str | None = None) -> tuple[
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="tmd-analyze", description=__doc__.splitlines()[0])
+    ap = cli.parser("tmd-analyze", __doc__, {0: "analysed", 1: "the bag cannot be read"})
     ap.add_argument("bag", help="bag directory or .mcap file")
     ap.add_argument("--compare", nargs="+", default=[], metavar="BAG2", help="bags to compare against")
     ap.add_argument("--json", action="store_true", help="print metrics.json to stdout")

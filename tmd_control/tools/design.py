@@ -1,11 +1,10 @@
 """tmd-design: derive, validate and report a design from the controller's ROS parameter file.
 
-Exit status: 0 valid design, 2 invalid design (each failed condition on stderr),
-1 unusable input (missing file, bad YAML, wrong parameter).
+    tmd-design CONFIG [--rate HZ] [--delay-steps N] [--json] [--plot OUT.png] [--span LO HI] [--box F]
+
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 
@@ -13,10 +12,13 @@ from tmd_control.core import frequency as fr
 from tmd_control.core.params import ParameterError
 from tmd_control.core.robustness import DEFAULT_BOX, DEFAULT_SPAN, check_span_box
 from tmd_control.core.report import design_json, load_design, text_report
+from tmd_control.tools import cli
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="tmd-design", description=__doc__.splitlines()[0])
+    ap = cli.parser("tmd-design", __doc__, {0: "valid design",
+                                            1: "unusable input (missing file, bad YAML, wrong parameter)",
+                                            2: "invalid design (each failed condition on stderr)"}, usage_status=1)
     ap.add_argument("config", help="controller parameter file (tmd_controller: ros__parameters: ...)")
     ap.add_argument("--rate", type=float, help="control rate [Hz] (overrides control.rate_hz)")
     ap.add_argument("--delay-steps", type=int, help="samples of delay (overrides control.delay_steps)")

@@ -1,12 +1,13 @@
 """tmd-figures: reproduce the paper's Figures 2, 3, 6 and 7 from the model, with notes.
 
+    tmd-figures [OUTDIR]
+
 Writes PNGs and ``paper_notes.md`` into OUTDIR: the measured crossing of |Gz| over
 |Gz0|, the plateau level, the neighbouring cases the text's numbers fit, and the
 printed closed-form coefficients that disagree with the state-space model.
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import os
 import sys
@@ -16,6 +17,7 @@ import numpy as np
 from tmd_control.core import frequency as fr
 from tmd_control.core.design import Design, make_design
 from tmd_control.core.params import PAPER_PLANT, config_from_dict
+from tmd_control.tools import cli
 
 PAPER_DESIGN = dict(r1=1.0, r2=1e-4, c1a=500.0)  #: Section 4.4, with (26) and (29)
 
@@ -163,7 +165,7 @@ def write_figures(outdir: str) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="tmd-figures", description=__doc__.splitlines()[0])
+    ap = cli.parser("tmd-figures", __doc__, {0: "figures written", 1: "OUTDIR cannot be written"})
     ap.add_argument("outdir", nargs="?", default="out/figures", help="output folder (default out/figures)")
     args = ap.parse_args(argv)
     try:

@@ -7,12 +7,10 @@ actuator_force (never ground_truth). Prints each estimate with its 95 % interval
 fit, writes a Bode plot of the measured FRFs with the identified model on top, and with
 --out a controller parameter file: the identified plant with the design of --design
 carried over (c4a/c2 and k1a/k1 kept), which tmd-design and the controller read directly.
-Method: docs/identification.md. Exit 0 identified, 1 unusable bag or input, 2 the bag
-cannot identify the plant (the reason is printed).
+Method: docs/identification.md.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -22,6 +20,7 @@ import numpy as np
 
 from tmd_control.core.identify import UNITS, Identification, IdentificationError, Record, identify
 from tmd_control.core.params import ParameterError, PlantParams, load_yaml
+from tmd_control.tools import cli
 
 NEEDED = ("relative_displacement", "relative_velocity", "actuator_force")
 DEFAULT_DESIGN = os.path.join("config", "controller.yaml")
@@ -155,7 +154,9 @@ def bode(r: Identification, path: str, title: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="tmd-identify", description=__doc__.splitlines()[0])
+    ap = cli.parser("tmd-identify", __doc__, {0: "identified", 1: "unusable bag or input",
+                                              2: "the bag cannot identify the plant (the reason is printed)"},
+                    usage_status=1)
     ap.add_argument("bag", help="bag of an identification run (directory or .mcap)")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     ap.add_argument("--out", metavar="PLANT.yaml", help="write a controller parameter file with the identified plant")

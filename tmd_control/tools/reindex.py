@@ -7,12 +7,10 @@ them by n, read each (a file cut short up to its last complete chunk) and write
 BAG/metadata.yaml with the topics, their QoS and type hashes (from the channel records),
 counts, times and files. ``ros2 bag`` then opens the bag; ``rosbags`` also needs every file
 whole: ``--rewrite`` rewrites each cut file with a summary and footer (its recoverable
-messages only). A metadata.yaml already there is replaced. Exit 0 on success, 1 when the
-bag cannot be read or written.
+messages only). A metadata.yaml already there is replaced.
 """
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 
@@ -20,6 +18,7 @@ import yaml
 
 from tmd_control.recording.bag import (BagError, BagFile, BagTopic, FileScan, bag_metadata, iter_file,
                                        numbered_files, rewrite_with_summary, write_metadata_yaml)
+from tmd_control.tools import cli
 
 
 def _qos(text: str) -> list[dict]:
@@ -76,7 +75,7 @@ def reindex(bag: str, rewrite: bool = False, out=print) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="tmd-reindex", description=__doc__.splitlines()[0])
+    ap = cli.parser("tmd-reindex", __doc__, {0: "metadata.yaml written", 1: "the bag cannot be read or written"})
     ap.add_argument("bag", help="bag directory (BAG/NAME_0.mcap, NAME_1.mcap, ...)")
     ap.add_argument("--rewrite", action="store_true",
                     help="also rewrite each cut file with a summary, so that every reader opens it")

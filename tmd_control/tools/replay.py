@@ -7,11 +7,9 @@ recomputes every recorded force from the samples it was stamped with; the larges
 difference is reported (it is at floating-point level when the controller ran this
 code). With --params: what the new design would have commanded on the same samples,
 and whether that design validates, so a tuning can be tried on yesterday's data.
-Exit 0 on success, 2 when the new design is invalid, 1 for unusable input.
 """
 from __future__ import annotations
 
-import argparse
 import bisect
 import json
 import os
@@ -25,6 +23,7 @@ from tmd_control.core.report import load_design
 from tmd_control.core.law import make_law, saturate
 from tmd_control.core.params import ParameterError
 from tmd_control.recording.rundata import load
+from tmd_control.tools import cli
 
 
 def _samples(run) -> dict[int, tuple[float, float, float, float]]:
@@ -120,7 +119,8 @@ def _plot(run, stamps, new, rec, path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="tmd-replay", description=__doc__.splitlines()[0])
+    ap = cli.parser("tmd-replay", __doc__, {0: "replayed", 1: "unusable input",
+                                            2: "the new design (--params) is invalid"}, usage_status=1)
     ap.add_argument("bag")
     ap.add_argument("--params", help="a controller parameter file to try on the recorded samples")
     ap.add_argument("--out", help="folder for replay.json and replay.png (default BAG/replay)")

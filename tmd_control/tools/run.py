@@ -22,6 +22,7 @@ import time
 import yaml
 
 from tmd_control.core.scenario import default_scenario
+from tmd_control.tools import cli
 
 NODES = (("recorder", "tmd_control.ros.recorder_node"), ("controller", "tmd_control.ros.controller_node"),
          ("plant", "tmd_plant_sim.node"))
@@ -139,7 +140,7 @@ def with_controller(doc: dict, given: dict) -> dict:
 
 
 def _arguments(argv: list[str] | None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="tmd-run", description=__doc__.splitlines()[0])
+    ap = cli.parser("tmd-run", __doc__, {0: "done", 1: "unusable scenario or a node failed", 130: "Ctrl-C"})
     ap.add_argument("scenario", nargs="?", help="ROS parameter file with the three nodes' sections")
     ap.add_argument("--out", help="output folder (default bags/run_YYYYmmdd_HHMMSS)")
     ap.add_argument("--duration", type=float, help="simulated seconds per run (default: the scenario's)")

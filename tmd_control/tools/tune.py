@@ -32,6 +32,7 @@ from tmd_control.core import tuning
 from tmd_control.core.design import make_design
 from tmd_control.core.law import Gains
 from tmd_control.core.params import Config, ControlParams, DesignParams, ParameterError, config_from_dict
+from tmd_control.tools import cli
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 PAPER_DESIGN = DesignParams(r1=1.0, r2=1e-4, c1a=500.0, use_recommended=True)  #: Section 4.4 (config/paper_k2_3.yaml)
@@ -438,7 +439,7 @@ def write_report(path, result, rows, best, n_fin) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="tmd-tune", description=__doc__.splitlines()[0])
+    ap = cli.parser("tmd-tune", __doc__, {0: "tuned", 1: "unusable input or the search failed", 130: "Ctrl-C"})
     ap.add_argument("scenario", nargs="?", help="tmd-run scenario file (default: tmd-run's embedded scenario)")
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--uncertainty", type=float, metavar="P", help="± P %% box on m1, m2, k1, k2, c1, c2 (default 20)")
