@@ -90,3 +90,31 @@ def test_a_thread_of_the_caller_runs_while_the_worker_computes():
         assert len(ticks) > 100 and max(gaps) < 0.2, (len(ticks), max(gaps))
     finally:
         w.close()
+
+
+REAP_SCRIPT = """
+import os, sys
+from multiprocessing import resource_tracker
+sys.path.insert(0, {test_dir!r})
+from test_design_worker import square_or_refuse
+from tmd_control.runtime.design_worker import DesignWorker
+a, b = DesignWorker(square_or_refuse), DesignWorker(square_or_refuse)
+a.call(1.0), b.call(1.0)
+tracker = resource_tracker._resource_tracker._pid
+a.close()
+kept = os.path.exists(f"/proc/{{tracker}}") and os.path.exists(f"/proc/{{b.pid}}")
+pids = [a_pid for a_pid in (tracker, b.pid)]
+b.close()
+left = [p for p in pids if os.path.exists(f"/proc/{{p}}")]  # a zombie child still has its /proc entry
+print(kept, left)
+"""
+
+
+def test_closing_the_last_worker_reaps_it_and_the_resource_tracker():
+    # in a process of its own: this test process's other workers must not keep the tracker alive
+    import subprocess
+    import sys
+    code = REAP_SCRIPT.format(test_dir=os.path.dirname(os.path.abspath(__file__)))
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split("\n")[-2] == "True []", r.stdout  # tracker kept while b is open; nothing left after

@@ -99,3 +99,44 @@ def test_thirty_start_stop_cycles_exit_quickly_and_cleanly(tmp_path):
                     os.killpg(p.pid, signal.SIGKILL)
                     p.wait(5)
     assert not problems, problems
+
+
+def _group(pgid: int) -> list[str]:
+    """The processes of process group ``pgid`` (zombies included): 'pid ppid stat args' lines."""
+    out = subprocess.run(["ps", "-eo", "pid=,ppid=,pgid=,stat=,args="], capture_output=True, text=True).stdout
+    return [" ".join(f[:2] + f[3:]) for f in (line.split() for line in out.splitlines()) if f[2] == str(pgid)]
+
+
+@pytest.mark.timeout(120)
+def test_ctrl_c_after_a_live_parameter_change_leaves_nothing_in_the_process_group(tmp_path):
+    # a live change starts the design worker and the report worker (and multiprocessing's tracker)
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from ros_helpers import Ros, wait_for
+
+    log = tmp_path / "controller.log"
+    p = subprocess.Popen([executable("tmd-controller"), "--ros-args", "--params-file", CTRL_YAML],
+                         stdout=open(log, "w"), stderr=subprocess.STDOUT, cwd=ROOT, start_new_session=True)
+    ros = Ros()
+    try:
+        cli = ros.add(Node("tuning_client", context=ros.context)).create_client(
+            SetParameters, "/tmd_controller/set_parameters")
+        assert cli.wait_for_service(timeout_sec=60), log.read_text()
+        for c1a in (60.0, 70.0):
+            fut = cli.call_async(SetParameters.Request(parameters=[Parameter("design.c1a", value=c1a)
+                                                                   .to_parameter_msg()]))
+            assert wait_for(fut.done, 30) and fut.result().results[0].successful, log.read_text()
+        assert wait_for(lambda: len(_group(p.pid)) >= 3, 30), _group(p.pid)  # node, worker(s), tracker
+        before = _group(p.pid)
+        os.killpg(p.pid, signal.SIGINT)  # Ctrl-C in a terminal
+        assert p.wait(20) == 0, log.read_text()[-2000:]
+        # the node's children are gone when it exits, none a zombie
+        after = _group(p.pid)  # at once: a child the node did not reap is left for PID 1, which reaps late
+        assert not after, (before, after)
+    finally:
+        ros.close()
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait(5)

@@ -18,6 +18,11 @@ small matrix operations of a derivation, which took a third more CPU for nothing
 
 The worker never sees SIGINT/SIGTERM (blocked from its start; its parent stops it by
 closing the pipe) and ends when the pipe closes, also when the parent is killed.
+
+Nothing is left behind: closing a worker kills it and waits for it (bounded), and closing the
+last one also stops multiprocessing's resource tracker, the helper process that the first
+spawn starts, and waits for it. The nodes end with os._exit, so a child not reaped by then is
+reparented to PID 1, and an init that does not reap (a container's) keeps it as a zombie.
 """
 from __future__ import annotations
 
@@ -25,11 +30,57 @@ import multiprocessing
 import os
 import signal
 import threading
+import time
+from multiprocessing import resource_tracker
 from typing import Any, Callable
 
 
 #: the BLAS/OpenMP thread pools of the child: one thread (it runs one small derivation at a time)
 SINGLE_THREADED = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+#: how long a stop waits for a killed worker or the resource tracker to exit before it gives up [s]
+REAP_TIMEOUT = 2.0
+_open_workers = 0  # DesignWorkers not yet closed in this process: the last close stops the tracker
+_open_lock = threading.Lock()
+
+
+def reap(pid: int, timeout: float = REAP_TIMEOUT) -> bool:
+    """Wait up to ``timeout`` for child ``pid`` to exit and collect its status; False if it did not."""
+    end = time.monotonic() + timeout
+    while True:
+        try:
+            done, _ = os.waitpid(pid, os.WNOHANG)
+        except ChildProcessError:  # already collected (or not our child)
+            return True
+        if done:
+            return True
+        if time.monotonic() >= end:
+            return False
+        time.sleep(0.01)
+
+
+def stop_resource_tracker(timeout: float = REAP_TIMEOUT) -> None:
+    """Stop multiprocessing's resource tracker and reap it (bounded): it exits when its pipe closes.
+
+    The tracker (multiprocessing.resource_tracker) is started by the first spawned process and
+    outlives its users; this process never creates the semaphores or shared memory it tracks.
+    Its handle is private to multiprocessing (``_fd``, ``_pid``): Python's own ``_stop()`` waits
+    without a bound. A later spawn starts a new tracker.
+    """
+    tracker = resource_tracker._resource_tracker
+    with tracker._lock:
+        fd, pid = tracker._fd, tracker._pid
+        if fd is None:
+            return
+        tracker._fd = tracker._pid = None
+        os.close(fd)
+    if pid is not None and not reap(pid, timeout):
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        reap(pid, timeout)
 
 
 class WorkerError(RuntimeError):
@@ -72,13 +123,18 @@ class DesignWorker:
         self._lock = threading.Lock()
         self._proc = self._conn = None
         self._start()
+        global _open_workers
+        with _open_lock:
+            _open_workers += 1
 
     def _start(self) -> None:
         self._conn, child = self._ctx.Pipe()
         self._proc = self._ctx.Process(target=_serve, args=(child, self.derive, self.niceness),
                                        name="tmd_design_worker", daemon=True)
         # the child inherits this thread's signal mask across exec: with SIGINT/SIGTERM blocked,
-        # a Ctrl-C to the process group while it is still starting up cannot interrupt it
+        # a Ctrl-C to the process group while it is still starting up cannot interrupt it. The
+        # resource tracker first: starting it unblocks SIGINT/SIGTERM in this thread afterwards
+        resource_tracker.ensure_running()
         old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
         # the spawned child reads them when it imports numpy; this process's own are restored after
         added = [name for name in SINGLE_THREADED if name not in os.environ]
@@ -121,13 +177,20 @@ class DesignWorker:
             self._conn.close()
         if self._proc is not None:
             self._proc.kill()
-            self._proc.join(2.0)
+            self._proc.join(REAP_TIMEOUT)
 
     def close(self) -> None:
-        """Stop the worker (pipe closed, process killed) and wait for it."""
+        """Stop the worker (pipe closed, process killed) and wait for it; the last one also stops the tracker."""
+        global _open_workers
         with self._lock:
+            if self._proc is None:
+                return
             self._stop_process()
             self._proc = self._conn = None
+        with _open_lock:
+            _open_workers -= 1
+            if _open_workers == 0:
+                stop_resource_tracker()
 
     @property
     def pid(self) -> int | None:
