@@ -7,8 +7,11 @@
   <maintainer email="dev@tmd-control.example.com">tmd_control developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- Every dependency by its rosdep key (test/test_package.py checks them against the imports):
+       ROS packages by name, Python packages by their key in rosdistro's rosdep/python.yaml.
+       Lifecycle nodes are part of rclpy (rclpy.lifecycle). -->
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>rclpy_lifecycle</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
@@ -18,8 +21,17 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- No rosdep key exists for these (rosdistro rosdep/python.yaml, checked at 8468e88 of 2026-08-22):
+       pip-only: mcap (bags), zstandard (mcap's zstd chunks), dask and distributed (tmd-tune).
+       rosdep cannot install them: `pip install mcap==1.6.0 zstandard dask distributed`
+       (setup.py's install_requires, which pip honours and colcon does not). -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-timeout</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
+  <test_depend>python3-rosbags-pip</test_depend>
+  <test_depend>python3-ruff-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
