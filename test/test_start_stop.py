@@ -1,13 +1,15 @@
 """Start and stop the plant and the controller with SIGINT at random moments, 30 times.
 
 SIGINT lands anywhere from the imports to the running loop, including while the plant
-waits for a controller: every process must exit within 2 s of it, with status 0,
-and print no traceback. (Python's own start-up, before the first line of a node module
-runs, is the interpreter's: 0.15 s idle, more than 0.5 s on a loaded 2-core machine; a
-SIGINT there gets Python's KeyboardInterrupt or a "Fatal Python error". So each SIGINT
-comes at a random moment up to 2.5 s after the node's code took the signals over: its
-first line, ``quiet_until_running``, installs a SIGTERM handler, which the interpreter's
-default never does; /proc shows it.)
+waits for a controller: every process must exit with status 0 and print no traceback, none
+may hang (HANG_S: its threads' stacks are printed), and the exits must be quick as a whole
+(their median under SLOW_MEDIAN_S): a tight bound on each exit cannot tell a slow stop from
+a loaded machine. (Python's own start-up, before the first line of a node module runs, is
+the interpreter's: 0.15 s idle, more than 0.5 s on a loaded 2-core machine; a SIGINT there
+gets Python's KeyboardInterrupt or a "Fatal Python error". So each SIGINT comes at a random
+moment up to 2.5 s after the node's code took the signals over: its first line,
+``quiet_until_running``, installs a SIGTERM handler, which the interpreter's default never
+does; /proc shows it.)
 """
 import os
 import random
@@ -25,6 +27,11 @@ pytestmark = pytest.mark.timeout(240)
 # (3 x 28 %, plus their catch-up) and starved the normal threads of all six processes for
 # seconds (a controller took over 5 s to see its SIGINT in CI)
 CYCLES, PARALLEL = 30, 1
+#: an exit this long after SIGINT is a hang, not a loaded machine: the node's own last resort (a
+#: stop stuck for 8 s dumps the stacks and exits 1, tmd_control.ros.process) is well inside it
+HANG_S = 15.0
+#: the median exit of the 60 [s]: a stop takes milliseconds to about a second on a loaded machine
+SLOW_MEDIAN_S = 2.0
 CTRL_YAML = f"{ROOT}/config/controller.yaml"
 PLANT_YAML = f"{ROOT}/config/plant.yaml"
 
@@ -52,9 +59,10 @@ def _catches_sigterm(pid: int) -> bool:
     return bool(caught & (1 << (signal.SIGTERM - 1)))
 
 
-def _signal_and_watch(batch, problems: list, timeout: float = 60.0) -> None:
+def _signal_and_watch(batch, problems: list, exits: list, timeout: float = 60.0) -> None:
     """SIGINT each process its random delay after its code took the signals over; note each
-    that does not exit within 2 s with status 0, or prints a traceback."""
+    that hangs (its stacks then), exits with a status other than 0 or prints a traceback, and
+    each exit's time after the SIGINT in ``exits``."""
     waiting = list(batch)  # (name, p, log, delay)
     due, sent = [], []     # (at, name, p, log), (when, name, p, log)
     end = time.monotonic() + timeout
@@ -71,15 +79,17 @@ def _signal_and_watch(batch, problems: list, timeout: float = 60.0) -> None:
         for r in list(sent):
             when, name, p, log = r
             code = p.poll()
-            if code is None and now - when < 5.0:
+            if code is None and now - when < HANG_S:
                 continue
             sent.remove(r)
             took = time.monotonic() - when
-            if code is None:  # stuck: ask for every thread's stack (run_node's faulthandler)
+            if code is None:  # a hang: ask for every thread's stack (run_node's faulthandler on SIGUSR1)
                 p.send_signal(signal.SIGUSR1)
                 time.sleep(1.0)
+            else:
+                exits.append((round(took, 3), log.name))
             text = log.read_text(errors="replace")
-            if code != 0 or took > 2.0 or "Traceback" in text or "terminate called" in text:
+            if code != 0 or "Traceback" in text or "terminate called" in text:
                 problems.append((log.name, code, round(took, 2), text[-400:] if code is not None else text[-6000:]))
         time.sleep(0.002)
     assert not (waiting or due or sent), f"processes still running after {timeout:g} s: {waiting + due + sent}"
@@ -87,18 +97,24 @@ def _signal_and_watch(batch, problems: list, timeout: float = 60.0) -> None:
 
 def test_thirty_start_stop_cycles_exit_quickly_and_cleanly(tmp_path):
     rng = random.Random(8)
-    problems, done = [], 0
+    problems, exits, done = [], [], 0
     while done < CYCLES:
         batch = [p for i in range(done, min(CYCLES, done + PARALLEL)) for p in _cycle(tmp_path, i, rng)]
         done += PARALLEL
         try:
-            _signal_and_watch(batch, problems)
+            _signal_and_watch(batch, problems, exits)
         finally:
             for _, p, _, _ in batch:
                 if p.poll() is None:
                     os.killpg(p.pid, signal.SIGKILL)
                     p.wait(5)
     assert not problems, problems
+    took = sorted(t for t, _ in exits)
+    median = took[len(took) // 2]
+    print(f"exit times after SIGINT [s]: median {median}, p90 {took[int(0.9 * len(took))]}, max {took[-1]}")
+    assert len(took) == 2 * CYCLES and median < SLOW_MEDIAN_S, \
+        f"exit times after SIGINT: median {median} s, p90 {took[int(0.9 * len(took))]} s, " \
+        f"slowest {exits and max(exits)}"
 
 
 def _group(pgid: int) -> list[str]:
