@@ -498,7 +498,6 @@ def iter_file(fpath: str, scan: FileScan):
 
 _OPCODE_LENGTH = struct.Struct("<BQ")
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  #: channel id, sequence, log time, publish time
-_FOOTER, _SCHEMA, _CHANNEL, _CHUNK = 0x02, 0x03, 0x04, 0x06
 
 
 def read_file(fpath: str, data: "BagData", scan: FileScan) -> None:
@@ -516,8 +515,13 @@ def read_file(fpath: str, data: "BagData", scan: FileScan) -> None:
 
     from mcap.data_stream import ReadDataStream
     from mcap.exceptions import EndOfFile
+    from mcap.opcode import Opcode
     from mcap.records import Channel, Chunk, Schema
     from mcap.stream_reader import get_chunk_data_stream
+
+    # as plain ints: the walk below compares every record's opcode
+    MESSAGE, SCHEMA, CHANNEL, CHUNK, FOOTER = (int(o) for o in (Opcode.MESSAGE, Opcode.SCHEMA, Opcode.CHANNEL,
+                                                                Opcode.CHUNK, Opcode.FOOTER))
 
     schemas: dict[int, str] = {}
     channels: dict[int, tuple[str, str]] = {}  #: channel id → (topic, type)
@@ -542,7 +546,7 @@ def read_file(fpath: str, data: "BagData", scan: FileScan) -> None:
             body = i + 9
             if body + length > end:
                 break
-            if op == 5:  # Message
+            if op == MESSAGE:
                 ch, _, log_time, publish_time = head(buf, body)
                 msgs = lists[ch]
                 if msgs:
@@ -550,20 +554,20 @@ def read_file(fpath: str, data: "BagData", scan: FileScan) -> None:
                 else:
                     add(ch, (log_time, publish_time, buf[body + 22:body + length]))
                 count += 1
-            elif op == _SCHEMA:
+            elif op == SCHEMA:
                 rec = Schema.read(ReadDataStream(BytesIO(buf[body:body + length])))
                 schemas[rec.id] = rec.name
-            elif op == _CHANNEL:
+            elif op == CHANNEL:
                 rec = Channel.read(ReadDataStream(BytesIO(buf[body:body + length])))
                 channels[rec.id] = (rec.topic, schemas.get(rec.schema_id, ""))
                 lists[rec.id] = data.messages.get(rec.topic, [])
-            elif op == _CHUNK and top:
+            elif op == CHUNK and top:
                 chunk = Chunk.read(ReadDataStream(BytesIO(buf[body:body + length])))
                 stream, size = get_chunk_data_stream(chunk, validate_crc=True)
                 inner = stream.read(size)
                 if records(inner, 0, size, False) != size:
                     raise EndOfFile()
-            elif op == _FOOTER and top:
+            elif op == FOOTER and top:
                 i = end
                 break
             i = body + length
