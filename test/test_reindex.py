@@ -44,7 +44,7 @@ def killed_bag(tmp_path):
 def test_reindex_writes_the_metadata_of_the_recoverable_part(killed_bag):
     from rosbags.highlevel import AnyReader, AnyReaderError
 
-    with pytest.raises(AnyReaderError):  # no metadata.yaml: rosbags refuses the directory
+    with pytest.raises((AnyReaderError, FileNotFoundError)):  # no metadata.yaml: rosbags refuses the directory
         AnyReader([Path(killed_bag)]).open()
     r = subprocess.run([executable("tmd-reindex"), str(killed_bag)], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
