@@ -17,7 +17,7 @@ tmd_controller:
     control: {rate_hz: 1000.0, delay_steps: 1, force_limit: 200.0, law: ida_pbc}
     # Real-time settings of the loop thread (as ros2_control's controller manager: it tries
     # SCHED_FIFO and warns when it cannot). Measured with test/bench/rig_timing.py (the full
-    # rig, 20 s, this 2-core machine; README "Timing"): SCHED_FIFO 80 on CPU 1 with mlockall
+    # rig, 20 s, this 2-core machine; docs/benchmarks.md "Timing"): SCHED_FIFO 80 on CPU 1 with mlockall
     # cut the controller's period error p99 from 1,613 to 256 µs and its overruns from 748 to
     # 24 against the normal scheduler; a 300 µs busy-wait before each tick (TMD_LOOP_SPIN_US=300)
     # brings p99 to 106 µs but doubles the controller's CPU (23 → 43 % of a core), so it is off.

@@ -8,7 +8,7 @@ export AMENT_PREFIX_PATH=$_tmd_venv${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}
 export RMW_IMPLEMENTATION=${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}
 export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
 # TMD_FASTDDS_PROFILE=shm: Fast DDS with shared-memory transport only (config/fastdds_shm.xml;
-# measured in README "Timing"); unset: Fast DDS's defaults (UDP and shared memory)
+# measured in docs/benchmarks.md "Timing"); unset: Fast DDS's defaults (UDP and shared memory)
 if [ "${TMD_FASTDDS_PROFILE:-}" = shm ] && [ -z "${FASTRTPS_DEFAULT_PROFILES_FILE:-}" ]; then
   export FASTRTPS_DEFAULT_PROFILES_FILE=$_tmd_root/config/fastdds_shm.xml
 fi

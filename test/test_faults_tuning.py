@@ -141,7 +141,7 @@ def test_tuning_storm_never_runs_an_invalid_design_and_does_not_disturb_the_loop
                 if zero - storm_stale == base_zero - base_stale and storm_stale - base_stale <= STALE_LOADED:
                     # only stale input, in bursts, seen with two CPU hogs: the stand-in plant published
                     # on time (its longest publish is in its log) but the samples reached the loop
-                    # 20+ ms late. Open under issue 8 (README, faults table); not hidden: printed
+                    # 20+ ms late. Open under issue 8 (docs/benchmarks.md, faults table); not hidden: printed
                     print(f"storm try {attempt + 1}: {storm_stale - base_stale} stale-input ticks (open, issue 8)")
                     del problems["zero-force ticks (undisturbed, storm)"]
             if rate < RATE_KEPT * base_rate:

@@ -187,7 +187,7 @@ def test_a_stalled_recorder_in_realtime_counts_what_it_lost_and_the_plant_never_
     # (SIGSTOP) no longer drains its shared-memory ports: Fast DDS's publishers then wait in its port
     # health check (1 s timeout, GIL held; up to 2 s measured), so the plant's tick blocks while the
     # recorder is frozen and the physical-time plant catches up after; 0.8 s stays under its
-    # sim.max_lag of 2 s (README, faults: "a frozen subscriber process")
+    # sim.max_lag of 2 s (docs/benchmarks.md, faults: "a frozen subscriber process")
     bag = tmp_path / "realtime"
     rec = procs("tmd-recorder", "-p", f"out:={bag}")
     assert wait_for(lambda: "ready" in rec.text(), 15)
