@@ -15,8 +15,10 @@ this module is the ROS side (topics, CDR, the peers, /diagnostics) of those part
 from __future__ import annotations
 
 from tmd_control.ros.quiet_start import quiet_until_running
+from tmd_control.ros.usage import exit_on_help
 
 quiet_until_running(__name__)  # first: a Ctrl-C during the heavy imports below exits quietly
+exit_on_help(__name__, "plant_sim")  # --help: usage, exit 0, before rclpy is imported
 
 import json
 import math
