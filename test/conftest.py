@@ -63,7 +63,8 @@ def config_dir():
 
 ROS_FIXTURES = {"procs", "ros"}  #: fixtures that start rclpy or node processes
 ROS_MODULES = {"test_colcon", "test_tmd_run", "test_controller_node", "test_nodes_processes",
-               "test_recording", "test_param_files", "test_schema", "test_headline"}  #: modules whose every test runs ROS
+               "test_recording", "test_param_files", "test_schema",
+               "test_headline"}  #: modules whose every test runs ROS
 SLOW_MODULES = {"test_colcon", "test_tmd_run", "test_headline"}
 SLOW_TESTS = {  #: pure tests of 5 s or more on a loaded 2-core machine (long simulations, CLI subprocesses)
     "test_iso8608_psd_matches_class_mean", "test_sampled_response_matches_time_domain_simulation",
