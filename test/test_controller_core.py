@@ -120,7 +120,26 @@ def test_implausible_readings_are_bad_input(core):
 def test_long_messages_are_refused_unread():
     names = ["main_mass", "tmd"] + [f"j{i}" for i in range(100_000)]
     s = parse_joints(1, 0, names, [0.0] * len(names), "d")
-    assert s.error and "expected 2 of each" in s.error
+    assert s.error and "100002 joints, more than 64" in s.error
+
+
+def test_other_joints_are_accepted_and_the_two_picked_by_name(core):
+    """A driver that reports all of its joints ([floor, tmd, main_mass]): the two by name, in any
+    order (the old check refused anything but exactly two joints)."""
+    names = ["floor", "tmd", "main_mass"]
+    core.put_disp(parse_joints(MS, 0, names, (0.5, 0.0, 0.01), "d"))
+    core.put_vel(parse_joints(MS, 0, names, (9.0, 0.0, 0.0), "v"))
+    # x1 = 0.01 (main_mass), x2 = 0: the law as in test_force_is_the_law_and_limited, -3 * 9.99 N
+    assert core.tick(2 * MS)[0::2] == (pytest.approx(-29.97), "ok")
+    s = parse_joints(1, 0, [f"j{i}" for i in range(62)] + NAMES, [0.0] * 62 + [0.25, 0.5], "d")
+    assert (s.error, s.a, s.b) == (None, 0.25, 0.5)  # 64 joints: the bound, still accepted
+
+
+def test_joint_names_are_a_parameter():
+    s = parse_joints(1, 0, ["base_x", "damper_x"], (0.1, 0.2), "d", joints=("base_x", "damper_x"))
+    assert (s.error, s.a, s.b) == (None, 0.1, 0.2)
+    s = parse_joints(1, 0, NAMES, (0.1, 0.2), "d", joints=("base_x", "damper_x"))
+    assert s.error and "lack ['base_x', 'damper_x']" in s.error and "input.joints" in s.error
 
 
 def test_lockstep_has_no_wall_clock_age(core):

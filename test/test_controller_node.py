@@ -227,15 +227,20 @@ def test_design_topic_is_latched(ros):
 def test_a_huge_message_is_refused_unread(monkeypatch):
     """A 2 MB JointState costs a length check: the decoder is never called."""
     from tmd_control.recording import cdr
-    from tmd_control.ros import controller_node
+    from tmd_control.ros import sensor_input
 
     huge = cdr.encode_joint_state(1, [f"j{i}" for i in range(100_000)], [0.0] * 100_000)
 
     def no_decode(raw):
         raise AssertionError("decoded")
     monkeypatch.setattr(cdr, "decode_joint_state", no_decode)
-    s = controller_node.sample_from_cdr(huge, 0, "position")
+    [s] = sensor_input.samples_from_cdr(huge, 0, "relative_displacement", ("position",), ("main_mass", "tmd"))
     assert s.error and "refused unread" in s.error and str(len(huge)) in s.error
+    # short names, 65 joints: under the byte limit, refused by its joint count alone
+    many = cdr.encode_joint_state(1, [f"{i}" for i in range(65)], [0.0] * 65)
+    assert len(many) < 16384
+    d, v = sensor_input.samples_from_cdr(many, 0, "joint_states", ("position", "velocity"), ("0", "1"))
+    assert d.error == v.error == "joint_states: message of 65 joints refused unread (at most 64)"
 
 
 def test_design_topic_carries_the_certificates(ros):

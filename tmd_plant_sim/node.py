@@ -35,6 +35,7 @@ from tmd_control.ros import params as rp
 from tmd_control.core.params import ParameterError
 from tmd_control.runtime.rate_loop import FixedRateLoop, PhaseTimes, Ring, renice_threads
 from tmd_control.ros.diagnostics import diagnostic_array
+from tmd_control.ros import qos as rq
 from tmd_control.ros.polling import PROGRESS_QOS, SENSOR_QOS, PolledSubscription, Waiter, io_node
 from tmd_control.ros.process import exit_process, run_node
 
@@ -117,13 +118,19 @@ class PlantNode(Node):
 
     def _create_interfaces(self) -> None:
         """The fixed topics; the force arrives by callback (lockstep) or by polling (realtime)."""
-        self.pub_disp = self.create_publisher(JointState, "relative_displacement", SENSOR_QOS)
-        self.pub_vel = self.create_publisher(JointState, "relative_velocity", SENSOR_QOS)
-        self.pub_truth = self.create_publisher(JointState, "ground_truth", SENSOR_QOS)
-        self.pub_dist = self.create_publisher(WrenchStamped, "disturbance_force", SENSOR_QOS)
+        form = self.get_parameter("sim.sensor_form").value
+        if form == "joint_states":  # one JointState with both (the controller's input.form joint_states)
+            self.pub_disp = self.pub_vel = rq.publisher(self, JointState, "joint_states", SENSOR_QOS)
+        elif form == "two_topics":
+            self.pub_disp = rq.publisher(self, JointState, "relative_displacement", SENSOR_QOS)
+            self.pub_vel = rq.publisher(self, JointState, "relative_velocity", SENSOR_QOS)
+        else:
+            raise ValueError(f"sim.sensor_form = {form!r}: expected two_topics or joint_states")
+        self.pub_truth = rq.publisher(self, JointState, "ground_truth", SENSOR_QOS)
+        self.pub_dist = rq.publisher(self, WrenchStamped, "disturbance_force", SENSOR_QOS)
         # as deep as the others: a recorder sim.recorder_lag steps behind must not lose /clock either
-        self.pub_clock = self.create_publisher(Clock, "/clock", SENSOR_QOS) if self.mode == "lockstep" else None
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.pub_clock = rq.publisher(self, Clock, "/clock", SENSOR_QOS) if self.mode == "lockstep" else None
+        self.pub_diag = rq.publisher(self, DiagnosticArray, "/diagnostics", 10)
         # polled, never by an executor: the realtime loop takes the newest force at each tick, the
         # lockstep thread waits for each one (see tmd_control.ros.polling)
         self.io = io_node(self)
@@ -133,6 +140,7 @@ class PlantNode(Node):
         if self.mode == "lockstep" and self.recorder_lag > 0:  # realtime never waits for a recorder
             self.poll_progress = PolledSubscription(self.io, Clock, "recorder_progress", PROGRESS_QOS)
             self.progress_waiter = Waiter(self.context, [self.poll_progress])
+        rq.refuse_unknown_overrides(self)  # every topic exists now
 
     # --- process life (run_node) ------------------------------------------------------------
     def interrupt(self) -> None:
@@ -225,8 +233,11 @@ class PlantNode(Node):
         """(publisher, CDR bytes) of /clock (lockstep), the sensors, ground truth and F of the current step."""
         x1, x2, v1, v2, _ = self.rig.sample()
         # pre-encoded CDR (tmd_control.cdr): a few µs each instead of rclpy's conversion
-        out = [(self.pub_disp, cdr.encode_joint_state(stamp_ns, STATE_NAMES, (x1, x2))),
-               (self.pub_vel, cdr.encode_joint_state(stamp_ns, STATE_NAMES, (), (v1, v2)))]
+        if self.pub_disp is self.pub_vel:  # sim.sensor_form joint_states: one message with both
+            out = [(self.pub_disp, cdr.encode_joint_state(stamp_ns, STATE_NAMES, (x1, x2), (v1, v2)))]
+        else:
+            out = [(self.pub_disp, cdr.encode_joint_state(stamp_ns, STATE_NAMES, (x1, x2))),
+                   (self.pub_vel, cdr.encode_joint_state(stamp_ns, STATE_NAMES, (), (v1, v2)))]
         if self.pub_clock is not None:
             out.insert(0, (self.pub_clock, cdr.encode_clock(stamp_ns)))
         return out + self._encode_truth(stamp_ns)

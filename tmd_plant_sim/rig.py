@@ -225,6 +225,9 @@ SIM = [
       "(its recorder_progress), so no queue (100 deep) wraps and the bag holds every step; 0 = never "
       "wait for a recorder. Without a recorder it costs nothing; realtime never waits", (0, 90),
       read_only=True),
+    P("sim.sensor_form", "two_topics", "two_topics: relative_displacement and relative_velocity | joint_states: "
+      "one sensor_msgs/JointState on joint_states with position and velocity (the controller's input.form)",
+      read_only=True),
     P("sim.integrator", "rk4", "rk4 | exact (linear plant only)", read_only=True),
     P("sim.substeps", 0, "integration sub-steps per period, 0 = automatic from the stiffness", (0, 100000),
       read_only=True),

@@ -32,9 +32,13 @@ from tmd_control.core.params import ParameterError, config_from_dict, nest, numb
 from tmd_control.core.report import design_json
 from tmd_control.core.schema import CONTROLLER, defaults
 
-JOINTS = ("main_mass", "tmd")  #: joint names of relative_displacement / relative_velocity
-#: a well-formed 2-joint JointState is about 100 bytes; anything much larger is refused unread
-MAX_MESSAGE_BYTES = 1024
+JOINTS = ("main_mass", "tmd")  #: default joint names (input.joints): main mass, TMD, relative to the floor
+#: a sensor message may carry up to this many joints (a driver reporting all of its joints); the
+#: two the controller needs are picked by name. More is refused before it is decoded.
+MAX_JOINTS = 64
+#: a JointState of MAX_JOINTS joints with names up to 100 bytes and three arrays is under this;
+#: anything longer is refused unread (a length check, not a decode)
+MAX_MESSAGE_BYTES = 16384
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,19 +53,23 @@ class Sample:
 
 
 def parse_joints(stamp_ns: int, received_ns: int, names: Sequence[str], values: Sequence[float],
-                 what: str) -> Sample:
-    """Check a JointState's names and ``values`` (position or velocity) and reduce it to a Sample.
+                 what: str, joints: Sequence[str] = JOINTS) -> Sample:
+    """Pick the values (position or velocity) of ``joints`` (main mass, TMD) by name from a
+    JointState's ``names`` and ``values`` and reduce them to a Sample.
 
-    Only the expected two joints are accepted: anything longer is refused before it is read.
+    Other joints are allowed (up to MAX_JOINTS in all); one value per name is required.
     """
-    if len(names) != len(JOINTS) or len(values) != len(JOINTS):
+    if len(names) > MAX_JOINTS:
+        return Sample(stamp_ns, received_ns, error=f"{what}: {len(names)} joints, more than {MAX_JOINTS}")
+    if len(values) != len(names):
         return Sample(stamp_ns, received_ns,
-                      error=f"{what}: {len(values)} values for {len(names)} names, expected 2 of each")
+                      error=f"{what}: {len(values)} values for {len(names)} names, expected one per name")
     names = list(names)
     try:
-        i, j = names.index(JOINTS[0]), names.index(JOINTS[1])
+        i, j = names.index(joints[0]), names.index(joints[1])
     except ValueError:
-        return Sample(stamp_ns, received_ns, error=f"{what}: joint names {names}, expected {list(JOINTS)}")
+        return Sample(stamp_ns, received_ns, error=f"{what}: joint names {names} lack {list(joints)} "
+                                                   f"(parameter input.joints)")
     a, b = float(values[i]), float(values[j])
     if not (math.isfinite(a) and math.isfinite(b)):
         return Sample(stamp_ns, received_ns, error=f"{what}: non-finite value ({a}, {b})")

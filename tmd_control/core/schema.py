@@ -94,6 +94,15 @@ EXCITATION = [  # law 'excitation' (identification run, tmd_control/core/excitat
 ]
 
 
+INPUT = [  # how the sensors arrive (tmd_control/ros/sensor_input.py); docs/connecting.md
+    P("input.form", "two_topics", "two_topics: relative_displacement (position) and relative_velocity "
+      "(velocity), two sensor_msgs/JointState | joint_states: one JointState on joint_states with position "
+      "and velocity (as joint_state_broadcaster publishes)", read_only=True, tunable=False),
+    P("input.joints", ["main_mass", "tmd"], "joint names of the main mass and the TMD (relative to the floor) "
+      "in the sensor messages; other joints are ignored", read_only=True, tunable=False),
+]
+
+
 NODE = [
     P("autostart", True, "configure and activate at start", read_only=True),
     P("tuning.allow_runtime", True, "false freezes design and limit parameters at run time", read_only=True),
@@ -102,6 +111,7 @@ NODE = [
       (0.0, 10.0), read_only=True),
     P("safety.allow_runtime", False, "true lets the safety limits (force limit, sensor timeout, stamp and "
       "range checks) change at run time, within their bounds", read_only=True),
+    *INPUT,
 ]
 
 CONTROLLER = PLANT + DESIGN + CONTROL + EXCITATION + REALTIME

@@ -27,20 +27,21 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from tmd_control.ros import params as rp
 from tmd_control.recording import cdr
-from tmd_control.core.controller import (MAX_MESSAGE_BYTES, Active, ControllerCore, Sample, active_from_params,
-                                         derive_for_tuning, design_topic_text, parse_joints)
+from tmd_control.core.controller import (Active, ControllerCore, active_from_params, derive_for_tuning,
+                                         design_topic_text)
 from tmd_control.core.schema import CONTROLLER
 from tmd_control.core.law import make_law
 from tmd_control.core.params import ParameterError
 from tmd_control.runtime.design_worker import DesignWorker, WorkerError
 from tmd_control.runtime.rate_loop import FixedRateLoop, PhaseTimes, renice_threads
 from tmd_control.ros.diagnostics import controller_health, diagnostic_array
-from tmd_control.ros.polling import LATCHED_QOS, SENSOR_QOS, PolledSubscription, Waiter, io_node
+from tmd_control.ros import qos as rq
+from tmd_control.ros.polling import LATCHED_QOS, SENSOR_QOS, Waiter, io_node
+from tmd_control.ros.sensor_input import SensorInput
 from tmd_control.ros.process import Interrupted, exit_process, run_node, stop_mark
 
 SCHEMA = CONTROLLER
@@ -48,24 +49,6 @@ NODE_NAME = "tmd_controller"
 #: the threads the loop waits for when they hold the GIL: the executor (tmd_control.ros.process),
 #: diagnostics, design reports (realtime.helper_nice)
 HELPER_THREADS = ("ros_spin", "tmd_control_diag", "tmd_control_report")
-
-
-def sample_from_cdr(raw: bytes, received_ns: int, field: str, reader: cdr.JointStateReader | None = None) -> Sample:
-    """A JointState's bytes → Sample of its ``field`` ('position' or 'velocity'); ``reader``
-    keeps the layout of the topic's previous message (one precompiled struct when it repeats).
-
-    A message longer than a two-joint JointState can be is refused unread, so a huge one
-    costs the loop a length check, not a decode.
-    """
-    topic = "relative_displacement" if field == "position" else "relative_velocity"
-    if len(raw) > MAX_MESSAGE_BYTES:
-        return Sample(0, received_ns, error=f"{topic}: {len(raw)}-byte message refused unread "
-                                            f"(a 2-joint JointState is under {MAX_MESSAGE_BYTES} bytes)")
-    try:
-        m = reader.read(raw) if reader is not None else cdr.decode_joint_state(raw)
-    except cdr.CdrError as e:
-        return Sample(0, received_ns, error=f"{topic}: undecodable message ({e})")
-    return parse_joints(m.stamp_ns, received_ns, m.name, getattr(m, field), f"{topic}.{field}")
 
 
 class ControllerNode(LifecycleNode):
@@ -95,7 +78,7 @@ class ControllerNode(LifecycleNode):
         self.last_lockstep_stamp = -1
         self.pub_force = self.pub_design = self.pub_diag = None
         self.subs = []
-        self.io = self.poll_disp = self.poll_vel = None
+        self.io = self.inputs = None
         self.waiter = self.lockstep_thread = None
         self._lockstep_stop = threading.Event()
         self.diag_timer = None
@@ -109,7 +92,6 @@ class ControllerNode(LifecycleNode):
         #: where a realtime tick's time goes: take (both drains), decode (CDR → samples), law
         #: (the core's tick), encode (the force's CDR), publish; p50/p99 in /diagnostics
         self.phases = PhaseTimes(("take", "decode", "law", "encode", "publish"))
-        self._read_disp, self._read_vel = cdr.JointStateReader(), cdr.JointStateReader()
         self.add_pre_set_parameters_callback(self._rate_limit)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -139,25 +121,31 @@ class ControllerNode(LifecycleNode):
         self.core = ControllerCore(active)
         if self.allow_runtime and self.worker is None:
             self.worker = DesignWorker(derive_for_tuning)  # the reporter starts with the first tuned design
-        self._create_interfaces(design_text)
+        try:
+            self._create_interfaces(design_text)
+        except ValueError as e:  # input.* or a QoS override that matches nothing
+            self.get_logger().error(str(e))
+            self._destroy_interfaces()
+            return TransitionCallbackReturn.FAILURE
         self._log_design(active)
         return TransitionCallbackReturn.SUCCESS
 
     def _create_interfaces(self, design_text: str) -> None:
         """Publishers, the sensor inputs of the mode (polled in realtime, callbacks in lockstep), diagnostics."""
-        self.pub_force = self.create_publisher(WrenchStamped, "actuator_force", SENSOR_QOS)
-        self.pub_design = self.create_publisher(String, "design", LATCHED_QOS)
+        self.pub_force = rq.publisher(self, WrenchStamped, "actuator_force", SENSOR_QOS)
+        self.pub_design = rq.publisher(self, String, "design", LATCHED_QOS)
         self.pub_design.publish(String(data=design_text))  # before the sensor subscriptions: a lockstep
         # plant starts when they match
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.pub_diag = rq.publisher(self, DiagnosticArray, "/diagnostics", 10)
         # polled, never by an executor: the realtime loop takes the newest sensors at each tick; in
         # lockstep a thread waits on both (one rcl wait set; an executor callback per message
         # capped lockstep near 750 steps/s) and answers each pair (see tmd_control.ros.polling)
         self.io = io_node(self)
-        self.poll_disp = PolledSubscription(self.io, JointState, "relative_displacement", SENSOR_QOS)
-        self.poll_vel = PolledSubscription(self.io, JointState, "relative_velocity", SENSOR_QOS)
+        self.inputs = SensorInput(self.io, self.mode, self.get_parameter("input.form").value,
+                                  self.get_parameter("input.joints").value)  # its QoS: tmd_control.ros.qos
+        rq.refuse_unknown_overrides(self)  # every topic exists now
         if self.mode == "lockstep":
-            self.waiter = Waiter(self.context, [self.poll_disp, self.poll_vel])
+            self.waiter = Waiter(self.context, self.inputs.polled)
             self._lockstep_stop.clear()
             self.lockstep_thread = threading.Thread(target=self._lockstep_inputs, name="tmd_control_lockstep",
                                                     daemon=True)
@@ -256,7 +244,7 @@ class ControllerNode(LifecycleNode):
         self.subs = []
         if self.io is not None:
             self.io.destroy_node()
-            self.io = None
+            self.io = self.inputs = None
         self._stop_diagnostics()
         for name in ("pub_force", "pub_design", "pub_diag"):
             pub = getattr(self, name)
@@ -318,13 +306,10 @@ class ControllerNode(LifecycleNode):
             return
         clock = time.perf_counter  # the phases of the tick, for the breakdown in /diagnostics
         t0 = clock()
-        got_d, got_v = self.poll_disp.drain_with_time(), self.poll_vel.drain_with_time()
+        got = self.inputs.take_newest()
         t1 = clock()
         now = time.time_ns()  # after the takes, on the clock the plant stamps with: age = now - stamp
-        if got_d is not None:
-            core.put_disp(sample_from_cdr(got_d[0], got_d[1], "position", self._read_disp), now)
-        if got_v is not None:
-            core.put_vel(sample_from_cdr(got_v[0], got_v[1], "velocity", self._read_vel), now)
+        self.inputs.put_newest(got, core, now)
         t2 = clock()
         u, stamp, status = core.tick(now)
         t3 = clock()
@@ -368,15 +353,7 @@ class ControllerNode(LifecycleNode):
         """lockstep: take each sensor message as it arrives (in order) and answer each new pair."""
         try:
             while not self._lockstep_stop.is_set():
-                core = self.core
-                got = False
-                for raw, _ in self.poll_disp.take_all():  # lockstep: simulated time only
-                    core.put_disp(sample_from_cdr(raw, 0, "position", self._read_disp))
-                    got = True
-                for raw, _ in self.poll_vel.take_all():
-                    core.put_vel(sample_from_cdr(raw, 0, "velocity", self._read_vel))
-                    got = True
-                if got:
+                if self.inputs.put_all(self.core):  # lockstep: simulated time only
                     self._lockstep()
                 else:
                     self.waiter.wait(0.1)
@@ -405,7 +382,7 @@ class ControllerNode(LifecycleNode):
         """Every set-parameters request, before rclpy checks it: at most one per tuning.min_interval
         (refused ones too: each costs the executor's Python, which the loop may wait for). Sleeping
         releases the GIL; the loop runs on. The request goes on unchanged."""
-        if self.core is not None:  # running: at configure nothing competes
+        if self.core is not None and not rq.only_overrides(params):  # running: at configure nothing competes
             wait = self._last_change + self.min_interval - time.monotonic()
             if wait > 0:
                 time.sleep(wait)
@@ -414,6 +391,8 @@ class ControllerNode(LifecycleNode):
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         names = {p.name for p in params}
+        if rq.only_overrides(params):  # declared with each topic (read-only): not a design change
+            return SetParametersResult(successful=True)
         tunable = {p.name for p in SCHEMA if p.tunable}
         if not self.allow_runtime and names & tunable:
             return SetParametersResult(successful=False, reason=(

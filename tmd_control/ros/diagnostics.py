@@ -18,7 +18,18 @@ def _text(v: Any) -> str:
 
 
 def diagnostic_array(node, name: str, level: str, message: str, values: Mapping[str, Any]) -> DiagnosticArray:
-    """A DiagnosticArray stamped with ``node``'s clock holding one status of hardware ``tmd_rig``."""
+    """A DiagnosticArray stamped with ``node``'s clock holding one status of hardware ``tmd_rig``,
+    named '<node's fully qualified name>: <what>' (``name``'s part after ': ');
+    the node's incompatible-QoS events (tmd_control.ros.qos.QosWatch) make it a warning at least."""
+    watch = getattr(node, "_tmd_qos_watch", None)
+    if watch is not None and watch.events:
+        values = {**values, **watch.diagnostic_values()}
+        message = f"{message}; incompatible QoS on {', '.join(sorted(watch.events))}"
+        if level == "ok":
+            level = "warn"
+    # named by the node's fully qualified name (its namespace and any __node rename): two rigs'
+    # entries on the one /diagnostics topic stay apart
+    name = f"{node.get_fully_qualified_name()}: {name.split(': ', 1)[-1]}"
     st = DiagnosticStatus(name=name, hardware_id="tmd_rig", level=LEVELS[level], message=message,
                           values=[KeyValue(key=k, value=_text(v)) for k, v in values.items()])
     arr = DiagnosticArray(status=[st])

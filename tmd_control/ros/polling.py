@@ -4,6 +4,10 @@ rclpy's executor rebuilds its wait set in Python for every message (about 100 µ
 here) and holds the GIL while it does, which is what made the 1 kHz loops jitter. A
 fixed-rate loop takes the messages itself: the subscriptions live on a hidden helper node
 (name starting with '_', so ``ros2 node list`` does not show it) that no executor spins;
+it takes no command-line arguments of its own (a global ``__node:=`` must not rename it),
+and subscribes to names its owner has already resolved (the owner's remaps, node-specific
+ones included, and its namespace), declaring the standard QoS overrides on the owner and
+handing its incompatible-QoS events to the owner's executor (tmd_control.ros.qos);
 ``drain_with_time()`` takes every waiting message and keeps the newest (the controller's
 sensors), ``take_all()`` returns them all in order (the plant's commands, each placed at
 the time it was sent), as raw CDR bytes.
@@ -11,22 +15,26 @@ the time it was sent), as raw CDR bytes.
 from __future__ import annotations
 
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-#: the rig's data topics: reliable, with room for a slow reader (a recorder, a test) to catch up
-SENSOR_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-#: ``recorder_progress`` (lockstep flow control, ``sim.recorder_lag``, which must stay below
-#: SENSOR_QOS's depth): only the newest matters, and it must arrive (a waiting plant needs it)
-PROGRESS_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
-#: latched topics (``design``): a late subscriber still gets the newest message
-LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+from tmd_control.ros import qos as rq
+from tmd_control.ros.qos import LATCHED_QOS, PROGRESS_QOS, RELIABLE_DATA  # noqa: F401 (the nodes import them here)
+
+#: the rig's data topics as published (reliable, KEEP_LAST 100: tmd_control.ros.qos)
+SENSOR_QOS = RELIABLE_DATA
 
 
 class PolledSubscription:
     """A raw subscription whose messages are taken by ``drain_with_time()`` or ``take_all()``, never by an executor."""
 
-    def __init__(self, node: Node, msg_type, topic: str, qos):
-        self.sub = node.create_subscription(msg_type, topic, lambda _: None, qos, raw=True)
+    def __init__(self, node: "IoNode", msg_type, topic: str, qos):
+        owner = node.owner
+        name = owner.resolve_topic_name(topic)  # the owner's remaps and namespace
+        qos = rq.with_overrides(owner, "subscription", name, qos)
+        ref = [None]
+        self.sub = node.create_subscription(msg_type, name, lambda _: None, qos, raw=True,
+                                            event_callbacks=rq.subscription_callbacks(owner, name, qos, ref))
+        ref[0] = self.sub
+        node.lend_events(self.sub)
         self.count = 0  #: messages taken so far
         self.lost = 0  #: messages missing between the publisher's sequence numbers (``take_all``)
         self.sequenced = False  #: the middleware reports publication sequence numbers
@@ -77,10 +85,37 @@ class PolledSubscription:
         return out
 
 
-def io_node(owner: Node, suffix: str = "io") -> Node:
+class IoNode(Node):
+    """A hidden, unspun node for an owner's polled subscriptions: no arguments of its own
+    (names come resolved by the owner), its subscriptions' event handlers run by the owner's executor."""
+
+    def __init__(self, owner: Node, suffix: str = "io"):
+        super().__init__(f"_{owner.get_name()}_{suffix}", namespace=owner.get_namespace(), context=owner.context,
+                         start_parameter_services=False, enable_rosout=False, use_global_arguments=False)
+        self.owner = owner
+        self._lent = []
+
+    def lend_events(self, sub) -> None:
+        """Move ``sub``'s event handlers (incompatible QoS) to the owner, whose executor spins."""
+        for h in sub.event_handlers:
+            self.remove_waitable(h)
+            self.owner.add_waitable(h)
+            self._lent.append(h)
+
+    def destroy_node(self) -> None:
+        for h in self._lent:  # back first: destroying a subscription removes its handlers from this node
+            try:
+                self.owner.remove_waitable(h)
+            except ValueError:
+                pass  # the owner has already gone
+            self.add_waitable(h)
+        self._lent = []
+        super().destroy_node()
+
+
+def io_node(owner: Node, suffix: str = "io") -> IoNode:
     """A hidden, unspun node in the owner's context and namespace, for polled subscriptions."""
-    return Node(f"_{owner.get_name()}_{suffix}", namespace=owner.get_namespace(), context=owner.context,
-                start_parameter_services=False, enable_rosout=False)
+    return IoNode(owner, suffix)
 
 
 class Waiter:

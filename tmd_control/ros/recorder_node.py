@@ -6,7 +6,10 @@ does (rosbag2_transport recorder.cpp): log_time is the receive timestamp of the 
 (``recorder.time: wall``) or the simulated time (``sim``, as rosbag2 with use_sim_time:
 the header stamp of the rig's topics, the newest /clock for the rest); publish_time is
 the source timestamp the middleware reports. A topic enters the bag when its first
-publisher is seen, with the publishers' offered QoS. ``max_bag_size`` / ``max_bag_duration``
+publisher is seen, with the publishers' offered QoS. Subscriptions are best effort with
+``time: wall`` (a realtime rig: they match any publisher, as REP 2003 sensor data) and
+reliable with ``time: sim`` (lockstep: every step), ``reliability`` to choose, and accept
+the standard ``qos_overrides.*`` (tmd_control.ros.qos). ``max_bag_size`` / ``max_bag_duration``
 split the bag into files. SIGINT/SIGTERM finish the file and metadata.yaml; a disk error
 stops the recording with an error, never silently.
 
@@ -47,6 +50,7 @@ from tmd_control.recording import cdr
 from tmd_control.ros import params as rp
 from tmd_control.recording.bag import BagError, BagWriter, message_definition, qos_profile, type_description_hash
 from tmd_control.runtime.rate_loop import FixedRateLoop
+from tmd_control.ros import qos as rq
 from tmd_control.ros.polling import PROGRESS_QOS, PolledSubscription, io_node
 from tmd_control.ros.process import exit_process, run_node
 
@@ -55,6 +59,7 @@ NODE_NAME = "tmd_recorder"
 KNOWN = {
     "relative_displacement": (JointState, True, True),
     "relative_velocity": (JointState, True, True),
+    "joint_states": (JointState, True, True),
     "actuator_force": (WrenchStamped, True, True),
     "ground_truth": (JointState, True, True),
     "disturbance_force": (WrenchStamped, True, True),
@@ -65,7 +70,8 @@ KNOWN = {
 LATCHED = {"design"}
 #: the plant's topics, one message per step: ``recorder_progress`` is the newest step written on
 #: all of them (the controller's force for step k follows the plant's step k, so it is bounded too)
-PLANT_STEP = ("relative_displacement", "relative_velocity", "ground_truth", "disturbance_force", "/clock")
+PLANT_STEP = ("relative_displacement", "relative_velocity", "joint_states", "ground_truth", "disturbance_force",
+              "/clock")
 #: topics with one publisher each, whose sequence numbers are counted for gaps (lost messages)
 SEQUENCED = set(PLANT_STEP) | {"actuator_force"}
 SCHEMA = [
@@ -73,6 +79,9 @@ SCHEMA = [
     rp.P("out", "", "bag directory; empty = bags/run_YYYYmmdd_HHMMSS", read_only=True),
     rp.P("time", "wall", "log_time source: wall (receive time) | sim (simulated time, lockstep)",
          read_only=True),
+    rp.P("reliability", "auto", "the subscriptions' reliability: auto (best_effort with time wall: a realtime "
+         "rig, any publisher matches; reliable with time sim: lockstep, every step) | reliable | best_effort; "
+         "per topic: the qos_overrides.<topic>.subscription.* parameters", read_only=True),
     rp.P("poll_rate_hz", 500.0, "how often the queues are emptied into the bag [Hz]", (1.0, 10000.0),
          read_only=True),
     rp.P("flush_period", 0.25, "finish a chunk at least this often [s] (what a crash can lose)",
@@ -108,6 +117,10 @@ class RecorderNode(Node):
         self.sim_time = values["time"] == "sim"
         if values["time"] not in ("wall", "sim"):
             raise ValueError(f"time = {values['time']!r}: expected wall or sim")
+        reliability = {"auto": "reliable" if self.sim_time else "best_effort"}.get(values["reliability"],
+                                                                                  values["reliability"])
+        if reliability not in ("reliable", "best_effort"):
+            raise ValueError(f"reliability = {values['reliability']!r}: expected auto, reliable or best_effort")
         unknown = [t for t in values["topics"] if t not in KNOWN]
         if unknown:
             raise ValueError(f"topics {unknown} unknown; this recorder knows {list(KNOWN)}")
@@ -130,7 +143,8 @@ class RecorderNode(Node):
         for topic in values["topics"]:
             cls, has_header, sim_stamped = KNOWN[topic]
             latched = topic in LATCHED
-            qos = QoSProfile(depth=1 if latched else 1000, reliability=ReliabilityPolicy.RELIABLE,
+            qos = QoSProfile(depth=1 if latched else 1000, reliability=ReliabilityPolicy.RELIABLE if latched
+                             else ReliabilityPolicy[reliability.upper()],
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
             sub = PolledSubscription(self.io, cls, topic, qos)
             name = sub.sub.topic_name
@@ -147,7 +161,8 @@ class RecorderNode(Node):
             except BagError as e:
                 raise ValueError(str(e)) from None
         # lockstep flow control: the plant waits on it (only when someone listens, so realtime pays nothing)
-        self.pub_progress = self.create_publisher(Clock, "recorder_progress", PROGRESS_QOS) if self.newest else None
+        self.pub_progress = rq.publisher(self, Clock, "recorder_progress", PROGRESS_QOS) if self.newest else None
+        rq.refuse_unknown_overrides(self)  # every topic exists now
         self._progress_listened = False
         self._progress_sent: int | None = None
         self.clock_ns = 0

@@ -1,0 +1,119 @@
+"""The controller's sensor input in one of two forms, polled, decoded into the core's samples (ROS layer).
+
+- ``two_topics`` (the default): ``relative_displacement`` (position [x1, x2]) and
+  ``relative_velocity`` (velocity [ẋ1, ẋ2]), two sensor_msgs/JointState.
+- ``joint_states``: one sensor_msgs/JointState on ``joint_states`` with position and velocity
+  of both joints, as ros2_control's joint_state_broadcaster publishes it.
+
+The joints are picked by name (``input.joints``, default main_mass, tmd); a message may carry
+other joints too, up to :data:`tmd_control.core.controller.MAX_JOINTS`. A message longer than
+MAX_MESSAGE_BYTES, or whose joint count (read from its fixed offset) is above MAX_JOINTS, is
+refused unread. QoS: best effort in realtime, reliable in lockstep (tmd_control.ros.qos).
+"""
+from __future__ import annotations
+
+import struct
+from typing import Sequence
+
+from sensor_msgs.msg import JointState
+
+from tmd_control.core.controller import MAX_JOINTS, MAX_MESSAGE_BYTES, ControllerCore, Sample, parse_joints
+from tmd_control.recording import cdr
+from tmd_control.ros import qos as rq
+from tmd_control.ros.polling import PolledSubscription
+
+#: input.form → (topic, fields it carries) of each subscription
+FORMS = {
+    "two_topics": (("relative_displacement", ("position",)), ("relative_velocity", ("velocity",))),
+    "joint_states": (("joint_states", ("position", "velocity")),),
+}
+_U32 = struct.Struct("<I")
+
+
+def joint_count(raw: bytes) -> int | None:
+    """The name count of a JointState's CDR bytes, read at its offset (after the header), or None if cut short."""
+    if len(raw) < 16:
+        return None
+    frame_len = _U32.unpack_from(raw, 12)[0]
+    at = 16 + frame_len
+    at += (-(at - 4)) % 4  # aligned relative to the end of the encapsulation header
+    if at + 4 > len(raw):
+        return None
+    return _U32.unpack_from(raw, at)[0]
+
+
+def samples_from_cdr(raw: bytes, received_ns: int, topic: str, fields: Sequence[str],
+                     joints: Sequence[str], reader: cdr.JointStateReader | None = None) -> list[Sample]:
+    """A JointState's bytes → one Sample per field ('position', 'velocity') of ``joints``;
+    ``reader`` keeps the topic's previous layout (one precompiled struct when it repeats).
+
+    Longer than MAX_MESSAGE_BYTES or more than MAX_JOINTS joints: refused unread.
+    """
+    error = None
+    if len(raw) > MAX_MESSAGE_BYTES:
+        error = f"{topic}: {len(raw)}-byte message refused unread (the limit is {MAX_MESSAGE_BYTES} bytes)"
+    else:
+        n = joint_count(raw)
+        if n is not None and n > MAX_JOINTS:
+            error = f"{topic}: message of {n} joints refused unread (at most {MAX_JOINTS})"
+    if error is None:
+        try:
+            m = reader.read(raw) if reader is not None else cdr.decode_joint_state(raw)
+        except cdr.CdrError as e:
+            error = f"{topic}: undecodable message ({e})"
+    if error is not None:
+        return [Sample(0, received_ns, error=error) for _ in fields]
+    return [parse_joints(m.stamp_ns, received_ns, m.name, getattr(m, f), f"{topic}.{f}", joints) for f in fields]
+
+
+class _Stream:
+    """One subscription of the input and the fields it carries."""
+
+    def __init__(self, io, topic: str, fields: Sequence[str], qos):
+        self.sub = PolledSubscription(io, JointState, topic, qos)
+        self.topic, self.fields = self.sub.sub.topic_name, tuple(fields)
+        self.reader = cdr.JointStateReader()
+
+    def put(self, core: ControllerCore, raw: bytes, received_ns: int, now_ns: int | None, joints) -> None:
+        for field, s in zip(self.fields, samples_from_cdr(raw, received_ns, self.topic, self.fields, joints,
+                                                          self.reader)):
+            (core.put_disp if field == "position" else core.put_vel)(s, now_ns)
+
+
+class SensorInput:
+    """The sensor subscriptions of ``form`` on the io node ``io``: the newest message of each
+    at a realtime tick (:meth:`take_newest`, :meth:`put_newest`), every message in lockstep (:meth:`put_all`)."""
+
+    def __init__(self, io, mode: str, form: str, joints: Sequence[str]):
+        if form not in FORMS:
+            raise ValueError(f"input.form = {form!r}: expected one of {sorted(FORMS)}")
+        if len(joints) != 2 or len(set(joints)) != 2:
+            raise ValueError(f"input.joints = {list(joints)}: expected two different names (main mass, TMD)")
+        qos = rq.sensor_subscription(mode)
+        self.joints = tuple(joints)
+        self.streams = [_Stream(io, topic, fields, qos) for topic, fields in FORMS[form]]
+        self.polled = [s.sub for s in self.streams]  #: the PolledSubscriptions (a lockstep Waiter waits on them)
+
+    @property
+    def topics(self) -> list[str]:
+        """The resolved topic names subscribed to."""
+        return [s.topic for s in self.streams]
+
+    def take_newest(self) -> list:
+        """The newest (bytes, receive time) of each subscription, or None where none waited."""
+        return [s.sub.drain_with_time() for s in self.streams]
+
+    def put_newest(self, got: list, core: ControllerCore, now_ns: int) -> None:
+        """Decode what :meth:`take_newest` returned into ``core`` (realtime: ``now_ns`` the wall clock)."""
+        for stream, g in zip(self.streams, got):
+            if g is not None:
+                stream.put(core, g[0], g[1], now_ns, self.joints)
+
+    def put_all(self, core: ControllerCore) -> bool:
+        """lockstep: every waiting message, in order, into ``core`` (simulated time); True when any came."""
+        got = False
+        for stream in self.streams:
+            for raw, _ in stream.sub.take_all():
+                stream.put(core, raw, 0, None, self.joints)
+                got = True
+        return got
