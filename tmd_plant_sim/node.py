@@ -129,7 +129,8 @@ class PlantNode(Node):
         self.pub_truth = rq.publisher(self, JointState, "ground_truth", SENSOR_QOS)
         self.pub_dist = rq.publisher(self, WrenchStamped, "disturbance_force", SENSOR_QOS)
         # as deep as the others: a recorder sim.recorder_lag steps behind must not lose /clock either
-        self.pub_clock = rq.publisher(self, Clock, "/clock", SENSOR_QOS) if self.mode == "lockstep" else None
+        # relative: /clock, or the rig's own clock under a namespace (two lockstep rigs must not share one)
+        self.pub_clock = rq.publisher(self, Clock, "clock", SENSOR_QOS) if self.mode == "lockstep" else None
         self.pub_diag = rq.publisher(self, DiagnosticArray, "/diagnostics", 10)
         # polled, never by an executor: the realtime loop takes the newest force at each tick, the
         # lockstep thread waits for each one (see tmd_control.ros.polling)

@@ -1,7 +1,10 @@
 """A bag as arrays: decode the rig's topics in bulk (tools layer, no ROS imports).
 
 Works on any rosbag2 MCAP: topics are matched by name (with or without a namespace)
-and type; unknown ones are ignored, missing ones reported in ``missing``.
+and type; unknown ones are ignored, missing ones reported in ``missing``. The sensors come
+in either input form: ``relative_displacement`` + ``relative_velocity``, or one
+``joint_states`` with position and velocity (joints main_mass, tmd by name), read into the
+same two series.
 """
 from __future__ import annotations
 
@@ -21,6 +24,9 @@ WANTED = {
     "disturbance_force": "geometry_msgs/msg/WrenchStamped",
     "design": "std_msgs/msg/String",
 }
+#: the one-topic input form: sensor series → (field, its columns) read from ``joint_states``
+COMBINED = {"relative_displacement": ("position", ("x1", "x2")), "relative_velocity": ("velocity", ("v1", "v2"))}
+JOINTS = ("main_mass", "tmd")
 
 
 def decode_string(data: bytes) -> str:
@@ -69,6 +75,14 @@ def _find(bag: BagData, short: str, type_name: str) -> str | None:
     return None
 
 
+def _load_combined(run: RunData, msgs) -> None:
+    """The sensor series from the one-topic form (position and velocity in one JointState)."""
+    stamps, arrays = cdr.joint_state_columns([m[2] for m in msgs], [(f, JOINTS) for f, _ in COMBINED.values()])
+    log_time = np.array([m[0] for m in msgs], dtype=np.int64)
+    for (short, (_, keys)), v in zip(COMBINED.items(), arrays):
+        run.series[short] = Series(stamps, log_time, {k: v[:, j].copy() for j, k in enumerate(keys)})
+
+
 def load(path: str) -> RunData:
     """Read a bag and decode the rig's topics into arrays."""
     bag = read_bag(path)
@@ -79,7 +93,13 @@ def load(path: str) -> RunData:
             topics[short] = found
         else:
             missing.append(short)
+    combined = _find(bag, "joint_states", "sensor_msgs/msg/JointState")
+    if combined and all(short in missing for short in COMBINED):
+        missing = [m for m in missing if m not in COMBINED]
+        topics["joint_states"] = combined
     run = RunData(path, bag, topics, missing=missing)
+    if "joint_states" in topics:
+        _load_combined(run, bag.messages[combined])
     joints = {"relative_displacement": [("position", ("main_mass", "tmd"), ("x1", "x2"))],
               "relative_velocity": [("velocity", ("main_mass", "tmd"), ("v1", "v2"))],
               "ground_truth": [("position", ("floor", "main_mass", "tmd"), ("z0", "z1", "z2")),

@@ -63,7 +63,7 @@ KNOWN = {
     "actuator_force": (WrenchStamped, True, True),
     "ground_truth": (JointState, True, True),
     "disturbance_force": (WrenchStamped, True, True),
-    "/clock": (Clock, False, True),
+    "clock": (Clock, False, True),  # relative: /clock, or the rig's own under a namespace
     "design": (String, False, False),
     "/diagnostics": (DiagnosticArray, True, False),
 }
@@ -71,7 +71,7 @@ LATCHED = {"design"}
 #: the plant's topics, one message per step: ``recorder_progress`` is the newest step written on
 #: all of them (the controller's force for step k follows the plant's step k, so it is bounded too)
 PLANT_STEP = ("relative_displacement", "relative_velocity", "joint_states", "ground_truth", "disturbance_force",
-              "/clock")
+              "clock")
 #: topics with one publisher each, whose sequence numbers are counted for gaps (lost messages)
 SEQUENCED = set(PLANT_STEP) | {"actuator_force"}
 SCHEMA = [

@@ -31,7 +31,8 @@ def _samples(run) -> dict[int, tuple[float, float, float, float]]:
     """Sensor stamp → (x1, x2, ẋ1, ẋ2) for the stamps present on both sensor topics."""
     d, v = run.series.get("relative_displacement"), run.series.get("relative_velocity")
     if d is None or v is None:
-        raise BagError(f"{run.path}: needs relative_displacement and relative_velocity (missing: {run.missing})")
+        raise BagError(f"{run.path}: needs relative_displacement and relative_velocity, or joint_states "
+                       f"(missing: {run.missing})")
     vel = {int(s): (a, b) for s, a, b in zip(v.stamp, v.values["v1"], v.values["v2"])}
     return {int(s): (a, b, *vel[int(s)]) for s, a, b in zip(d.stamp, d.values["x1"], d.values["x2"])
             if int(s) in vel}
