@@ -1,7 +1,7 @@
 """tmd-run: the one-command rig run: plant, controller and recorder, then the analysis.
 
     tmd-run [SCENARIO.yaml] [--out bags/NAME] [--duration S] [--mode realtime|lockstep]
-            [--compare-passive] [--controller PARAMS.yaml]
+            [--compare-passive] [--controller PARAMS.yaml] [--namespace NS]
 
 SCENARIO.yaml is one ROS parameter file with a section per node (tmd_controller,
 tmd_plant_sim, tmd_recorder); each process gets the same file. Without a scenario the
@@ -9,6 +9,9 @@ default (config/controller.yaml + plant.yaml + run_default.yaml) runs the same s
 writes a comparison report. Every child runs in its own process group and is stopped
 on the way out, on Ctrl-C and when another one fails; its log is kept and the tail of
 a failed one is shown. Exit 0 on success, 1 when a node fails, 130 on Ctrl-C.
+``--namespace /rig1`` runs the rig under that namespace (every topic but /diagnostics), so
+several rigs share a machine (give each its own CPUs, or realtime.priority 0: the shipped
+real-time settings assume one rig per machine).
 """
 from __future__ import annotations
 
@@ -74,7 +77,7 @@ def _wait_for(child: Child, text: str, timeout: float) -> None:
 
 
 def run_once(scenario: str, out: str, label: str, duration: float, extra: dict[str, list[str]],
-             interrupted) -> str:
+             interrupted, namespace: str = "") -> str:
     """Run the three nodes for one bag; returns the bag directory."""
     os.makedirs(os.path.join(out, "logs"), exist_ok=True)
     bag = os.path.join(out, label)
@@ -87,10 +90,11 @@ def run_once(scenario: str, out: str, label: str, duration: float, extra: dict[s
         for name, module in NODES:
             if name == "plant":  # the bag must hold the controller's topics from step 0 too
                 try:
-                    _wait_for(children[0], "matched publisher of /actuator_force", 15.0)
+                    _wait_for(children[0], f"matched publisher of {namespace}/actuator_force", 15.0)
                 except RunFailed:
                     print(f"  [{label}] warning: the recorder has not seen the controller yet", file=sys.stderr)
-            child = Child(name, module, ["--params-file", scenario, *args[name], *extra.get(name, [])],
+            ns = ["-r", f"__ns:={namespace}"] if namespace else []
+            child = Child(name, module, ["--params-file", scenario, *ns, *args[name], *extra.get(name, [])],
                           os.path.join(out, "logs", f"{label}_{name}.log"))
             children.append(child)
             _wait_for(child, ready[name], 30.0)
@@ -149,7 +153,17 @@ def _arguments(argv: list[str] | None) -> argparse.Namespace:
                          "(e.g. tmd-identify's --out); the simulated rig keeps the scenario's plant")
     ap.add_argument("--compare-passive", action="store_true",
                     help="also run the scenario with control.law passive and compare (always on without SCENARIO)")
-    return ap.parse_args(argv)
+    ap.add_argument("--namespace", metavar="NS", default="",
+                    help="run the rig under this ROS namespace, e.g. /rig1 (several rigs on one machine)")
+    args = ap.parse_args(argv)
+    if args.namespace and not args.namespace.startswith("/"):
+        args.namespace = "/" + args.namespace
+    return args
+
+
+def match_any_namespace(doc: dict) -> dict:
+    """The scenario with each node's section keyed ``/**/<node>``: it matches the node in any namespace."""
+    return {k if k.startswith("/") else f"/**/{k}": v for k, v in doc.items()}
 
 
 def read_scenario(path: str | None, controller: str | None = None) -> tuple[str, dict]:
@@ -204,6 +218,9 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError, yaml.YAMLError) as e:  # ParameterError is a ValueError
         print(f"tmd-run: scenario {args.scenario!r} unusable: {e}", file=sys.stderr)
         return 1
+    if args.namespace:  # a plain 'tmd_controller:' key would not match /NS/tmd_controller
+        text = f"# keyed for any namespace (--namespace {args.namespace})\n" + yaml.safe_dump(
+            match_any_namespace(doc), sort_keys=False)
     with open(scenario, "w", encoding="utf-8") as f:
         f.write(text)  # kept beside the bags: what ran
     sim = doc["tmd_plant_sim"]["ros__parameters"].get("sim", {})
@@ -225,7 +242,7 @@ def main(argv: list[str] | None = None) -> int:
             extra = {k: list(v) for k, v in extra_mode.items()}
             if law:
                 extra["controller"] += ["-p", f"control.law:={law}"]
-            bags.append(run_once(scenario, out, law or "run", duration, extra, lambda: flag["stop"]))
+            bags.append(run_once(scenario, out, law or "run", duration, extra, lambda: flag["stop"], args.namespace))
     except KeyboardInterrupt:
         print("\ntmd-run: interrupted; every node stopped", file=sys.stderr)
         return 130
