@@ -101,3 +101,29 @@ def test_controller_file_replaces_the_controllers_model_but_not_the_rig():
 def test_bad_controller_file_is_refused(tmp_path):
     r = tmd_run("--controller", str(tmp_path / "none.yaml"), "--out", str(tmp_path / "o"), timeout=30)
     assert r.returncode == 1 and "--controller" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_namespaced_runs_at_once_give_a_single_runs_attenuation(tmp_path):
+    """``tmd-run --namespace``: two rigs and a plain one at once, lockstep (deterministic): the same
+    attenuation each, and each bag holds only its own rig's topics (and /diagnostics)."""
+    from tmd_control.recording.bag import read_bag
+
+    runs = {"/rig1": tmp_path / "rig1", "/rig2": tmp_path / "rig2", "": tmp_path / "plain"}
+    started = {ns: subprocess.Popen([sys.executable, "-m", "tmd_control.tools.run", "--mode", "lockstep",
+                                     "--duration", "2", "--out", str(out), *(["--namespace", ns] if ns else [])],
+                                    cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+               for ns, out in runs.items()}
+    printed = {}
+    for ns, p in started.items():
+        text = p.communicate(timeout=220)[0]
+        assert p.returncode == 0, text
+        printed[ns] = [line for line in text.splitlines() if "z1 RMS" in line]
+        assert printed[ns], text
+    assert printed["/rig1"] == printed["/rig2"] == printed[""]
+    for ns, out in runs.items():
+        for law in ("passive", "ida_pbc"):
+            topics = set(read_bag(str(out / law)).messages) - {"/diagnostics"}
+            assert f"{ns}/ground_truth" in topics and all(t.startswith(f"{ns}/") for t in topics), topics
+            if not ns:
+                assert not any(t.startswith("/rig") for t in topics)
+        assert leftovers(out) == []
