@@ -209,3 +209,16 @@ def rclpy_node(ros, name):
     from rclpy.node import Node
 
     return Node(name, context=ros.context)
+
+
+@pytest.mark.parametrize("frame_id", ["", "a", "ab", "abc", "abcd", "base_link_frame"])
+def test_the_joint_count_is_read_at_its_offset(frame_id):
+    """The refused-unread check reads the name count where the decoder finds it, whatever the
+    frame_id's length (CDR aligns the count to 4 bytes after the string)."""
+    from tmd_control.recording import cdr
+    from tmd_control.ros.sensor_input import joint_count
+
+    for n in (0, 1, 3, 70):
+        raw = cdr.encode_joint_state(5, [f"j{i}" for i in range(n)], [0.0] * n, frame_id=frame_id)
+        assert joint_count(raw) == len(cdr.decode_joint_state(raw).name) == n
+    assert joint_count(raw[:14]) is None
