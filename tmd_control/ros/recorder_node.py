@@ -6,9 +6,11 @@ does (rosbag2_transport recorder.cpp): log_time is the receive timestamp of the 
 (``recorder.time: wall``) or the simulated time (``sim``, as rosbag2 with use_sim_time:
 the header stamp of the rig's topics, the newest /clock for the rest); publish_time is
 the source timestamp the middleware reports. A topic enters the bag when its first
-publisher is seen, with the publishers' offered QoS. Subscriptions are best effort with
-``time: wall`` (a realtime rig: they match any publisher, as REP 2003 sensor data) and
-reliable with ``time: sim`` (lockstep: every step), ``reliability`` to choose, and accept
+publisher is seen, with the publishers' offered QoS. The sensor topics (SENSORS) are
+subscribed best effort with ``time: wall`` (a realtime rig: they match any driver, as
+REP 2003 sensor data) and reliable with ``time: sim`` (lockstep: every step); the rest
+reliable (the simulator's and the controller's own, published reliable: nothing is lost
+in transport). ``sensor_reliability`` chooses otherwise, and every subscription accepts
 the standard ``qos_overrides.*`` (tmd_control.ros.qos). ``max_bag_size`` / ``max_bag_duration``
 split the bag into files. SIGINT/SIGTERM finish the file and metadata.yaml; a disk error
 stops the recording with an error, never silently.
@@ -68,6 +70,8 @@ KNOWN = {
     "/diagnostics": (DiagnosticArray, True, False),
 }
 LATCHED = {"design"}
+#: the sensor topics, which a rig's own driver may publish best effort (REP 2003)
+SENSORS = {"relative_displacement", "relative_velocity", "joint_states"}
 #: the plant's topics, one message per step: ``recorder_progress`` is the newest step written on
 #: all of them (the controller's force for step k follows the plant's step k, so it is bounded too)
 PLANT_STEP = ("relative_displacement", "relative_velocity", "joint_states", "ground_truth", "disturbance_force",
@@ -79,9 +83,9 @@ SCHEMA = [
     rp.P("out", "", "bag directory; empty = bags/run_YYYYmmdd_HHMMSS", read_only=True),
     rp.P("time", "wall", "log_time source: wall (receive time) | sim (simulated time, lockstep)",
          read_only=True),
-    rp.P("reliability", "auto", "the subscriptions' reliability: auto (best_effort with time wall: a realtime "
-         "rig, any publisher matches; reliable with time sim: lockstep, every step) | reliable | best_effort; "
-         "per topic: the qos_overrides.<topic>.subscription.* parameters", read_only=True),
+    rp.P("sensor_reliability", "auto", "the sensor topics' subscriptions: auto (best_effort with time wall: a "
+         "realtime rig, any driver matches; reliable with time sim: lockstep, every step) | reliable | "
+         "best_effort; per topic: the qos_overrides.<topic>.subscription.* parameters", read_only=True),
     rp.P("poll_rate_hz", 500.0, "how often the queues are emptied into the bag [Hz]", (1.0, 10000.0),
          read_only=True),
     rp.P("flush_period", 0.25, "finish a chunk at least this often [s] (what a crash can lose)",
@@ -117,10 +121,10 @@ class RecorderNode(Node):
         self.sim_time = values["time"] == "sim"
         if values["time"] not in ("wall", "sim"):
             raise ValueError(f"time = {values['time']!r}: expected wall or sim")
-        reliability = {"auto": "reliable" if self.sim_time else "best_effort"}.get(values["reliability"],
-                                                                                  values["reliability"])
+        given = values["sensor_reliability"]
+        reliability = {"auto": "reliable" if self.sim_time else "best_effort"}.get(given, given)
         if reliability not in ("reliable", "best_effort"):
-            raise ValueError(f"reliability = {values['reliability']!r}: expected auto, reliable or best_effort")
+            raise ValueError(f"sensor_reliability = {given!r}: expected auto, reliable or best_effort")
         unknown = [t for t in values["topics"] if t not in KNOWN]
         if unknown:
             raise ValueError(f"topics {unknown} unknown; this recorder knows {list(KNOWN)}")
@@ -143,8 +147,8 @@ class RecorderNode(Node):
         for topic in values["topics"]:
             cls, has_header, sim_stamped = KNOWN[topic]
             latched = topic in LATCHED
-            qos = QoSProfile(depth=1 if latched else 1000, reliability=ReliabilityPolicy.RELIABLE if latched
-                             else ReliabilityPolicy[reliability.upper()],
+            qos = QoSProfile(depth=1 if latched else 1000, reliability=ReliabilityPolicy[reliability.upper()]
+                             if topic in SENSORS else ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
             sub = PolledSubscription(self.io, cls, topic, qos)
             name = sub.sub.topic_name
