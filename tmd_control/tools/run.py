@@ -44,7 +44,8 @@ class Child:
                                   stderr=subprocess.STDOUT, start_new_session=True)
 
     def text(self) -> str:
-        self.log.flush()
+        if not self.log.closed:  # stop() closes it; the tail of a failed child is read after that
+            self.log.flush()
         with open(self.log_path, encoding="utf-8", errors="replace") as f:
             return f.read()
 
