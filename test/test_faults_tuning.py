@@ -68,7 +68,7 @@ class Diag:
 
     def _on(self, m):
         for st in m.status:
-            if st.name.startswith("tmd_controller"):
+            if st.name.lstrip("/").startswith("tmd_controller"):  # named by the node's full name
                 t = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
                 self.rows.append((t, {kv.key: kv.value for kv in st.values}))
 

@@ -173,7 +173,7 @@ class Diagnostics:
 
     def _on(self, m):
         for st in m.status:
-            self.latest[st.name.split(":")[0]] = {kv.key: kv.value for kv in st.values}
+            self.latest[st.name.split(":")[0].rpartition("/")[2]] = {kv.key: kv.value for kv in st.values}
 
     def value(self, node: str, key: str) -> float:
         try:

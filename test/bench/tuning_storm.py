@@ -106,7 +106,7 @@ def _run(a, tmp: str, probes) -> int:
 
             def on_diag(m):
                 for st in m.status:
-                    if st.name.startswith("tmd_controller"):
+                    if st.name.lstrip("/").startswith("tmd_controller"):
                         rows.append((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9,
                                      {kv.key: kv.value for kv in st.values}))
             node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
