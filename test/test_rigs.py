@@ -58,7 +58,10 @@ def test_two_namespaced_rigs_do_not_cross_talk(procs, tmp_path):
         assert wait_for(lambda: f"matched publisher of {ns}/actuator_force" in rec.text(), 30), rec.text()
     plants = {ns: procs("tmd-plant-sim", "-r", f"__ns:={ns}", "--params-file", params, "-p", "sim.mode:=lockstep",
                         "-p", f"sim.duration:={DURATION}", "-p", "sim.wait_for_recorder:=true",
-                        "-p", f"sim.sensor_form:={form}") for ns, form in rigs.items()}
+                        "-p", f"sim.sensor_form:={form}",
+                        # six nodes on a loaded 2-core machine stall for over a second at times: a
+                        # late force must be waited for, not missed (a miss would change the run)
+                        "-p", "sim.command_timeout:=10.0") for ns, form in rigs.items()}
     for plant in plants.values():
         assert plant.wait(120) == 0, plant.text()
         assert "0 missed commands" in plant.text(), plant.text()
