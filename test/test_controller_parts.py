@@ -14,6 +14,7 @@ from tmd_control.recording import cdr
 from tmd_control.ros.controller_tick import RealtimeTick, ZeroForceWarning
 from tmd_control.ros.force_output import ForceOutput
 from tmd_control.ros.lockstep_responder import LockstepResponder
+from tmd_control.ros.sensor_input import SensorInput
 
 NAMES = ("main_mass", "tmd")
 MS = 1_000_000
@@ -59,6 +60,11 @@ def vel(stamp):
     return cdr.encode_joint_state(stamp, NAMES, (), (0.0, 0.0))
 
 
+def two_topics(d, v):
+    """The controller's input (default form) on the two fake subscriptions."""
+    return SensorInput([d, v], "two_topics", NAMES)
+
+
 def parts():
     core = ControllerCore(active_from_params(paper_values()))
     pub = Publisher()
@@ -77,7 +83,7 @@ def test_final_zero_closes_the_gate():
 
 def test_realtime_tick_publishes_the_newest_pair_stamped_with_it():
     core, pub, out, d, v = parts()
-    tick = RealtimeTick(core, d, v, out, ZeroForceWarning(Log(), core))
+    tick = RealtimeTick(core, two_topics(d, v), out, ZeroForceWarning(Log(), core))
     now = time.time_ns()
     d.queue = [(disp(now - 2 * MS, 0.02), now), (disp(now - MS, 0.01), now)]  # the newest of each is taken
     v.queue = [(vel(now - MS), now)]
@@ -97,7 +103,7 @@ def test_realtime_tick_publishes_the_newest_pair_stamped_with_it():
 
 def test_responder_answers_each_pair_once_and_only_while_active():
     core, pub, out, d, v = parts()
-    r = LockstepResponder(core, d, v, None, out, ZeroForceWarning(Log(), core), on_error=None)
+    r = LockstepResponder(core, two_topics(d, v), None, out, ZeroForceWarning(Log(), core), on_error=None)
     d.queue, v.queue = [(disp(1 * MS, 0.01), 0)], [(vel(1 * MS), 0)]
     assert r.take()
     r.answer()
@@ -135,7 +141,7 @@ def test_responder_thread_answers_as_messages_come_and_stops():
             Waiter.destroyed = True
 
     errors = []
-    r = LockstepResponder(core, d, v, Waiter(), out, ZeroForceWarning(Log(), core), on_error=errors.append)
+    r = LockstepResponder(core, two_topics(d, v), Waiter(), out, ZeroForceWarning(Log(), core), on_error=errors.append)
     r.active = True
     r.start()
     for k in range(1, 4):

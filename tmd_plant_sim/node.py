@@ -38,6 +38,7 @@ from tmd_control.ros import params as rp
 from tmd_control.core.params import ParameterError
 from tmd_control.runtime.rate_loop import FixedRateLoop, Ring, renice_threads
 from tmd_control.ros.diagnostics import diagnostic_array
+from tmd_control.ros import qos as rq
 from tmd_control.ros.polling import PROGRESS_QOS, SENSOR_QOS, PolledSubscription, Waiter, io_node
 from tmd_control.ros.process import exit_process, run_node
 
@@ -65,8 +66,11 @@ class StepOutputs:
     def encode_step(self, stamp_ns: int) -> list[tuple]:
         """(publisher, CDR bytes) of /clock (lockstep), the sensors, ground truth and F of the current step."""
         x1, x2, v1, v2, _ = self.rig.sample()
-        out = [(self.disp, cdr.encode_joint_state(stamp_ns, STATE_NAMES, (x1, x2))),
-               (self.vel, cdr.encode_joint_state(stamp_ns, STATE_NAMES, (), (v1, v2)))]
+        if self.disp is self.vel:  # sim.sensor_form joint_states: one message with both
+            out = [(self.disp, cdr.encode_joint_state(stamp_ns, STATE_NAMES, (x1, x2), (v1, v2)))]
+        else:
+            out = [(self.disp, cdr.encode_joint_state(stamp_ns, STATE_NAMES, (x1, x2))),
+                   (self.vel, cdr.encode_joint_state(stamp_ns, STATE_NAMES, (), (v1, v2)))]
         if self.clock is not None:
             out.insert(0, (self.clock, cdr.encode_clock(stamp_ns)))
         return out + self.encode_truth(stamp_ns)
@@ -193,13 +197,20 @@ class PlantNode(Node):
         """The fixed topics. The force and the recorder's progress are polled, never taken by an
         executor: the realtime loop takes the forces at each tick, the lockstep thread waits for
         each one in an rcl wait set (see tmd_control.ros.polling)."""
-        self.pub_disp = self.create_publisher(JointState, "relative_displacement", SENSOR_QOS)
-        self.pub_vel = self.create_publisher(JointState, "relative_velocity", SENSOR_QOS)
-        self.pub_truth = self.create_publisher(JointState, "ground_truth", SENSOR_QOS)
-        self.pub_dist = self.create_publisher(WrenchStamped, "disturbance_force", SENSOR_QOS)
+        form = self.get_parameter("sim.sensor_form").value
+        if form == "joint_states":  # one JointState with both (the controller's input.form joint_states)
+            self.pub_disp = self.pub_vel = rq.publisher(self, JointState, "joint_states", SENSOR_QOS)
+        elif form == "two_topics":
+            self.pub_disp = rq.publisher(self, JointState, "relative_displacement", SENSOR_QOS)
+            self.pub_vel = rq.publisher(self, JointState, "relative_velocity", SENSOR_QOS)
+        else:
+            raise ValueError(f"sim.sensor_form = {form!r}: expected two_topics or joint_states")
+        self.pub_truth = rq.publisher(self, JointState, "ground_truth", SENSOR_QOS)
+        self.pub_dist = rq.publisher(self, WrenchStamped, "disturbance_force", SENSOR_QOS)
         # as deep as the others: a recorder sim.recorder_lag steps behind must not lose /clock either
-        self.pub_clock = self.create_publisher(Clock, "/clock", SENSOR_QOS) if self.mode == "lockstep" else None
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        # relative: /clock, or the rig's own clock under a namespace (two lockstep rigs must not share one)
+        self.pub_clock = rq.publisher(self, Clock, "clock", SENSOR_QOS) if self.mode == "lockstep" else None
+        self.pub_diag = rq.publisher(self, DiagnosticArray, "/diagnostics", 10)
         self.io = io_node(self)
         self.poll_force = PolledSubscription(self.io, WrenchStamped, "actuator_force", SENSOR_QOS)
         self.waiter = Waiter(self.context, [self.poll_force]) if self.mode == "lockstep" else None
@@ -207,6 +218,7 @@ class PlantNode(Node):
         if self.mode == "lockstep" and self.recorder_lag > 0:  # realtime never waits for a recorder
             self.poll_progress = PolledSubscription(self.io, Clock, "recorder_progress", PROGRESS_QOS)
             self.progress_waiter = Waiter(self.context, [self.poll_progress])
+        rq.refuse_unknown_overrides(self)  # every topic exists now
 
     def _create_parts(self) -> None:
         """The step's outputs, the force input and the mode's driver (with the recorder's flow control)."""

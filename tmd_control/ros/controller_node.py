@@ -33,7 +33,6 @@ from contextlib import nullcontext
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from tmd_control.ros import params as rp
@@ -41,12 +40,14 @@ from tmd_control.core.controller import Active, ControllerCore, active_from_para
 from tmd_control.core.schema import CONTROLLER
 from tmd_control.core.params import ParameterError
 from tmd_control.runtime.rate_loop import FixedRateLoop, renice_threads
-from tmd_control.ros.controller_tick import RealtimeTick, ZeroForceWarning, sample_from_cdr  # noqa: F401 (API)
+from tmd_control.ros.controller_tick import RealtimeTick, ZeroForceWarning
 from tmd_control.ros.diagnostics import Periodic, controller_health, controller_summary, diagnostic_array
 from tmd_control.ros.force_output import ForceOutput
 from tmd_control.ros.live_tuning import REPORT_THREAD, DesignReports, LiveTuning
 from tmd_control.ros.lockstep_responder import LockstepResponder
-from tmd_control.ros.polling import LATCHED_QOS, SENSOR_QOS, PolledSubscription, Waiter, io_node
+from tmd_control.ros import qos as rq
+from tmd_control.ros.polling import LATCHED_QOS, SENSOR_QOS, Waiter, io_node
+from tmd_control.ros.sensor_input import SensorInput, subscribe
 from tmd_control.ros.process import Interrupted, exit_process, run_node, stop_mark
 
 SCHEMA = CONTROLLER
@@ -117,36 +118,43 @@ class ControllerNode(LifecycleNode):
             self._interruptible = False
         self.core = ControllerCore(active)
         self.tuning.start(self.core, values)  # its worker (when tuning is allowed); the reporter on first use
-        self.output = ForceOutput(self._create_publishers(design_text))
-        self._create_parts(*self._create_inputs())
+        try:
+            self.output = ForceOutput(self._create_publishers(design_text))
+            self._create_parts(self._create_inputs())
+        except ValueError as e:  # input.* or a QoS override that matches nothing
+            self.get_logger().error(str(e))
+            self._destroy_interfaces()
+            return TransitionCallbackReturn.FAILURE
         self.get_logger().info(design_line(active, self.mode))
         return TransitionCallbackReturn.SUCCESS
 
     def _create_publishers(self, design_text: str):
         """The design (latched, published now), /diagnostics; returns the actuator_force publisher."""
-        pub_force = self.create_publisher(WrenchStamped, "actuator_force", SENSOR_QOS)
-        self.pub_design = self.create_publisher(String, "design", LATCHED_QOS)
+        pub_force = rq.publisher(self, WrenchStamped, "actuator_force", SENSOR_QOS)
+        self.pub_design = rq.publisher(self, String, "design", LATCHED_QOS)
         # before the sensor subscriptions: a lockstep plant starts when they match
         self.pub_design.publish(String(data=design_text))
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.pub_diag = rq.publisher(self, DiagnosticArray, "/diagnostics", 10)
         return pub_force
 
-    def _create_inputs(self) -> tuple[PolledSubscription, PolledSubscription]:
-        """The sensor subscriptions, polled, never by an executor: the realtime loop takes the
-        newest at each tick, the lockstep responder each one (see tmd_control.ros.polling)."""
+    def _create_inputs(self) -> SensorInput:
+        """The sensor subscriptions of input.form, polled, never by an executor: the realtime loop
+        takes the newest at each tick, the lockstep responder each one (see tmd_control.ros.polling)."""
         self.io = io_node(self)
-        return (PolledSubscription(self.io, JointState, "relative_displacement", SENSOR_QOS),
-                PolledSubscription(self.io, JointState, "relative_velocity", SENSOR_QOS))
+        inputs = subscribe(self.io, self.mode, self.get_parameter("input.form").value,
+                           self.get_parameter("input.joints").value)  # its QoS: tmd_control.ros.qos
+        rq.refuse_unknown_overrides(self)  # every topic exists now
+        return inputs
 
-    def _create_parts(self, disp: PolledSubscription, vel: PolledSubscription) -> None:
+    def _create_parts(self, inputs: SensorInput) -> None:
         """The mode's input part (realtime tick or lockstep responder), diagnostics, design reports."""
         warn = ZeroForceWarning(self.get_logger(), self.core)
         if self.mode == "lockstep":
-            self.responder = LockstepResponder(self.core, disp, vel, Waiter(self.context, [disp, vel]),
+            self.responder = LockstepResponder(self.core, inputs, Waiter(self.context, inputs.polled),
                                                self.output, warn, self._loop_failed)
             self.responder.start()
         else:
-            self.ticker = RealtimeTick(self.core, disp, vel, self.output, warn)
+            self.ticker = RealtimeTick(self.core, inputs, self.output, warn)
         self.diagnostics.start()
         self.reports.start()
 

@@ -9,33 +9,15 @@ from __future__ import annotations
 import time
 from typing import Callable
 
-from tmd_control.core.controller import MAX_MESSAGE_BYTES, ControllerCore, Sample, parse_joints
-from tmd_control.recording import cdr
+from tmd_control.core.controller import ControllerCore
 from tmd_control.runtime.rate_loop import PhaseTimes
 from tmd_control.ros.force_output import ForceOutput, encode_force
+from tmd_control.ros.sensor_input import SensorInput
 from tmd_control.ros.throttle import Throttle
 
-#: where a realtime tick's time goes: take (both drains), decode (CDR → samples), law
+#: where a realtime tick's time goes: take (the newest of each input topic), decode (CDR → samples), law
 #: (the core's tick), encode (the force's CDR), publish; p50/p99 in /diagnostics
 PHASES = ("take", "decode", "law", "encode", "publish")
-
-
-def sample_from_cdr(raw: bytes, received_ns: int, field: str, reader: cdr.JointStateReader | None = None) -> Sample:
-    """A JointState's bytes → Sample of its ``field`` ('position' or 'velocity'); ``reader``
-    keeps the layout of the topic's previous message (one precompiled struct when it repeats).
-
-    A message longer than a two-joint JointState can be is refused unread, so a huge one
-    costs the loop a length check, not a decode.
-    """
-    topic = "relative_displacement" if field == "position" else "relative_velocity"
-    if len(raw) > MAX_MESSAGE_BYTES:
-        return Sample(0, received_ns, error=f"{topic}: {len(raw)}-byte message refused unread "
-                                            f"(a 2-joint JointState is under {MAX_MESSAGE_BYTES} bytes)")
-    try:
-        m = reader.read(raw) if reader is not None else cdr.decode_joint_state(raw)
-    except cdr.CdrError as e:
-        return Sample(0, received_ns, error=f"{topic}: undecodable message ({e})")
-    return parse_joints(m.stamp_ns, received_ns, m.name, getattr(m, field), f"{topic}.{field}")
 
 
 class ZeroForceWarning:
@@ -53,10 +35,9 @@ class ZeroForceWarning:
 class RealtimeTick:
     """Take the newest displacement and velocity, run the core's tick, publish the force."""
 
-    def __init__(self, core: ControllerCore, disp, vel, output: ForceOutput, warn: ZeroForceWarning):
-        self.core, self.disp, self.vel, self.output, self.warn = core, disp, vel, output, warn
+    def __init__(self, core: ControllerCore, inputs: SensorInput, output: ForceOutput, warn: ZeroForceWarning):
+        self.core, self.inputs, self.output, self.warn = core, inputs, output, warn
         self.phases = PhaseTimes(PHASES)
-        self._read_disp, self._read_vel = cdr.JointStateReader(), cdr.JointStateReader()
 
     def tick(self, k: int, deadline: float) -> None:
         core = self.core
@@ -64,13 +45,10 @@ class RealtimeTick:
             return
         clock = time.perf_counter
         t0 = clock()
-        got_d, got_v = self.disp.drain_with_time(), self.vel.drain_with_time()
+        got = self.inputs.take_newest()
         t1 = clock()
         now = time.time_ns()  # after the takes, on the clock the plant stamps with: age = now - stamp
-        if got_d is not None:
-            core.put_disp(sample_from_cdr(got_d[0], got_d[1], "position", self._read_disp), now)
-        if got_v is not None:
-            core.put_vel(sample_from_cdr(got_v[0], got_v[1], "velocity", self._read_vel), now)
+        self.inputs.put_newest(got, core, now)
         t2 = clock()
         u, stamp, status = core.tick(now)
         t3 = clock()

@@ -18,6 +18,7 @@ from rcl_interfaces.msg import SetParametersResult
 from tmd_control.core.controller import Active, ControllerCore, derive_for_tuning, design_topic_text
 from tmd_control.core.law import make_law
 from tmd_control.runtime.design_worker import DesignWorker, WorkerError
+from tmd_control.ros import qos as rq
 from tmd_control.ros.throttle import Throttle
 
 REPORT_THREAD = "tmd_control_report"
@@ -130,12 +131,14 @@ class LiveTuning:
     def before_set(self, params):
         """Every set-parameters request, before rclpy checks it: spaced by the rate limit while
         running (at configure nothing competes). The request goes on unchanged."""
-        if self.core is not None:
+        if self.core is not None and not rq.only_overrides(params):
             self.rate_limit.wait()
         return params
 
     def on_set(self, params) -> SetParametersResult:
         names = {p.name for p in params}
+        if rq.only_overrides(params):  # declared with each topic (read-only): not a design change
+            return SetParametersResult(successful=True)
         if not self.allow_runtime and names & self.tunable:
             return SetParametersResult(successful=False, reason=(
                 f"tuning.allow_runtime is false: {sorted(names & self.tunable)} cannot change at run time"))

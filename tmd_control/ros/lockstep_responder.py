@@ -11,9 +11,9 @@ import threading
 from typing import Callable
 
 from tmd_control.core.controller import ControllerCore
-from tmd_control.recording import cdr
-from tmd_control.ros.controller_tick import ZeroForceWarning, sample_from_cdr
+from tmd_control.ros.controller_tick import ZeroForceWarning
 from tmd_control.ros.force_output import ForceOutput
+from tmd_control.ros.sensor_input import SensorInput
 
 THREAD_NAME = "tmd_control_lockstep"
 
@@ -21,15 +21,14 @@ THREAD_NAME = "tmd_control_lockstep"
 class LockstepResponder:
     """Answers each displacement/velocity pair with equal stamps, while ``active``."""
 
-    def __init__(self, core: ControllerCore, disp, vel, waiter, output: ForceOutput, warn: ZeroForceWarning,
+    def __init__(self, core: ControllerCore, inputs: SensorInput, waiter, output: ForceOutput, warn: ZeroForceWarning,
                  on_error: Callable[[BaseException], None]):
-        self.core, self.disp, self.vel, self.waiter = core, disp, vel, waiter
+        self.core, self.inputs, self.waiter = core, inputs, waiter
         self.output, self.warn, self.on_error = output, warn, on_error
         self.active = False  #: answering (the node's activation); pairs that arrive inactive wait
         #: one answer at a time (this thread and the activation's ``answer``), none after the final zero
         self.lock = threading.Lock()
         self._stop = threading.Event()
-        self._read_disp, self._read_vel = cdr.JointStateReader(), cdr.JointStateReader()
         self._thread: threading.Thread | None = None
 
     def start(self) -> None:
@@ -39,14 +38,7 @@ class LockstepResponder:
 
     def take(self) -> bool:
         """Give the core every message waiting, in order; True if there was any."""
-        got = False
-        for raw, _ in self.disp.take_all():
-            self.core.put_disp(sample_from_cdr(raw, 0, "position", self._read_disp))
-            got = True
-        for raw, _ in self.vel.take_all():
-            self.core.put_vel(sample_from_cdr(raw, 0, "velocity", self._read_vel))
-            got = True
-        return got
+        return self.inputs.put_all(self.core)
 
     def answer(self) -> None:
         """Publish the force of the newest pair if it is a new one (the core's rule) and we are active."""
