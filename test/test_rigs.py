@@ -61,7 +61,7 @@ def test_two_namespaced_rigs_do_not_cross_talk(procs, tmp_path):
                         "-p", f"sim.sensor_form:={form}",
                         # six nodes on a loaded 2-core machine stall for over a second at times: a
                         # late force must be waited for, not missed (a miss would change the run)
-                        "-p", "sim.command_timeout:=10.0") for ns, form in rigs.items()}
+                        "-p", "sim.peer_wait:=10.0") for ns, form in rigs.items()}
     for plant in plants.values():
         assert plant.wait(120) == 0, plant.text()
         assert "0 missed commands" in plant.text(), plant.text()
