@@ -13,8 +13,10 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml") + glob("config/*.xml")),
+        ("share/" + package_name + "/config/foxglove", glob("config/foxglove/*.json")),
     ],
-    install_requires=["setuptools", "numpy", "scipy", "pyyaml", "matplotlib", "mcap==1.6.0", "zstandard", "dask", "distributed"],
+    install_requires=["setuptools", "numpy", "scipy", "pyyaml", "matplotlib", "mcap==1.6.0", "zstandard", "dask",
+                      "distributed", "foxglove-sdk==0.30.3"],
     extras_require={
         "test": ["pytest", "pytest-timeout", "hypothesis", "rosbags",
                  "colcon-common-extensions", "colcon-ros", "ros-jazzy-ament-package", "catkin-pkg"],
@@ -40,10 +42,12 @@ setup(
             "controller = tmd_control.ros.controller_node:main",
             "plant_sim = tmd_plant_sim.node:main",
             "recorder = tmd_control.ros.recorder_node:main",
+            "live = tmd_control.ros.live_bridge:main",
             # ... and the same under distinct names on a plain virtual environment's PATH
             "tmd-controller = tmd_control.ros.controller_node:main",
             "tmd-plant-sim = tmd_plant_sim.node:main",
             "tmd-recorder = tmd_control.ros.recorder_node:main",
+            "tmd-live = tmd_control.ros.live_bridge:main",
         ],
     },
 )

@@ -11,7 +11,8 @@ import os
 import signal
 import sys
 
-NODE_EXECUTABLES = {"tmd-controller", "controller", "tmd-plant-sim", "plant_sim", "tmd-recorder", "recorder"}
+NODE_EXECUTABLES = {"tmd-controller", "controller", "tmd-plant-sim", "plant_sim", "tmd-recorder", "recorder",
+                    "tmd-live", "live"}
 
 
 def _quit(*_):

@@ -1,7 +1,7 @@
 """tmd-run: the one-command rig run: plant, controller and recorder, then the analysis.
 
     tmd-run [SCENARIO.yaml] [--out bags/NAME] [--duration S] [--mode realtime|lockstep]
-            [--compare-passive] [--controller PARAMS.yaml]
+            [--compare-passive] [--controller PARAMS.yaml] [--live [--live-port N]]
 
 SCENARIO.yaml is one ROS parameter file with a section per node (tmd_controller,
 tmd_plant_sim, tmd_recorder); each process gets the same file. Without a scenario the
@@ -34,10 +34,10 @@ class RunFailed(RuntimeError):
 class Child:
     """One node process in its own process group, logging to a file."""
 
-    def __init__(self, name: str, module: str, args: list[str], log_path: str):
+    def __init__(self, name: str, module: str, args: list[str], log_path: str, options: list[str] = ()):
         self.name, self.log_path = name, log_path
         self.log = open(log_path, "w")
-        self.p = subprocess.Popen([sys.executable, "-u", "-m", module, "--ros-args", *args], stdout=self.log,
+        self.p = subprocess.Popen([sys.executable, "-u", "-m", module, *options, "--ros-args", *args], stdout=self.log,
                                   stderr=subprocess.STDOUT, start_new_session=True)
 
     def text(self) -> str:
@@ -74,8 +74,9 @@ def _wait_for(child: Child, text: str, timeout: float) -> None:
 
 
 def run_once(scenario: str, out: str, label: str, duration: float, extra: dict[str, list[str]],
-             interrupted) -> str:
-    """Run the three nodes for one bag; returns the bag directory."""
+             interrupted, live_port: int | None = None) -> str:
+    """Run the three nodes for one bag (and the live bridge before the plant, with ``live_port``);
+    returns the bag directory."""
     os.makedirs(os.path.join(out, "logs"), exist_ok=True)
     bag = os.path.join(out, label)
     children: list[Child] = []
@@ -85,6 +86,8 @@ def run_once(scenario: str, out: str, label: str, duration: float, extra: dict[s
                 "plant": ["-p", f"sim.duration:={duration}", "-p", "sim.wait_for_recorder:=true"]}
         ready = {"recorder": "ready", "controller": "design valid", "plant": "plant sim"}
         for name, module in NODES:
+            if name == "plant" and live_port is not None:
+                children.append(start_live(out, label, live_port))
             if name == "plant":  # the bag must hold the controller's topics from step 0 too
                 try:
                     _wait_for(children[0], "matched publisher of /actuator_force", 15.0)
@@ -95,6 +98,9 @@ def run_once(scenario: str, out: str, label: str, duration: float, extra: dict[s
             children.append(child)
             _wait_for(child, ready[name], 30.0)
         plant = children[-1]
+        if live_port is not None:
+            # its bytes are the rig's own: nothing of the run depends on it, so it may fail alone
+            children[-2].optional = True
         tty = sys.stdout.isatty()
         t_start = time.monotonic()
         last = -1
@@ -102,7 +108,7 @@ def run_once(scenario: str, out: str, label: str, duration: float, extra: dict[s
             if interrupted():
                 raise KeyboardInterrupt
             for c in children[:-1]:
-                if c.p.poll() is not None:
+                if c.p.poll() is not None and not getattr(c, "optional", False):
                     raise RunFailed(f"{c.name} stopped during the run (status {c.p.returncode}):\n{c.tail()}")
             el = time.monotonic() - t_start
             step = 1 if tty else 5  # a live bar on a terminal, a line every 5 s in a log
@@ -119,10 +125,23 @@ def run_once(scenario: str, out: str, label: str, duration: float, extra: dict[s
     finally:
         codes = {c.name: c.stop() for c in reversed(children)}
     bad = {k: v for k, v in codes.items() if v not in (0, None)}
+    if "live" in bad:  # the live view failed; the run and its bag did not
+        print(f"  [{label}] warning: tmd-live ended with status {bad.pop('live')}:\n{children[-2].tail()}",
+              file=sys.stderr)
     if bad:
         tails = "\n".join(f"  {c.name}:\n{c.tail()}" for c in children if c.name in bad)
         raise RunFailed(f"nodes ended with errors {bad}:\n{tails}")
     return bag
+
+
+def start_live(out: str, label: str, port: int) -> Child:
+    """tmd-live beside the rig, on 127.0.0.1 with setting allowed (only this machine reaches it); its URL printed."""
+    child = Child("live", "tmd_control.ros.live_bridge", [], os.path.join(out, "logs", f"{label}_live.log"),
+                  options=["--host", "127.0.0.1", "--port", str(port), "--allow-set"])
+    _wait_for(child, "ready", 30.0)
+    print(f"  [{label}] live: ws://127.0.0.1:{port} (Foxglove: Open connection > Foxglove WebSocket; "
+          f"layout config/foxglove/rig.json, docs/live.md)", flush=True)
+    return child
 
 
 def with_controller(doc: dict, given: dict) -> dict:
@@ -149,6 +168,9 @@ def _arguments(argv: list[str] | None) -> argparse.Namespace:
                          "(e.g. tmd-identify's --out); the simulated rig keeps the scenario's plant")
     ap.add_argument("--compare-passive", action="store_true",
                     help="also run the scenario with control.law passive and compare (always on without SCENARIO)")
+    ap.add_argument("--live", action="store_true", help="also serve the rig to Foxglove while it runs (tmd-live on "
+                    "127.0.0.1, parameters settable from the app; docs/live.md); the bags are the same")
+    ap.add_argument("--live-port", type=int, default=8765, help="tmd-live's port with --live (default 8765)")
     return ap.parse_args(argv)
 
 
@@ -225,7 +247,8 @@ def main(argv: list[str] | None = None) -> int:
             extra = {k: list(v) for k, v in extra_mode.items()}
             if law:
                 extra["controller"] += ["-p", f"control.law:={law}"]
-            bags.append(run_once(scenario, out, law or "run", duration, extra, lambda: flag["stop"]))
+            bags.append(run_once(scenario, out, law or "run", duration, extra, lambda: flag["stop"],
+                                 args.live_port if args.live else None))
     except KeyboardInterrupt:
         print("\ntmd-run: interrupted; every node stopped", file=sys.stderr)
         return 130

@@ -1,0 +1,295 @@
+"""tmd-live: the running rig in Foxglove, over the Foxglove WebSocket protocol (official foxglove-sdk).
+
+    tmd-live [--host 127.0.0.1] [--port 8765] [--topics a,b,...] [--rate TOPIC=HZ ...]
+             [--allow-set] [--tls-cert CERT.pem --tls-key KEY.pem] [--ros-args ...]
+
+Each of the rig's topics (the recorder's table: docs/architecture.md's interfaces, /diagnostics,
+design) is taken serialized and forwarded unchanged: encoding ``cdr``, schema ``ros2msg`` with
+the message definition the recorder writes into bags (recording.bag.message_definition), so a
+client sees exactly what a bag holds. The messages are taken by a 50 Hz polling thread, not
+the executor (about 100 µs a message there); the bridge runs in its own process at normal
+priority and the data topics are subscribed best effort: the rig's publishers never wait for
+it, and a message the bridge misses is counted, not retried. A client that stops reading
+loses its oldest messages (the SDK's per-client backlog, --backlog messages), and nothing
+else does. The controller's parameters are served through its parameter services
+(ros.live_params); setting them is off unless --allow-set, and a bridge bound to anything but
+the loopback interface also needs TLS for it.
+"""
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import sys
+import time
+
+from tmd_control.ros.quiet_start import quiet_until_running
+
+quiet_until_running(__name__)  # first: a Ctrl-C during the heavy imports below exits quietly
+
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+
+from tmd_control.recording.bag import BagError, message_definition  # noqa: E402
+from tmd_control.ros.live_params import ClientAddresses, ControllerParameters, ParameterCallError  # noqa: E402
+from tmd_control.ros.polling import LATCHED_QOS, PolledSubscription, io_node  # noqa: E402
+from tmd_control.ros.process import exit_process, run_node  # noqa: E402
+from tmd_control.ros.recorder_node import KNOWN, LATCHED, SEQUENCED  # noqa: E402 (the rig's topics: one table)
+from tmd_control.runtime.rate_loop import FixedRateLoop  # noqa: E402
+
+NODE_NAME = "tmd_live"
+DEFAULT_HOST, DEFAULT_PORT = "127.0.0.1", 8765
+POLL_HZ = 50.0  #: how often the subscriptions are emptied: a display needs no less than 20 ms latency
+#: an observer's subscription: a best-effort reader costs a reliable writer no acknowledgements
+#: or resends and never holds it back; depth for 1 kHz topics between two polls, with margin
+WATCH_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+def type_name(cls) -> str:
+    """'pkg/msg/Type' of a message class (as the bag's schema name)."""
+    return f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
+
+
+def is_loopback(host: str) -> bool:
+    """True for an address only this machine reaches (127.0.0.0/8, ::1, localhost)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def setting_allowed(host: str, allow_set: bool, tls: bool) -> tuple[bool, str]:
+    """(clients may set parameters, why not): off unless asked; off the loopback, only with TLS too."""
+    if not allow_set:
+        return False, "setting parameters is off: start tmd-live with --allow-set (tmd-run --live does, on 127.0.0.1)"
+    if not is_loopback(host) and not tls:
+        return False, (f"setting parameters is off: the bridge listens on {host}, not only on this machine, "
+                       f"and has no TLS; give --tls-cert and --tls-key with --allow-set")
+    return True, ""
+
+
+class RateCap:
+    """Forward at most ``hz`` messages a second (by receive time); ``hz`` None forwards every one."""
+
+    def __init__(self, hz: float | None):
+        self.period_ns = None if hz is None else int(1e9 / hz)
+        self.last: int | None = None
+
+    def admit(self, t_ns: int) -> bool:
+        if self.period_ns is None:
+            return True
+        if self.last is not None and t_ns - self.last < self.period_ns:
+            return False
+        self.last = t_ns
+        return True
+
+
+class Forwarder:
+    """One topic: a polled raw subscription and the Foxglove channel its bytes go to unchanged."""
+
+    def __init__(self, io: Node, topic: str, rate_hz: float | None):
+        import foxglove
+
+        cls = KNOWN[topic][0]
+        qos = LATCHED_QOS if topic in LATCHED else WATCH_QOS
+        self.sub = PolledSubscription(io, cls, topic, qos)
+        self.name = self.sub.sub.topic_name  # resolved, as the bag names it
+        schema = foxglove.Schema(name=type_name(cls), encoding="ros2msg",
+                                 data=message_definition(type_name(cls)).encode("utf-8"))
+        self.channel = foxglove.Channel(self.name, schema=schema, message_encoding="cdr")
+        self.cap = RateCap(rate_hz)
+        self.counted = topic in SEQUENCED  #: one publisher: a gap in its sequence numbers is a message missed
+        self.forwarded = 0
+
+    def poll(self) -> None:
+        for data, info in self.sub.take_all():
+            if self.counted:
+                self.sub.count_lost(info)
+            t = int(info.get("received_timestamp") or time.time_ns())
+            if self.cap.admit(t):
+                self.channel.log(bytes(data), log_time=t)
+                self.forwarded += 1
+
+
+class Listener:
+    """The SDK's ServerListener: parameters through the controller, every set logged with its client."""
+
+    def __init__(self, node: "LiveBridge"):
+        self.node = node
+
+    def on_get_parameters(self, client, param_names, request_id=None):
+        try:
+            return self.node.params.get(list(param_names))
+        except ParameterCallError as e:
+            self.node.status(str(e), warn=True)
+            return []
+
+    def on_set_parameters(self, client, parameters, request_id=None):
+        changes = [(p.name, p.get_value()) for p in parameters]
+        who = f"client {client.id} ({self.node.addresses.address(client.id)})"
+        if not self.node.allow_set:
+            results = [(n, False, self.node.why_read_only) for n, _ in changes]
+        else:
+            try:
+                results = self.node.params.set(changes)
+            except ParameterCallError as e:
+                results = [(n, False, str(e)) for n, _ in changes]
+        for (name, value), (_, ok, reason) in zip(changes, results):
+            if ok:
+                self.node.get_logger().info(f"parameter set by {who}: {name} = {value!r} accepted")
+            else:
+                self.node.get_logger().warning(f"parameter set by {who}: {name} = {value!r} refused: {reason}")
+                self.node.status(f"{name} = {value!r} refused: {reason}", warn=False, status_id=f"set:{name}")
+        try:  # the values the controller holds now: the client's panel shows them, whatever happened
+            return self.node.params.get([n for n, _ in changes])
+        except ParameterCallError:
+            return []
+
+    def on_subscribe(self, client, channel):
+        return None
+
+    def on_unsubscribe(self, client, channel):
+        return None
+
+    def on_parameters_subscribe(self, param_names):
+        return None
+
+    def on_parameters_unsubscribe(self, param_names):
+        return None
+
+
+class LiveBridge(Node):
+    """The bridge node ``tmd_live``: the rig's topics out to Foxglove clients, the controller's parameters in."""
+
+    def __init__(self, args: argparse.Namespace):
+        super().__init__(NODE_NAME)
+        import foxglove
+        from foxglove.websocket import Capability
+
+        self.args = args
+        tls = bool(args.tls_cert and args.tls_key)
+        self.allow_set, self.why_read_only = setting_allowed(args.host, args.allow_set, tls)
+        self.io = io_node(self)
+        rates = dict(args.rate)
+        try:
+            self.forwarders = [Forwarder(self.io, t, rates.get(t, rates.get("all"))) for t in args.topics]
+        except BagError as e:
+            raise ValueError(str(e)) from None
+        self.params = ControllerParameters(self, args.controller)
+        self.addresses = ClientAddresses()
+        self.addresses.install()
+        foxglove.set_log_level("INFO")  # the SDK's connection log: the clients' addresses come from it
+        cert = key = None
+        if tls:
+            cert, key = (open(p, "rb").read() for p in (args.tls_cert, args.tls_key))
+        try:
+            self.server = foxglove.start_server(
+                name=f"tmd_control {self.get_namespace()}", host=args.host, port=args.port,
+                capabilities=[Capability.Parameters], server_listener=Listener(self), supported_encodings=["cdr"],
+                message_backlog_size=args.backlog, tls_cert=cert, tls_key=key)
+        except Exception as e:  # the SDK raises RuntimeError/OSError-like errors from Rust
+            raise ValueError(f"cannot serve on {args.host}:{args.port}: {e} (another tmd-live there? "
+                             f"choose another --port)") from None
+        self.params.watch(self.server.publish_parameter_values)
+        self.scheme = "wss" if tls else "ws"
+        self.loop = FixedRateLoop(POLL_HZ, self._poll, name="tmd_live_poll", on_error=self._failed)
+        self.fatal: str | None = None
+        self._lost_logged = 0
+
+    def status(self, text: str, warn: bool, status_id: str | None = None) -> None:
+        """A status message to every client (the SDK's only way to tell a client something)."""
+        from foxglove import StatusLevel
+
+        self.server.publish_status(text, StatusLevel.Warning if warn else StatusLevel.Error, status_id)
+
+    def start(self) -> int:
+        self.loop.start()
+        url = f"{self.scheme}://{self.args.host}:{self.server.port}"
+        access = "parameters can be set" if self.allow_set else "read-only"
+        self.get_logger().info(f"serving {len(self.forwarders)} topics at {url} ({access}): ready; open it in Foxglove "
+                               f"(Open connection > Foxglove WebSocket) or {self.server.app_url()}")
+        if not self.allow_set and self.args.allow_set:
+            self.get_logger().warning(self.why_read_only)
+        return 0
+
+    def _failed(self, e: BaseException) -> None:
+        self.fatal = f"{type(e).__name__}: {e}"
+        self.get_logger().error(f"forwarding stopped: {self.fatal}")
+
+    def _poll(self, k: int, deadline: float) -> None:
+        for f in self.forwarders:
+            f.poll()
+        lost = sum(f.sub.lost for f in self.forwarders)
+        if lost > self._lost_logged and k % int(POLL_HZ) == 0:  # at most once a second
+            self.get_logger().warning(f"{lost} messages the bridge did not receive (best effort): "
+                                      f"{ {f.name: f.sub.lost for f in self.forwarders if f.sub.lost} }")
+            self._lost_logged = lost
+
+    def stop(self) -> None:
+        self.loop.stop(2.0)
+        self.server.stop()
+        counts = {f.name: f.forwarded for f in self.forwarders}
+        self.get_logger().info(f"forwarded {sum(counts.values())} messages {counts}; "
+                               f"missed {sum(f.sub.lost for f in self.forwarders)}")
+        self.io.destroy_node()
+
+
+def _rate(text: str) -> tuple[str, float]:
+    topic, sep, hz = text.rpartition("=")
+    try:
+        value = float(hz)
+    except ValueError:
+        value = -1.0
+    if not sep or not topic or not value > 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected TOPIC=HZ with HZ > 0, e.g. ground_truth=100 or all=50")
+    return topic, value
+
+
+def arguments(argv: list[str]) -> argparse.Namespace:
+    """The bridge's own options (those before --ros-args)."""
+    ap = argparse.ArgumentParser(prog="tmd-live", description=__doc__.splitlines()[0],
+                                 epilog="ROS arguments follow --ros-args, e.g. -r __ns:=/rig1 for a namespaced rig.")
+    ap.add_argument("--host", default=DEFAULT_HOST, help=f"address to listen on (default {DEFAULT_HOST}: this "
+                    "machine only; 0.0.0.0 serves every interface, read-only unless --allow-set with TLS)")
+    ap.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"TCP port (default {DEFAULT_PORT}; 0 = any free)")
+    ap.add_argument("--topics", default=",".join(KNOWN),
+                    help="comma-separated topics to serve (default: all of " + ", ".join(KNOWN) + ")")
+    ap.add_argument("--rate", type=_rate, action="append", default=[], metavar="TOPIC=HZ",
+                    help="forward at most HZ messages a second of TOPIC (all=HZ: every topic); "
+                         "default every message")
+    ap.add_argument("--allow-set", action="store_true", help="let clients set the controller's parameters "
+                    "(off by default; off the loopback interface it also needs --tls-cert and --tls-key)")
+    ap.add_argument("--tls-cert", metavar="CERT.pem", help="PEM certificate: serve wss:// only (with --tls-key)")
+    ap.add_argument("--tls-key", metavar="KEY.pem", help="PEM PKCS#8 private key of --tls-cert")
+    ap.add_argument("--controller", default="tmd_controller", help="the controller node whose parameters are "
+                    "served (default tmd_controller, in the bridge's namespace)")
+    ap.add_argument("--backlog", type=int, default=1024, help="messages queued per client before its oldest are "
+                    "dropped (the SDK's message_backlog_size; a client that stops reading loses only its own)")
+    args = ap.parse_args(argv)
+    args.topics = [t.strip() for t in args.topics.split(",") if t.strip()]
+    unknown = [t for t in args.topics if t not in KNOWN]
+    if unknown:
+        ap.error(f"topics {unknown} unknown; known are {list(KNOWN)}")
+    bad_rates = [t for t, _ in args.rate if t != "all" and t not in args.topics]
+    if bad_rates:
+        ap.error(f"--rate for {bad_rates}, which is not served (topics: {args.topics})")
+    if bool(args.tls_cert) != bool(args.tls_key):
+        ap.error("--tls-cert and --tls-key go together")
+    if not 0 <= args.port <= 65535 or args.backlog < 1:
+        ap.error(f"--port {args.port} must be 0..65535 and --backlog {args.backlog} at least 1")
+    return args
+
+
+def main(argv=None) -> None:
+    argv = list(sys.argv if argv is None else argv)
+    own, ros = argv[1:], []
+    if "--ros-args" in own:
+        i = own.index("--ros-args")
+        own, ros = own[:i], own[i:]
+    args = arguments(own)
+    exit_process(run_node(lambda: LiveBridge(args), [argv[0], *ros]))
+
+
+if __name__ == "__main__":
+    main()
