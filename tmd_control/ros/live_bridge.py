@@ -100,6 +100,8 @@ class Forwarder:
         self.channel = foxglove.Channel(self.name, schema=schema, message_encoding="cdr")
         self.cap = RateCap(rate_hz)
         self.counted = topic in SEQUENCED  #: one publisher: a gap in its sequence numbers is a message missed
+        self.latched = topic in LATCHED
+        self.latest: tuple[bytes, int] | None = None  #: a latched topic's newest message, for a late subscriber
         self.forwarded = 0
 
     def poll(self) -> None:
@@ -107,9 +109,18 @@ class Forwarder:
             if self.counted:
                 self.sub.count_lost(info)
             t = int(info.get("received_timestamp") or time.time_ns())
+            if self.latched:
+                self.latest = (bytes(data), t)
             if self.cap.admit(t):
                 self.channel.log(bytes(data), log_time=t)
                 self.forwarded += 1
+
+    def repeat_latest(self) -> None:
+        """A latched topic's newest message again, for a client that subscribed after it came
+        (a WebSocket channel keeps nothing; its other subscribers see it twice)."""
+        latest = self.latest
+        if latest is not None:
+            self.channel.log(latest[0], log_time=latest[1])
 
 
 class Listener:
@@ -147,7 +158,9 @@ class Listener:
             return []
 
     def on_subscribe(self, client, channel):
-        return None
+        for f in self.node.forwarders:
+            if f.latched and f.channel.id() == channel.id:
+                f.repeat_latest()
 
     def on_unsubscribe(self, client, channel):
         return None

@@ -1,0 +1,248 @@
+"""tmd-live with a real Foxglove client: the protocol's own npm client (@foxglove/ws-protocol) and
+Foxglove's ROS 2 decoder, run with node (test/live_client), against `tmd-run --live`.
+
+What the client decodes is compared with the bag of the same run, read here with the mcap
+library and decoded with rosbags (neither shares code with the bridge or the client). The
+expected force after a parameter change is (28) written out by hand (test_controller_node.hand_force).
+"""
+import json
+import math
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+from ros_helpers import ROOT, wait_for
+from test_controller_node import hand_force
+from test_tmd_run import leftovers
+
+pytestmark = pytest.mark.timeout(420)
+CLIENT_DIR = os.path.join(ROOT, "test", "live_client")
+TOPICS = {"/relative_displacement", "/relative_velocity", "/actuator_force", "/ground_truth", "/disturbance_force",
+          "/clock", "/design", "/diagnostics"}
+
+
+@pytest.fixture(scope="module")
+def node_client():
+    """The client's npm packages, installed from the pinned lock file if missing (node_modules is not committed)."""
+    if shutil.which("node") is None or shutil.which("npm") is None:
+        pytest.skip("node and npm are needed for the Foxglove client (apt-get install nodejs npm)")
+    if not os.path.isdir(os.path.join(CLIENT_DIR, "node_modules", "@foxglove", "ws-protocol")):
+        r = subprocess.run(["npm", "ci", "--no-audit", "--no-fund"], cwd=CLIENT_DIR, capture_output=True, text=True,
+                           timeout=300)
+        assert r.returncode == 0, f"npm ci in {CLIENT_DIR} failed:\n{r.stdout}\n{r.stderr}"
+    return os.path.join(CLIENT_DIR, "client.mjs")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_client(script, tmp_path, name, plan) -> tuple[subprocess.Popen, str]:
+    plan_path, out_path = tmp_path / f"{name}_plan.json", tmp_path / f"{name}_out.json"
+    plan_path.write_text(json.dumps(plan))
+    p = subprocess.Popen(["node", script, str(plan_path), str(out_path)], stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT, text=True)
+    return p, str(out_path)
+
+
+def client_result(p, out_path) -> dict:
+    text = p.communicate(timeout=60)[0]
+    assert os.path.exists(out_path), f"the client wrote nothing (status {p.returncode}):\n{text}"
+    out = json.load(open(out_path))
+    assert out["errors"] == [], out["errors"]
+    return out
+
+
+def tmd_run(*args):
+    r = subprocess.run([sys.executable, "-m", "tmd_control.tools.run", *args], cwd=ROOT, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return r
+
+
+def read_bag(bag_dir) -> tuple[dict, dict]:
+    """{topic: [CDR bytes in file order]}, {topic: (schema name, encoding, text)}: the mcap library's reader."""
+    from mcap.reader import make_reader
+
+    data, schemas = {}, {}
+    for name in sorted(f for f in os.listdir(bag_dir) if f.endswith(".mcap")):
+        with open(os.path.join(bag_dir, name), "rb") as f:
+            for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+                data.setdefault(channel.topic, []).append(bytes(message.data))
+                schemas[channel.topic] = (schema.name, schema.encoding, schema.data.decode(), channel.message_encoding)
+    return data, schemas
+
+
+def plain(msg):
+    """A rosbags message as the JSON the client writes: fields by name, arrays as lists."""
+    import dataclasses
+
+    import numpy as np
+
+    if dataclasses.is_dataclass(msg):  # its fields, not its constants (upper case in ROS 2: DiagnosticStatus.OK)
+        return {f.name: plain(getattr(msg, f.name)) for f in dataclasses.fields(msg)
+                if f.name != "__msgtype__" and not f.name.isupper()}
+    if isinstance(msg, np.ndarray):
+        return msg.tolist()
+    if isinstance(msg, (list, tuple)):
+        return [plain(v) for v in msg]
+    return msg
+
+
+def decoded_bag(data: dict, schemas: dict) -> dict:
+    """{topic: [decoded message as plain dicts]}, decoded by rosbags from the bag's bytes."""
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    return {t: [plain(store.deserialize_cdr(raw, schemas[t][0])) for raw in msgs] for t, msgs in data.items()}
+
+
+def key(topic, m):
+    """What identifies a message of the run: its stamp (its text for design, which has none)."""
+    if topic == "/design":
+        return m["data"]
+    stamp = m["clock"] if topic == "/clock" else m["header"]["stamp"]
+    return stamp["sec"] * 10**9 + stamp["nanosec"], m["status"][0]["name"] if topic == "/diagnostics" else ""
+
+
+def test_client_sees_the_bags_values_and_the_bag_is_the_same_without_the_bridge(node_client, tmp_path):
+    port = free_port()
+    tmd_run("config/reference.yaml", "--out", str(tmp_path / "plain"))
+    client, out_path = start_client(node_client, tmp_path, "watch", {
+        "url": f"ws://127.0.0.1:{port}", "connect_timeout_ms": 120000, "duration_ms": 0,
+        "bad": ["garbage", "badsub", "undeclared", "churn"], "frozen": True})
+    r = tmd_run("config/reference.yaml", "--live", "--live-port", str(port), "--out", str(tmp_path / "live"))
+    assert f"live: ws://127.0.0.1:{port}" in r.stdout
+    out = client_result(client, out_path)
+    assert leftovers(tmp_path) == []
+
+    # the rig is unaffected: bridge, client and bad clients or not, the lockstep bag is the same
+    plain_data, _ = read_bag(tmp_path / "plain" / "run")
+    live_data, schemas = read_bag(tmp_path / "live" / "run")
+    assert set(live_data) == TOPICS
+    for topic in TOPICS - {"/diagnostics"}:  # diagnostics hold wall-clock timings
+        assert live_data[topic] == plain_data[topic], topic
+    assert len(live_data["/diagnostics"]) > 0
+
+    # every channel advertised with the bag's own schema, as Foxglove needs for ROS 2 CDR
+    channels = {c["topic"]: c for c in out["channels"]}
+    assert set(channels) == TOPICS
+    for topic, c in channels.items():
+        name, encoding, text, message_encoding = schemas[topic]
+        assert (c["schemaName"], c["schemaEncoding"], c["schema"], c["encoding"]) == (name, encoding, text, "cdr")
+
+    # what Foxglove's decoder read is what the bag holds (rosbags' decoding of it)
+    bag = decoded_bag(live_data, schemas)
+    for topic in TOPICS:
+        got = out["messages"][topic]
+        want = {key(topic, m): m for m in bag[topic]}
+        assert got, topic
+        assert all(want[key(topic, m)] == m for m in got), topic
+        if topic not in ("/diagnostics", "/design"):  # one message per step: nearly all of them arrive
+            assert len(got) >= 0.5 * len(bag[topic]), (topic, len(got), len(bag[topic]))
+    # the bad clients were answered or dropped, and the bridge kept serving afterwards
+    assert out["received_after_bad"] > 1000
+    assert any("no.such_parameter" in s["message"] and "not a parameter" in s["message"] for s in out["statuses"])
+    log = open(tmp_path / "live" / "logs" / "run_live.log").read()
+    assert "Invalid message from" in log and "unknown channel: 987654" in log
+
+
+def forces_by_row(data, schemas):
+    """(stamp, u, u with c1a = 100, u with c1a = 60) for every force below the limit, from the bag."""
+    bag = decoded_bag({t: data[t] for t in ("/actuator_force", "/relative_displacement", "/relative_velocity")},
+                      schemas)
+    stamp = lambda m: m["header"]["stamp"]["sec"] * 10**9 + m["header"]["stamp"]["nanosec"]  # noqa: E731
+    x = {stamp(m): m["position"] for m in bag["/relative_displacement"]}
+    v = {stamp(m): m["velocity"] for m in bag["/relative_velocity"]}
+    out = []
+    for m in bag["/actuator_force"]:
+        s, u = stamp(m), m["wrench"]["force"]["x"]
+        if s in x and s in v and u != 0.0 and abs(u) < 200.0:
+            args = (*x[s], *v[s])
+            out.append((s, u, hand_force(*args, c1a=100.0), hand_force(*args, c1a=60.0)))
+    return out
+
+
+def test_parameters_from_the_app(node_client, tmp_path):
+    port = free_port()
+    client, out_path = start_client(node_client, tmp_path, "tune", {
+        "url": f"ws://127.0.0.1:{port}", "connect_timeout_ms": 120000, "duration_ms": 0,
+        "sets": [{"after_ms": 3000, "name": "design.c1a", "value": 60},  # JSON's 60 for the double 60.0
+                 {"after_ms": 5000, "name": "design.c1a", "value": 0.001},  # (25) fails
+                 {"after_ms": 5500, "name": "control.force_limit", "value": 10.0}]})  # a read-only safety limit
+    tmd_run("config/reference.yaml", "--mode", "realtime", "--duration", "10", "--live", "--live-port", str(port),
+            "--out", str(tmp_path / "rt"))
+    out = client_result(client, out_path)
+    answers = {p["id"]: p["parameters"] for p in out["params"] if "id" in p}
+    assert answers["set:design.c1a:60"] == [{"name": "design.c1a", "type": "float64", "value": 60}]
+    assert answers["set:design.c1a:0.001"] == [{"name": "design.c1a", "type": "float64", "value": 60}]  # unchanged
+    assert answers["set:control.force_limit:10"] == [{"name": "control.force_limit", "type": "float64", "value": 200}]
+    refused = [s["message"] for s in out["statuses"] if s["level"] == 2]
+    assert any("design.c1a = 0.001 refused" in m and "Cd_positive_definite" in m for m in refused), refused
+    assert any("control.force_limit = 10 refused" in m and "read-only" in m for m in refused), refused
+    assert json.loads(out["messages"]["/design"][-1]["data"])["design"]["c1a"] == 60.0
+
+    # the force follows (28) with c1a = 100, then with c1a = 60 from the accepted set on, and the refused
+    # c1a = 0.001 changed nothing: Δu = (100 - 60)·ẋ1, the law's own row, not the controller's word
+    data, schemas = read_bag(tmp_path / "rt" / "run")
+    rows = forces_by_row(data, schemas)
+    close = lambda a, b: math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9)  # noqa: E731
+    which = [100 if close(u, u100) else 60 if close(u, u60) else None for _, u, u100, u60 in rows]
+    assert None not in which, [r for r, w in zip(rows, which) if w is None][:3]
+    switch = which.index(60)
+    assert 100 not in which[switch:] and switch > 100 and len(which) - switch > 100
+
+    log = open(tmp_path / "rt" / "logs" / "run_live.log").read()
+    assert "design.c1a = 60 accepted" in log and "design.c1a = 0.001 refused" in log and "127.0.0.1:" in log
+    got = len(out["messages"]["/ground_truth"])
+    assert got >= 0.8 * len(data["/ground_truth"]), (got, len(data["/ground_truth"]))  # best effort, loaded machine
+
+
+def test_a_frozen_client_loses_only_its_own_messages(node_client, tmp_path):
+    """A client that subscribes and stops reading fills the kernel's socket buffers, then its SDK
+    backlog, whose oldest messages are dropped; a watching client receives them all meanwhile."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    port = free_port()
+    log_path = tmp_path / "live.log"
+    with open(log_path, "w") as log:
+        bridge = subprocess.Popen([sys.executable, "-u", "-m", "tmd_control.ros.live_bridge", "--port", str(port),
+                                   "--backlog", "16", "--topics", "/diagnostics"], stdout=log,
+                                  stderr=subprocess.STDOUT, start_new_session=True)
+    client, out_path = start_client(node_client, tmp_path, "frozen", {
+        "url": f"ws://127.0.0.1:{port}", "connect_timeout_ms": 60000, "duration_ms": 0, "frozen": True})
+    rclpy.init()
+    node = rclpy.create_node("tmd_test_big_diagnostics")
+    try:
+        pub = node.create_publisher(DiagnosticArray, "/diagnostics", 100)
+        assert wait_for(lambda: pub.get_subscription_count() > 0 and "Registered client" in open(log_path).read()
+                        and open(log_path).read().count("Registered client") >= 2, 60)
+        time.sleep(1.0)
+        big = "x" * 16000  # 16 kB a message, 300 a second: 4.8 MB/s, more than the sockets hold
+        n = 1500
+        for i in range(n):
+            msg = DiagnosticArray(status=[DiagnosticStatus(name=f"big {i}", values=[KeyValue(key="k", value=big)])])
+            msg.header.stamp.nanosec = i
+            pub.publish(msg)
+            time.sleep(1 / 300)
+        time.sleep(2.0)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        os.killpg(bridge.pid, signal.SIGINT)
+        bridge.wait(20)
+    out = client_result(client, out_path)
+    log = open(log_path).read()
+    assert bridge.returncode == 0, log[-2000:]
+    assert f"outbox for client 127.0.0.1:{out['frozen_port']} full" in log, log[-2000:]
+    got = [m["status"][0]["name"] for m in out["messages"]["/diagnostics"] if m["status"][0]["name"].startswith("big")]
+    assert len(got) >= 0.9 * n and got == sorted(got, key=lambda s: int(s.split()[1]))
