@@ -1,6 +1,6 @@
 """The full rig's timing: tmd-run's three processes (plant, controller, recorder) for N s.
 
-    python test/bench/rig_timing.py [--seconds S] [--quick] [--hog] [--variants NAMES]
+    python test/bench/rig_timing.py [--seconds S] [--quick] [--hog] [--variants NAMES] [--live]
 
 Each variant runs tmd-run's default scenario once (tmd_control.tools.run.run_once: plant,
 controller and recorder, realtime, S s) and prints, from /proc and the nodes' own loop
@@ -20,7 +20,10 @@ plant SCHED_FIFO 70 on CPU 0; a node warns and falls back when not permitted), `
 normal scheduler, no pinning, no mlockall), ``spin`` (defaults + a 300 µs busy-wait before each
 tick), ``shm`` (defaults + the Fast DDS profile config/fastdds_shm.xml: shared-memory transport
 only), ``sync`` / ``async`` (defaults + that Fast DDS publication mode).
-``--hog`` adds one busy process (a CPU hog) for the run. Set ROS_DOMAIN_ID.
+``--hog`` adds one busy process (a CPU hog) for the run. ``--live`` runs each variant also with
+tmd-live beside the rig (``NAME+live``: tmd-run --live's bridge, and one Foxglove client from
+test/live_client subscribed to every topic at full rate, counting what it receives) and adds the
+bridge's CPU and what the client received. Set ROS_DOMAIN_ID.
 """
 from __future__ import annotations
 
@@ -120,7 +123,7 @@ def _role(pid: int) -> str | None:
     except OSError:
         return None
     for role, module in (("plant", "tmd_plant_sim.node"), ("controller", "controller_node"),
-                         ("recorder", "recorder_node")):
+                         ("recorder", "recorder_node"), ("live", "live_bridge")):
         if module in cmd:
             return role
     return None
@@ -229,7 +232,23 @@ def _measure(out: str, hog: bool, run) -> dict:
             "plant": _summary(os.path.join(out, "logs", "run_plant.log")), "out": out}
 
 
-def run_variant(name: str, seconds: float, hog: bool) -> dict:
+def _live_client(out: str) -> tuple[int, subprocess.Popen, str]:
+    """A free port and the Foxglove client (node, test/live_client) that will watch tmd-live there."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    client_dir = os.path.join(ROOT, "test", "live_client")
+    if not os.path.isdir(os.path.join(client_dir, "node_modules")):
+        subprocess.run(["npm", "ci", "--no-audit", "--no-fund"], cwd=client_dir, check=True, stdout=subprocess.DEVNULL)
+    plan, result = os.path.join(out, "client_plan.json"), os.path.join(out, "client_out.json")
+    with open(plan, "w") as f:
+        json.dump({"url": f"ws://127.0.0.1:{port}", "connect_timeout_ms": 120000, "duration_ms": 0, "decode": False}, f)
+    return port, subprocess.Popen(["node", os.path.join(client_dir, "client.mjs"), plan, result]), result
+
+
+def run_variant(name: str, seconds: float, hog: bool, live: bool = False) -> dict:
     from tmd_control.core.scenario import default_scenario
     from tmd_control.tools.run import run_once
     import yaml
@@ -243,9 +262,16 @@ def run_variant(name: str, seconds: float, hog: bool) -> dict:
         yaml.safe_dump(doc, f)
     saved = {k: os.environ.get(k) for k in env}
     os.environ.update(env)
+    port, client, result = _live_client(out) if live else (None, None, None)
     try:
-        return _measure(out, hog, lambda: run_once(scenario, out, "run", seconds, extra, lambda: False))
+        r = _measure(out, hog, lambda: run_once(scenario, out, "run", seconds, extra, lambda: False, port))
+        if client is not None:
+            client.wait(60)
+            r["client"] = json.load(open(result))["counts"]
+        return r
     finally:
+        if client is not None and client.poll() is None:
+            client.kill()
         for k, v in saved.items():
             os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
 
@@ -286,17 +312,22 @@ def main() -> int:
     ap.add_argument("--hog", action="store_true", help="one CPU hog during each run")
     ap.add_argument("--variants", default="defaults,plain,baseline",
                     help="comma-separated, of: " + ", ".join(VARIANTS) + f", baseline (the branch point {BASE})")
+    ap.add_argument("--live", action="store_true", help="each variant also with tmd-live and one client "
+                    "subscribed to every topic (NAME+live)")
     a = ap.parse_args()
     if a.quick:
         a.seconds = 15.0
     names = a.variants.split(",")
+    if a.live:
+        names = [m for n in names for m in ((n, n + "+live") if n != "baseline" else (n,))]
     print(f"load average at start: {load()}   ({os.cpu_count()} CPUs, ROS_DOMAIN_ID="
           f"{os.environ.get('ROS_DOMAIN_ID', 'unset')}){'  + one CPU hog' if a.hog else ''}")
     res = {}
     for n in names:
         t = time.monotonic()
         try:
-            res[n] = run_baseline(a.seconds, a.hog) if n == "baseline" else run_variant(n, a.seconds, a.hog)
+            res[n] = (run_baseline(a.seconds, a.hog) if n == "baseline"
+                      else run_variant(n.removesuffix("+live"), a.seconds, a.hog, n.endswith("+live")))
         except (subprocess.CalledProcessError, OSError, RuntimeError) as e:  # its column shows "–"
             print(f"  {n}: failed: {e}", flush=True)
             res[n] = {"cpu": {}, "controller": {}, "plant": {}, "out": "-"}
@@ -305,6 +336,12 @@ def main() -> int:
         ("plant CPU of one core [%] (target ≤ 20)", lambda r: _f(r["cpu"], "plant", "{:.0f}")),
         ("controller CPU [%] (≤ 10)", lambda r: _f(r["cpu"], "controller", "{:.0f}")),
         ("recorder CPU [%] (≤ 10)", lambda r: _f(r["cpu"], "recorder", "{:.0f}")),
+        ("tmd-live CPU [%] (its own process, normal priority)", lambda r: _f(r["cpu"], "live", "{:.0f}")),
+        ("  tmd-live CPU by thread: poll loop / spin / dds / other (the SDK's) [%]",
+         lambda r: " / ".join(_f(r["cpu"], f"live {g}", "{:.1f}") for g in ("loop", "spin", "dds", "other"))),
+        ("live client: /ground_truth, /actuator_force messages received",
+         lambda r: "–" if "client" not in r else
+         f"{r['client'].get('/ground_truth', 0):,} / {r['client'].get('/actuator_force', 0):,}"),
     ] + [(f"  {role} CPU by thread: loop / spin / dds / other [%]",
           (lambda role: lambda r: " / ".join(_f(r["cpu"], f"{role} {g}", "{:.1f}")
                                              for g in ("loop", "spin", "dds", "other")))(role))

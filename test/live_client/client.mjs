@@ -3,7 +3,8 @@
 //
 //   node client.mjs PLAN.json OUT.json
 //
-// PLAN: {url, connect_timeout_ms, duration_ms (0: until the server closes),
+// PLAN: {url, connect_timeout_ms, duration_ms (0: until the server closes), decode (default true; false:
+//        count the messages of each topic in OUT's counts, as a display that keeps up, at little CPU),
 //        sets: [{after_ms (from the first /ground_truth), name, value}],
 //        bad: ["garbage", "badsub", "undeclared", "churn"], frozen: bool}
 // OUT:  {channels, messages: {topic: [decoded...]}, params, statuses, received_after_bad, frozen_port, errors}
@@ -19,7 +20,8 @@ const { FoxgloveClient } = wsProtocol;
 const SUBPROTOCOL = "foxglove.sdk.v1";
 const [planPath, outPath] = process.argv.slice(2);
 const plan = JSON.parse(fs.readFileSync(planPath, "utf8"));
-const out = { channels: [], messages: {}, params: [], statuses: [], received_after_bad: 0, errors: [] };
+const out = { channels: [], messages: {}, counts: {}, params: [], statuses: [], received_after_bad: 0, errors: [] };
+const decode = plan.decode ?? true;
 const t0 = Date.now();
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 const plain = (v) => (typeof v === "bigint" ? Number(v) : v instanceof Float64Array || ArrayBuffer.isView(v) ? Array.from(v) : v);
@@ -73,6 +75,8 @@ function watcher(ws, state) {
   });
   client.on("message", ({ subscriptionId, data }) => {
     const [topic, reader] = readers.get(subscriptionId);
+    out.counts[topic] = (out.counts[topic] ?? 0) + 1;
+    if (!decode) return;
     try {
       out.messages[topic].push(toJson(reader.readMessage(data)));
     } catch (e) {
