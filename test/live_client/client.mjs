@@ -5,7 +5,8 @@
 //
 // PLAN: {url, connect_timeout_ms, duration_ms (0: until the server closes), decode (default true; false:
 //        count the messages of each topic in OUT's counts, as a display that keeps up, at little CPU),
-//        sets: [{after_ms (from the first /ground_truth), name, value}],
+//        sets: [{after_ms (from the first /ground_truth, or from connecting with sets_from "connect"), name, value}],
+//        ca (a PEM file: the server's certificate for wss://),
 //        bad: ["garbage", "badsub", "undeclared", "churn"], frozen: bool}
 // OUT:  {channels, messages: {topic: [decoded...]}, params, statuses, received_after_bad, frozen_port, errors}
 import fs from "node:fs";
@@ -44,7 +45,7 @@ function open(url) {
 // before the socket opens: the server's first messages may come in the same read as the handshake
 async function connect(url, timeoutMs) {
   for (;;) {
-    const ws = new WebSocket(url, [SUBPROTOCOL]);
+    const ws = new WebSocket(url, [SUBPROTOCOL], plan.ca ? { ca: fs.readFileSync(plan.ca) } : {});
     const state = { opened: false };
     const watch = watcher(ws, state);
     const opened = await new Promise((resolve) => {
@@ -150,7 +151,7 @@ async function main() {
     markBadDone();
   }
   // the sets' times count from the first ground truth: the rig is running then
-  while (plan.sets?.length && !out.messages["/ground_truth"]?.length) await sleep(20);
+  while (plan.sets?.length && plan.sets_from !== "connect" && !out.messages["/ground_truth"]?.length) await sleep(20);
   const t1 = Date.now();
   for (const s of plan.sets ?? []) {
     await sleep(Math.max(0, t1 + s.after_ms - Date.now()));

@@ -1,0 +1,143 @@
+"""tmd-live's parts: who may set parameters, the rate cap, the options, the value conversions,
+the client addresses; and a read-only bridge and a TLS one answering a real client (test_live has the rig)."""
+import json
+import logging
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+
+import pytest
+from rcl_interfaces.msg import ParameterType
+
+from ros_helpers import ROOT
+from test_live import free_port, node_client, start_client  # noqa: F401 (node_client: a fixture)
+from tmd_control.ros.live_bridge import RateCap, arguments, is_loopback, setting_allowed
+from tmd_control.ros.live_params import ClientAddresses, to_foxglove, to_ros
+
+pytestmark = pytest.mark.timeout(120)
+
+
+@pytest.mark.parametrize("host, loopback", [("127.0.0.1", True), ("127.0.0.5", True), ("::1", True),
+                                            ("localhost", True), ("0.0.0.0", False), ("192.168.1.20", False),
+                                            ("::", False), ("rig-pc.example.com", False)])
+def test_loopback(host, loopback):
+    assert is_loopback(host) is loopback
+
+
+def test_setting_needs_the_option_and_off_the_loopback_tls_too():
+    assert setting_allowed("127.0.0.1", False, False)[0] is False
+    assert "--allow-set" in setting_allowed("127.0.0.1", False, True)[1]
+    assert setting_allowed("127.0.0.1", True, False) == (True, "")
+    ok, why = setting_allowed("0.0.0.0", True, False)
+    assert not ok and "0.0.0.0" in why and "--tls-cert" in why
+    assert setting_allowed("0.0.0.0", True, True) == (True, "")
+    assert setting_allowed("0.0.0.0", False, True)[0] is False
+
+
+def test_rate_cap():
+    every = RateCap(None)
+    assert all(every.admit(t) for t in range(0, 10_000_000, 1_000_000))
+    cap = RateCap(100.0)  # at most one per 10 ms
+    admitted = [t for t in range(0, 100_000_000, 1_000_000) if cap.admit(t)]  # 1 kHz for 100 ms
+    assert admitted == list(range(0, 100_000_000, 10_000_000))
+
+
+def test_options(capsys):
+    a = arguments([])
+    assert (a.host, a.port, a.allow_set, a.backlog) == ("127.0.0.1", 8765, False, 1024)
+    assert "ground_truth" in a.topics and "/diagnostics" in a.topics and "design" in a.topics
+    a = arguments(["--topics", "ground_truth,actuator_force", "--rate", "ground_truth=50", "--rate", "all=10"])
+    assert a.topics == ["ground_truth", "actuator_force"] and dict(a.rate) == {"ground_truth": 50.0, "all": 10.0}
+    for bad, says in ((["--topics", "ground_thruth"], "unknown"), (["--rate", "ground_truth=0"], "HZ > 0"),
+                      (["--rate", "fast"], "TOPIC=HZ"), (["--topics", "design", "--rate", "ground_truth=5"],
+                                                         "not served"),
+                      (["--tls-cert", "c.pem"], "go together"), (["--port", "70000"], "0..65535")):
+        with pytest.raises(SystemExit):
+            arguments(bad)
+        assert says in capsys.readouterr().err
+
+
+def test_help_runs():
+    r = subprocess.run([sys.executable, "-m", "tmd_control.ros.live_bridge", "--help"], capture_output=True,
+                       text=True, timeout=60, cwd=ROOT)
+    assert r.returncode == 0 and "--allow-set" in r.stdout and "--rate TOPIC=HZ" in r.stdout
+
+
+def test_values_between_json_and_ros():
+    p = to_ros("design.c1a", 60, ParameterType.PARAMETER_DOUBLE)  # JSON's 60 for a double
+    assert p.value.type == ParameterType.PARAMETER_DOUBLE and p.value.double_value == 60.0
+    p = to_ros("control.delay_steps", 2, ParameterType.PARAMETER_INTEGER)
+    assert p.value.type == ParameterType.PARAMETER_INTEGER and p.value.integer_value == 2
+    p = to_ros("design.c1a", "fast", ParameterType.PARAMETER_DOUBLE)  # the controller refuses the type
+    assert p.value.type == ParameterType.PARAMETER_STRING
+    p = to_ros("design.use_recommended", True, ParameterType.PARAMETER_BOOL)
+    assert p.value.type == ParameterType.PARAMETER_BOOL and p.value.bool_value is True
+    assert to_foxglove("design.c4a", math.nan, ParameterType.PARAMETER_DOUBLE) is None
+    f = to_foxglove("design.c1a", 60.0, ParameterType.PARAMETER_DOUBLE)
+    assert f.name == "design.c1a" and f.get_value() == 60.0
+    assert to_foxglove("control.law", "ida_pbc", ParameterType.PARAMETER_STRING).get_value() == "ida_pbc"
+
+
+def test_client_addresses_in_connection_order():
+    a = ClientAddresses()
+    log = logging.getLogger("test_live_bridge.sdk")
+    log.addHandler(a)
+    log.setLevel(logging.INFO)
+    for line in ("Started server on 127.0.0.1:8765", "Registered client 127.0.0.1:50001",
+                 "Client 127.0.0.1:50001 subscribed to channel 1", "Registered client 10.0.0.7:41000"):
+        log.info(line)
+    assert a.address(1) == "127.0.0.1:50001" and a.address(2) == "10.0.0.7:41000"
+    assert "unknown" in a.address(3)
+
+
+def bridge(tmp_path, name, *options):
+    log = open(tmp_path / f"{name}.log", "w")
+    return subprocess.Popen([sys.executable, "-u", "-m", "tmd_control.ros.live_bridge", *options], stdout=log,
+                            stderr=subprocess.STDOUT, start_new_session=True, cwd=ROOT)
+
+
+def stop(p):
+    os.killpg(p.pid, signal.SIGINT)
+    return p.wait(20)
+
+
+def test_read_only_bridge_and_tls(node_client, tmp_path):  # noqa: F811 (the fixture)
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl is needed to make the test's certificate")
+    cert, key = tmp_path / "cert.pem", tmp_path / "key.pem"
+    subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", str(key), "-out", str(cert),
+                    "-days", "1", "-subj", "/CN=127.0.0.1", "-addext", "subjectAltName=IP:127.0.0.1"],
+                   check=True, capture_output=True)
+    plain_port, tls_port = free_port(), free_port()
+    sets = [{"after_ms": 500, "name": "design.c1a", "value": 60.0}]
+    plain = bridge(tmp_path, "plain", "--port", str(plain_port), "--controller", "no_such_controller")
+    tls = bridge(tmp_path, "tls", "--port", str(tls_port), "--allow-set", "--tls-cert", str(cert), "--tls-key",
+                 str(key), "--controller", "no_such_controller")
+    try:
+        c1, out1 = start_client(node_client, tmp_path, "plain", {
+            "url": f"ws://127.0.0.1:{plain_port}", "duration_ms": 6000, "sets": sets, "sets_from": "connect"})
+        c2, out2 = start_client(node_client, tmp_path, "tls", {
+            "url": f"wss://127.0.0.1:{tls_port}", "ca": str(cert), "duration_ms": 6000, "sets": sets,
+            "sets_from": "connect"})
+        c3, out3 = start_client(node_client, tmp_path, "notls", {  # plain ws:// to the TLS bridge: refused
+            "url": f"ws://127.0.0.1:{tls_port}", "connect_timeout_ms": 3000, "duration_ms": 1000})
+        for c in (c1, c2, c3):
+            c.communicate(timeout=60)
+    finally:
+        codes = [stop(plain), stop(tls)]
+    assert codes == [0, 0], [open(tmp_path / f"{n}.log").read()[-1500:] for n in ("plain", "tls")]
+    r1, r2, r3 = (json.load(open(o)) for o in (out1, out2, out3))
+    assert len(r1["channels"]) == 8 and len(r2["channels"]) == 8  # served, over ws:// and wss://
+    assert any("setting parameters is off" in s["message"] for s in r1["statuses"]), r1["statuses"]
+    # with --allow-set and TLS the set goes to the controller (here: none, and it says so)
+    assert any("no_such_controller/set_parameters is not available" in s["message"] or
+               "no_such_controller/list_parameters is not available" in s["message"] for s in r2["statuses"]), \
+        r2["statuses"]
+    assert r3["channels"] == [] and any("no server" in e or "fatal" in e for e in r3["errors"]), r3["errors"]
+    plain_log = open(tmp_path / "plain.log").read()
+    # JSON has one number type: the SDK hands the bridge 60.0 as 60
+    assert "parameter set by client 1 (127.0.0.1:" in plain_log and "design.c1a = 60 refused" in plain_log
+    assert "(read-only): ready" in plain_log and "wss://127.0.0.1" in open(tmp_path / "tls.log").read()
