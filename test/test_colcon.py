@@ -9,7 +9,7 @@ import pytest
 from ros_helpers import ROOT
 
 pytestmark = pytest.mark.timeout(300)
-EXECUTABLES = ("controller", "plant_sim", "recorder")
+EXECUTABLES = ("controller", "plant_sim", "recorder", "live")
 
 
 def test_colcon_build_installs_the_executables(tmp_path):
@@ -20,7 +20,7 @@ def test_colcon_build_installs_the_executables(tmp_path):
     src = tmp_path / "ws" / "src" / "tmd_control"
     shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(
         ".git", ".venv", "build", "install", "log", "out", "bags", "__pycache__", "*.egg-info", ".pytest_cache",
-        ".hypothesis"))
+        ".hypothesis", "node_modules"))
     env = dict(os.environ, PATH=os.path.dirname(sys.executable) + os.pathsep + os.environ["PATH"])
     listed = subprocess.run([colcon, "list"], cwd=tmp_path / "ws", env=env, capture_output=True, text=True,
                             timeout=120)
@@ -34,3 +34,4 @@ def test_colcon_build_installs_the_executables(tmp_path):
         assert path.exists() and os.access(path, os.X_OK), exe
     assert (install / "share" / "ament_index" / "resource_index" / "packages" / "tmd_control").exists()
     assert (install / "share" / "tmd_control" / "config" / "controller.yaml").exists()
+    assert (install / "share" / "tmd_control" / "config" / "foxglove" / "rig.json").exists()  # tmd-live's layout
