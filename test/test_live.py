@@ -175,10 +175,11 @@ def test_parameters_from_the_app(node_client, tmp_path):
     port = free_port()
     client, out_path = start_client(node_client, tmp_path, "tune", {
         "url": f"ws://127.0.0.1:{port}", "connect_timeout_ms": 120000, "duration_ms": 0,
-        "sets": [{"after_ms": 3000, "name": "design.c1a", "value": 60},  # JSON's 60 for the double 60.0
-                 {"after_ms": 5000, "name": "design.c1a", "value": 0.001},  # (25) fails
-                 {"after_ms": 5500, "name": "control.force_limit", "value": 10.0}]})  # a read-only safety limit
-    tmd_run("config/reference.yaml", "--mode", "realtime", "--duration", "10", "--live", "--live-port", str(port),
+        "sets": [{"after_ms": 2000, "name": "design.c1a", "value": 60},  # JSON's 60 for the double 60.0
+                 {"after_ms": 4000, "name": "design.c1a", "value": 0.001},  # (25) fails
+                 {"after_ms": 5000, "name": "control.force_limit", "value": 10.0}]})  # a read-only safety limit
+    # 14 s: the answers take up to seconds on a loaded machine (the controller derives at nice 10)
+    tmd_run("config/reference.yaml", "--mode", "realtime", "--duration", "14", "--live", "--live-port", str(port),
             "--out", str(tmp_path / "rt"))
     out = client_result(client, out_path)
     answers = {p["id"]: p["parameters"] for p in out["params"] if "id" in p}

@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import ipaddress
 import sys
+import threading
 import time
 
 from tmd_control.ros.quiet_start import quiet_until_running
@@ -38,6 +39,7 @@ from tmd_control.runtime.rate_loop import FixedRateLoop  # noqa: E402
 
 NODE_NAME = "tmd_live"
 DEFAULT_HOST, DEFAULT_PORT = "127.0.0.1", 8765
+CONTROLLER_WAIT_S = 5.0  #: at start, for the controller's parameter services (tmd-run starts it first)
 POLL_HZ = 50.0  #: how often the subscriptions are emptied: a display needs no less than 20 ms latency
 #: an observer's subscription: a best-effort reader costs a reliable writer no acknowledgements
 #: or resends and never holds it back; depth for 1 kHz topics between two polls, with margin
@@ -209,6 +211,11 @@ class LiveBridge(Node):
         self.loop = FixedRateLoop(POLL_HZ, self._poll, name="tmd_live_poll", on_error=self._failed)
         self.fatal: str | None = None
         self._lost_logged = 0
+        self._stopping = threading.Event()
+
+    def interrupt(self) -> None:
+        """SIGINT/SIGTERM during start(): stop waiting for the controller (run_node calls it)."""
+        self._stopping.set()
 
     def status(self, text: str, warn: bool, status_id: str | None = None) -> None:
         """A status message to every client (the SDK's only way to tell a client something)."""
@@ -218,6 +225,9 @@ class LiveBridge(Node):
 
     def start(self) -> int:
         self.loop.start()
+        if not self.params.wait(CONTROLLER_WAIT_S, self._stopping):
+            self.get_logger().warning(f"no parameter services of {self.args.controller!r} within "
+                                      f"{CONTROLLER_WAIT_S:g} s: its parameters are served once it runs")
         url = f"{self.scheme}://{self.args.host}:{self.server.port}"
         access = "parameters can be set" if self.allow_set else "read-only"
         self.get_logger().info(f"serving {len(self.forwarders)} topics at {url} ({access}): ready; open it in Foxglove "

@@ -15,6 +15,7 @@ import logging
 import math
 import re
 import threading
+import time
 
 from rcl_interfaces.msg import ParameterEvent, ParameterType
 from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters, SetParameters
@@ -98,8 +99,18 @@ class ControllerParameters:
         self._get = node.create_client(GetParameters, f"{controller}/get_parameters")
         self._set = node.create_client(SetParameters, f"{controller}/set_parameters")
 
+    def wait(self, timeout: float, stop: threading.Event) -> bool:
+        """Wait up to ``timeout`` seconds (or until ``stop``) for the controller's parameter services
+        (discovery takes seconds on a loaded machine); True when they are there."""
+        clients = (self._list, self._describe, self._get, self._set)
+        end = time.monotonic() + timeout
+        while not all(c.service_is_ready() for c in clients):
+            if time.monotonic() > end or stop.wait(0.1):
+                return False
+        return True
+
     def _call(self, client, request):
-        if not client.wait_for_service(timeout_sec=1.0):
+        if not client.wait_for_service(timeout_sec=2.0):
             raise ParameterCallError(f"{client.srv_name} is not available: is the controller running "
                                      f"(node {self.controller!r} in this namespace and ROS_DOMAIN_ID)?")
         done = threading.Event()
