@@ -151,6 +151,7 @@ class Listener:
         for (name, value), (_, ok, reason) in zip(changes, results):
             if ok:
                 self.node.get_logger().info(f"parameter set by {who}: {name} = {value!r} accepted")
+                self.node.server.remove_status([f"set:{name}"])  # an earlier refusal of it no longer holds
             else:
                 self.node.get_logger().warning(f"parameter set by {who}: {name} = {value!r} refused: {reason}")
                 self.node.status(f"{name} = {value!r} refused: {reason}", warn=False, status_id=f"set:{name}")
