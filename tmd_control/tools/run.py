@@ -6,9 +6,9 @@
 SCENARIO.yaml is one ROS parameter file with a section per node (tmd_controller,
 tmd_plant_sim, tmd_recorder); each process gets the same file. Without a scenario the
 default (config/controller.yaml + plant.yaml + run_default.yaml) runs the same seeded
-disturbance twice, passive TMD then IDA-PBC, and writes a comparison report. Every child runs in its own process group and is stopped
-on the way out, on Ctrl-C and when another one fails; its log is kept and the tail of
-a failed one is shown. Exit 0 on success, 1 when a node fails, 130 on Ctrl-C.
+disturbance twice, passive TMD then IDA-PBC, and writes a comparison report. Every child
+runs in its own process group and is stopped on the way out, on Ctrl-C and when another
+one fails; its log is kept and the tail of a failed one is shown. Exit 0 on success, 1 when a node fails, 130 on Ctrl-C.
 ``--namespace /rig1`` runs the rig under that namespace (every topic but /diagnostics), so
 several rigs share a machine (give each its own CPUs, or realtime.priority 0: the shipped
 real-time settings assume one rig per machine).
