@@ -74,6 +74,9 @@ CONTROL = [
 ]
 
 REALTIME = [
+    P("realtime.tick", "c", "c: the realtime tick in C, never waiting for the GIL (tmd_control.ros.ctick; the "
+      "Python tick where it is not built or the law needs Python) | python: the Python tick", read_only=True,
+      tunable=False),
     P("realtime.priority", 0, "SCHED_FIFO priority of the loop thread, 0 = normal scheduler", (0, 99),
       read_only=True, tunable=False),
     P("realtime.cpu", -1, "pin the loop thread to this CPU, -1 = any", (-1, 1023), read_only=True,

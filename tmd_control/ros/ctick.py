@@ -1,0 +1,157 @@
+"""The controller's realtime tick in C (ROS layer): the loop of tmd_control.ros._ctick, seen from Python.
+
+The C loop thread takes the sensor messages with ``rcl_take_serialized_message`` on the
+subscriptions rclpy created, runs the tick of :class:`tmd_control.core.controller.ControllerCore`
+(equal to it bit for bit, test/test_ctick.py), publishes with ``rcl_publish_serialized_message``
+and never takes the GIL: a Python thread of the node (executor, parameter service, logging,
+diagnostics) cannot delay a tick. What crosses to Python:
+
+- the gain block (:func:`gains_block`): the Active's law, force limit and input policy as 15
+  numbers, swapped whole between ticks (a sequence lock the loop never waits on);
+- the counters and loop counts (:meth:`CTickLoop.snapshot`), copied after every tick;
+- the timing rings (tick starts, compute, the phases take/decode/law/encode/publish), read by
+  :class:`RingStats` in the same form as FixedRateLoop's LoopStats and PhaseTimes.
+
+Laws that need Python (the excitation law's signal) run on the Python tick: :func:`unavailable`
+says why the C tick cannot run a given design.
+"""
+from __future__ import annotations
+
+import numpy as np
+import rclpy  # noqa: F401 - loads librcl and its middleware before the extension links to them
+
+from tmd_control.core.controller import Active, Counters
+from tmd_control.runtime.rate_loop import LoopStats, PhaseTimes, Ring
+
+try:
+    from tmd_control.ros import _ctick
+    BUILD_PROBLEM = None
+except ImportError as e:  # not compiled (no compiler or no rcl headers at install), or a broken build
+    _ctick = None
+    BUILD_PROBLEM = f"the C tick is not built ({e})"
+
+TICKS = ("c", "python")  #: values of realtime.tick
+LAW_CODES = {"passive": 0, "ida_pbc": 1, "pd": 2}  #: laws the C tick evaluates (core.h ct_law)
+PHASES = ("take", "decode", "law", "encode", "publish")  #: as the Python tick's (controller_node.phases)
+
+
+def gains_block(active: Active) -> tuple:
+    """The C tick's gain block: (law code, β_δ, β_x1, k_δ, k_x1, c_δ, c_x1 of (28)/(33), kp, kd,
+    force limit, sensor_timeout, max_stamp_skew, max_future, max_position, max_velocity)."""
+    control, g, pol = active.design.control, active.design.gains, active.policy
+    six = (g.beta_delta, g.beta_x1, g.k_delta, g.k_x1, g.c_delta, g.c_x1) if g is not None else (0.0,) * 6
+    return (LAW_CODES[control.law], *map(float, six), float(control.kp), float(control.kd),
+            float(active.force_limit), float(pol.sensor_timeout), float(pol.max_stamp_skew), float(pol.max_future),
+            float(pol.max_position), float(pol.max_velocity))
+
+
+def unavailable(tick: str, active: Active) -> str | None:
+    """Why the realtime loop runs the Python tick for ``realtime.tick`` = ``tick`` and this design; None: the C tick."""
+    if tick not in TICKS:
+        return f"realtime.tick = {tick!r}: expected one of {list(TICKS)}; running the Python tick"
+    if tick == "python":
+        return "realtime.tick = 'python'"
+    if _ctick is None:
+        return BUILD_PROBLEM + "; running the Python tick (reinstall with a C compiler: pip install -e .)"
+    if active.design.control.law not in LAW_CODES:
+        return (f"law {active.design.control.law!r} needs Python (the C tick runs {sorted(LAW_CODES)}); "
+                f"running the Python tick")
+    return None
+
+
+class RingStats:
+    """LoopStats / PhaseTimes summaries of the C loop's rings (copied at each call)."""
+
+    def __init__(self, loop, period: float):
+        self._loop = loop
+        self.period = period
+
+    def _ring(self, name: str) -> Ring:
+        raw, n = self._loop.ring(name)
+        r = Ring(1)
+        r.buf, r.n = np.frombuffer(raw, dtype=np.float64), n
+        return r
+
+    def loop_summary(self, counts: dict, last: int | None = None) -> dict[str, float]:
+        """As LoopStats.summary: ticks, overruns, skipped, rate, period error and compute percentiles."""
+        st = LoopStats(self.period, window=2)
+        st.starts, st.compute = self._ring("starts"), self._ring("compute")
+        st.ticks, st.overruns, st.skipped = counts["ticks"], counts["overruns"], counts["skipped"]
+        return st.summary(last)
+
+    def phase_summary(self, last: int | None = None) -> dict[str, float]:
+        """As PhaseTimes.summary: <phase>_p50_us, _p99_us, _max_us (C level: rcl take, rmw publish)."""
+        ph = PhaseTimes(PHASES, window=2)
+        ph.rings = {p: self._ring(p) for p in PHASES}
+        return ph.summary(last)
+
+
+class CTickLoop:
+    """The C realtime loop on a node's polled sensor subscriptions and force publisher.
+
+    Holds rclpy's handles in use while it runs, so rclpy cannot destroy an entity under it.
+    """
+
+    def __init__(self, sub_disp, sub_vel, pub_force, rate_hz: float, active: Active, *, priority: int = 0,
+                 cpu: int = -1, lock_memory: bool = False, window: int | None = None):
+        self.period = 1.0 / rate_hz
+        self._handles = [sub_disp.handle, sub_vel.handle, pub_force.handle]
+        window = window or max(5000, int(rate_hz * 60))  # a minute, as FixedRateLoop's
+        self._loop = _ctick.Loop(sub_disp.handle.pointer, sub_vel.handle.pointer, pub_force.handle.pointer,
+                                 int(round(1e9 / rate_hz)), gains_block(active), priority, cpu, lock_memory, window)
+        self.rings = RingStats(self._loop, self.period)
+        self._entered: list = []
+        self._stopped = False
+
+    def start(self) -> list[str]:
+        """Start the loop thread; returns the real-time settings it was refused."""
+        for h in self._handles:
+            h.__enter__()
+            self._entered.append(h)
+        return [w for w in self._loop.start().split("\n") if w]
+
+    def stop(self, timeout: float = 1.0) -> bool:
+        """Stop the loop thread; True when it ended (then rclpy may destroy the entities again)."""
+        done = self._loop.stop(timeout)
+        if done and not self._stopped:
+            self._stopped = True
+            while self._entered:
+                self._entered.pop().__exit__(None, None, None)
+        return done
+
+    @property
+    def running(self) -> bool:
+        return bool(self._loop.snapshot()["running"]) and not self._stopped
+
+    def swap(self, active: Active) -> None:
+        """The loop runs this design from its next tick (the law must be one of LAW_CODES)."""
+        self._loop.swap(gains_block(active))
+
+    def snapshot(self) -> dict:
+        """Counters (core.controller.Counters fields), status counts, ticks, overruns, takes, errors."""
+        return self._loop.snapshot()
+
+
+def counters_of(snapshot: dict) -> Counters:
+    """The snapshot's counters as the core's Counters (the node's summary and health read those)."""
+    return Counters(**snapshot["counters"])
+
+
+class CTickCore:
+    """What the node sees of the core while the C loop runs: ``active``, ``counters``, ``swap``."""
+
+    def __init__(self, loop: CTickLoop, active: Active):
+        self.loop = loop
+        self.active = active
+
+    @property
+    def counters(self) -> Counters:
+        return counters_of(self.loop.snapshot())
+
+    def swap(self, active: Active) -> None:
+        """Install a new validated design in the C loop (a law it cannot run is refused: ValueError)."""
+        if active.design.control.law not in LAW_CODES:
+            raise ValueError(f"law {active.design.control.law!r} needs the Python tick; restart with "
+                             f"realtime.tick:=python to run it")
+        self.loop.swap(active)
+        self.active = active

@@ -1,0 +1,400 @@
+/* The controller's tick in C, no ROS and no Python: CDR JointState -> sample -> input policy ->
+ * law -> saturation -> CDR WrenchStamped. tmd_control/core/controller.py (ControllerCore,
+ * parse_joints), tmd_control/ros/controller_node.py (sample_from_cdr), tmd_control/core/law.py
+ * and tmd_control/recording/cdr.py are the reference: every branch below is one of theirs, in
+ * the same order, with the same arithmetic (compiled with -ffp-contract=off: no fused
+ * multiply-add, so every force equals the Python one bit for bit; test/test_ctick.py).
+ *
+ * Python's ints do not overflow and compare with floats exactly; int64 holds every stamp a
+ * JointState can carry (int32 seconds), the latency sum is 128-bit, and int/float comparisons
+ * go through int_gt_double. */
+#ifndef TMD_CTICK_CORE_H
+#define TMD_CTICK_CORE_H
+
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <string.h>
+
+#define CT_JOINTS 2
+#define CT_MAX_MESSAGE_BYTES 1024 /* controller.MAX_MESSAGE_BYTES */
+#define CT_HISTORY 8              /* ControllerCore.HISTORY */
+#define CT_PROBLEM 256
+
+enum ct_law { CT_PASSIVE = 0, CT_IDA_PBC = 1, CT_PD = 2 };
+enum ct_status { CT_OK = 0, CT_SATURATED, CT_STALE, CT_MISSING, CT_BAD, CT_SKEW, CT_NSTATUS };
+static const char *const CT_STATUS_NAMES[CT_NSTATUS] = {"ok", "saturated", "stale", "missing", "bad", "skew"};
+
+/* The gain block: the Active's law, limit and input policy as plain numbers (tmd_control/ros/ctick.py). */
+typedef struct {
+  int law;      /* enum ct_law */
+  double g[6];  /* Gains: beta_delta, beta_x1, k_delta, k_x1, c_delta, c_x1 (28)/(33) */
+  double kp, kd;
+  double force_limit;
+  double sensor_timeout, max_stamp_skew, max_future, max_position, max_velocity; /* InputPolicy */
+} ct_gains;
+
+typedef struct {
+  int64_t stamp_ns, received_ns;
+  double a, b;
+  int error; /* 0: usable */
+  char text[CT_PROBLEM];
+} ct_sample;
+
+/* Counters (controller.Counters), the same fields. */
+typedef struct {
+  int64_t ok, saturated, stale, missing, bad, skew, future_stamp, out_of_order, implausible, malformed;
+  int64_t latency_count, latency_max_ns;
+  __int128 latency_sum_ns;
+  char last_problem[CT_PROBLEM];
+} ct_counters;
+
+typedef struct {
+  int64_t stamp[CT_HISTORY];
+  double a[CT_HISTORY], b[CT_HISTORY];
+  int n, head; /* ring of the newest accepted samples, stamps strictly increasing */
+} ct_history;
+
+typedef struct {
+  ct_sample disp, vel;
+  int have_disp, have_vel;
+  ct_history dh, vh;
+  int64_t last[2];
+  ct_counters c;
+} ct_core;
+
+static void ct_core_init(ct_core *k) {
+  memset(k, 0, sizeof *k);
+  k->last[0] = k->last[1] = -1;
+}
+
+/* a > b for an int and a double, exactly (Python compares int with float without rounding). */
+static int int_gt_double(int64_t a, double b) {
+  if (b != b) return 0;
+  if (b >= 9223372036854775808.0) return 0;
+  if (b < -9223372036854775808.0) return 1;
+  return a > (int64_t)floor(b); /* for an integer a: a > b <=> a > floor(b) */
+}
+
+/* ---- CDR JointState (recording/cdr.py decode_joint_state): offsets after the 4-byte header ---- */
+
+typedef struct {
+  const uint8_t *b; /* after the encapsulation header */
+  uint64_t n, i;
+  const char *err;
+} ct_reader;
+
+static int rd_align(ct_reader *r, uint64_t a) {
+  r->i += (a - r->i % a) % a;
+  return 1;
+}
+static int rd_take(ct_reader *r, uint64_t n, const uint8_t **out) {
+  if (r->i + n > r->n) {
+    r->err = "message ends before a field";
+    return 0;
+  }
+  if (out) *out = r->b + r->i;
+  r->i += n;
+  return 1;
+}
+static int rd_u32(ct_reader *r, uint32_t *v) {
+  const uint8_t *p;
+  rd_align(r, 4);
+  if (!rd_take(r, 4, &p)) return 0;
+  memcpy(v, p, 4); /* little endian host (x86-64, aarch64) */
+  return 1;
+}
+
+/* One JointState's layout: what parse_joints needs of it. A second input form (one message
+ * with both joints among others, picked by name) is a second picker over this same view. */
+typedef struct {
+  int64_t stamp_ns;
+  uint32_t count;       /* names */
+  int64_t i_main, i_tmd; /* first index of "main_mass" / "tmd", -1 when absent */
+  uint32_t len[3];      /* position, velocity, effort lengths */
+  const uint8_t *seq[3];
+} ct_joint_state;
+
+static int name_is(const uint8_t *p, uint32_t n, const char *want) {
+  /* cdr.py: bytes[:-1] decoded; "want" is ASCII, so only its own bytes decode to it */
+  size_t w = strlen(want);
+  return n == w + 1 && memcmp(p, want, w) == 0;
+}
+
+static int ct_decode_joint_state(const uint8_t *data, uint64_t size, ct_joint_state *m, const char **err) {
+  ct_reader r;
+  const uint8_t *p;
+  uint32_t u, count;
+  int32_t sec;
+  uint32_t nsec;
+  if (size < 4 || data[1] != 1) {
+    *err = "not little-endian CDR";
+    return 0;
+  }
+  r.b = data + 4;
+  r.n = size - 4;
+  r.i = 0;
+  r.err = NULL;
+  rd_align(&r, 4);
+  if (!rd_take(&r, 8, &p)) goto fail;
+  memcpy(&sec, p, 4);
+  memcpy(&nsec, p + 4, 4);
+  m->stamp_ns = (int64_t)sec * 1000000000 + nsec;
+  if (!rd_u32(&r, &u) || !rd_take(&r, u, NULL)) goto fail; /* frame_id */
+  if (!rd_u32(&r, &count)) goto fail;
+  if (count > r.n) {
+    *err = "name count exceeds the message";
+    return 0;
+  }
+  m->count = count;
+  m->i_main = m->i_tmd = -1;
+  for (uint32_t k = 0; k < count; k++) {
+    if (!rd_u32(&r, &u) || !rd_take(&r, u, &p)) goto fail;
+    if (m->i_main < 0 && name_is(p, u, "main_mass")) m->i_main = k;
+    if (m->i_tmd < 0 && name_is(p, u, "tmd")) m->i_tmd = k;
+  }
+  for (int f = 0; f < 3; f++) {
+    if (!rd_u32(&r, &u)) goto fail;
+    if (u > r.n) {
+      *err = "sequence length exceeds the message";
+      return 0;
+    }
+    m->len[f] = u;
+    m->seq[f] = NULL;
+    if (u) {
+      rd_align(&r, 8);
+      if (!rd_take(&r, 8ull * u, &m->seq[f])) goto fail;
+    }
+  }
+  return 1;
+fail:
+  *err = r.err;
+  return 0;
+}
+
+static double seq_at(const uint8_t *seq, int64_t k) {
+  double v;
+  memcpy(&v, seq + 8 * k, 8);
+  return v;
+}
+
+/* sample_from_cdr + parse_joints: field 0 position (relative_displacement), 1 velocity. */
+static void ct_sample_from_cdr(const uint8_t *data, uint64_t size, int64_t received_ns, int field, ct_sample *s) {
+  const char *topic = field == 0 ? "relative_displacement" : "relative_velocity";
+  const char *what = field == 0 ? "relative_displacement.position" : "relative_velocity.velocity";
+  ct_joint_state m;
+  const char *err = NULL;
+  memset(s, 0, sizeof *s);
+  s->received_ns = received_ns;
+  s->a = s->b = NAN;
+  if (size > CT_MAX_MESSAGE_BYTES) {
+    s->error = 1;
+    snprintf(s->text, CT_PROBLEM, "%s: %llu-byte message refused unread (a 2-joint JointState is under %d bytes)",
+             topic, (unsigned long long)size, CT_MAX_MESSAGE_BYTES);
+    return;
+  }
+  if (!ct_decode_joint_state(data, size, &m, &err)) {
+    s->error = 1;
+    snprintf(s->text, CT_PROBLEM, "%s: undecodable message (%s)", topic, err);
+    return;
+  }
+  s->stamp_ns = m.stamp_ns;
+  if (m.count != CT_JOINTS || m.len[field] != CT_JOINTS) {
+    s->error = 1;
+    snprintf(s->text, CT_PROBLEM, "%s: %u values for %u names, expected 2 of each", what, m.len[field], m.count);
+    return;
+  }
+  if (m.i_main < 0 || m.i_tmd < 0) {
+    s->error = 1;
+    snprintf(s->text, CT_PROBLEM, "%s: joint names are not ['main_mass', 'tmd']", what);
+    return;
+  }
+  double a = seq_at(m.seq[field], m.i_main), b = seq_at(m.seq[field], m.i_tmd);
+  if (!(isfinite(a) && isfinite(b))) {
+    s->error = 1;
+    snprintf(s->text, CT_PROBLEM, "%s: non-finite value (%g, %g)", what, a, b);
+    return;
+  }
+  s->a = a;
+  s->b = b;
+}
+
+/* ---- ControllerCore ---- */
+
+/* _check: 1 = take the sample (maybe as an error sample), 0 = ignored. */
+static int ct_check(ct_core *k, const ct_gains *g, int topic, ct_sample *s, const int64_t *now_ns, double limit) {
+  ct_counters *c = &k->c;
+  if (s->error) {
+    c->malformed++;
+    return 1;
+  }
+  if (now_ns && int_gt_double(s->stamp_ns - *now_ns, g->max_future * 1e9)) {
+    c->future_stamp++;
+    s->error = 1;
+    snprintf(s->text, CT_PROBLEM, "stamp %.6g s in the future (> %g ms)", (double)(s->stamp_ns - *now_ns) / 1e9,
+             g->max_future * 1e3);
+    s->a = s->b = NAN;
+    return 1;
+  }
+  if (s->stamp_ns <= k->last[topic]) {
+    c->out_of_order++;
+    snprintf(c->last_problem, CT_PROBLEM, "sample stamped %.3f ms before the newest accepted one ignored",
+             (double)(k->last[topic] - s->stamp_ns) / 1e6);
+    return 0;
+  }
+  if (!(fabs(s->a) <= limit && fabs(s->b) <= limit)) {
+    c->implausible++;
+    s->error = 1;
+    snprintf(s->text, CT_PROBLEM, "implausible reading (%.6g, %.6g) beyond \xc2\xb1%g", s->a, s->b, limit);
+    s->a = s->b = NAN;
+    return 1;
+  }
+  k->last[topic] = s->stamp_ns;
+  if (s->received_ns) {
+    int64_t lat = s->received_ns - s->stamp_ns;
+    c->latency_count++;
+    c->latency_sum_ns += lat;
+    if (lat > c->latency_max_ns) c->latency_max_ns = lat; /* max(latency_max_ns, lat), from 0 */
+  }
+  return 1;
+}
+
+static void ct_keep(ct_history *h, const ct_sample *s) {
+  if (s->error) return;
+  int at = (h->head + h->n) % CT_HISTORY;
+  if (h->n == CT_HISTORY) { /* full: the oldest goes */
+    at = h->head;
+    h->head = (h->head + 1) % CT_HISTORY;
+  } else {
+    h->n++;
+  }
+  h->stamp[at] = s->stamp_ns;
+  h->a[at] = s->a;
+  h->b[at] = s->b;
+}
+
+/* put_disp (topic 0) / put_vel (topic 1); now_ns NULL in lockstep. */
+static void ct_put(ct_core *k, const ct_gains *g, int topic, ct_sample *s, const int64_t *now_ns) {
+  if (!ct_check(k, g, topic, s, now_ns, topic == 0 ? g->max_position : g->max_velocity)) return;
+  if (topic == 0) {
+    k->disp = *s;
+    k->have_disp = 1;
+    ct_keep(&k->dh, s);
+  } else {
+    k->vel = *s;
+    k->have_vel = 1;
+    ct_keep(&k->vh, s);
+  }
+}
+
+/* _pair: the newest stamp in both histories (both strictly increasing). */
+static int ct_pair(const ct_core *k, ct_sample *d, ct_sample *v) {
+  for (int i = k->dh.n - 1; i >= 0; i--) {
+    int di = (k->dh.head + i) % CT_HISTORY;
+    for (int j = k->vh.n - 1; j >= 0; j--) {
+      int vj = (k->vh.head + j) % CT_HISTORY;
+      if (k->vh.stamp[vj] == k->dh.stamp[di]) {
+        d->stamp_ns = v->stamp_ns = k->dh.stamp[di];
+        d->a = k->dh.a[di];
+        d->b = k->dh.b[di];
+        v->a = k->vh.a[vj];
+        v->b = k->vh.b[vj];
+        return 1;
+      }
+      if (k->vh.stamp[vj] < k->dh.stamp[di]) break;
+    }
+  }
+  return 0;
+}
+
+static double ct_law(const ct_gains *g, double x1, double x2, double v1, double v2) {
+  if (g->law == CT_IDA_PBC) { /* law.ida_pbc_force, the same order of operations */
+    double d = x2 - x1, dv = v2 - v1;
+    return (g->g[0] * d * d * d + g->g[1] * x1 * x1 * x1 + g->g[2] * d + g->g[3] * x1 + g->g[4] * dv + g->g[5] * v1);
+  }
+  if (g->law == CT_PD) return -g->kp * x1 - g->kd * v1; /* law.pd_force */
+  return 0.0;
+}
+
+/* tick: force, sensor stamp (has_stamp 0: None), status. */
+static int ct_tick(ct_core *k, const ct_gains *g, const int64_t *now_ns, double *u, int64_t *stamp, int *has_stamp) {
+  ct_counters *c = &k->c;
+  ct_sample d, v;
+  *u = 0.0;
+  *has_stamp = 0;
+  if (!k->have_disp || !k->have_vel) {
+    c->missing++;
+    return CT_MISSING;
+  }
+  const ct_sample *both[2] = {&k->disp, &k->vel};
+  for (int i = 0; i < 2; i++) {
+    if (both[i]->error) {
+      c->bad++;
+      memcpy(c->last_problem, both[i]->text, CT_PROBLEM);
+      *stamp = both[i]->stamp_ns;
+      *has_stamp = 1;
+      return CT_BAD;
+    }
+  }
+  d = k->disp;
+  v = k->vel;
+  if (d.stamp_ns != v.stamp_ns) ct_pair(k, &d, &v);
+  *stamp = d.stamp_ns;
+  *has_stamp = 1;
+  if (now_ns) {
+    int64_t oldest = d.stamp_ns < v.stamp_ns ? d.stamp_ns : v.stamp_ns;
+    double age = (double)(*now_ns - oldest) / 1e9;
+    if (age > g->sensor_timeout) {
+      c->stale++;
+      snprintf(c->last_problem, CT_PROBLEM, "newest sample is %.1f ms old (> %g ms)", age * 1e3,
+               g->sensor_timeout * 1e3);
+      return CT_STALE;
+    }
+  }
+  int64_t gap = d.stamp_ns > v.stamp_ns ? d.stamp_ns - v.stamp_ns : v.stamp_ns - d.stamp_ns;
+  if (int_gt_double(gap, g->max_stamp_skew * 1e9)) {
+    c->skew++;
+    snprintf(c->last_problem, CT_PROBLEM, "displacement and velocity stamps differ by %.3f ms", (double)gap / 1e6);
+    return CT_SKEW;
+  }
+  double f = ct_law(g, d.a, d.b, v.a, v.b), lim = g->force_limit; /* law.saturate */
+  int sat = 1;
+  if (f > lim) f = lim;
+  else if (f < -lim) f = -lim;
+  else if (f != f) f = 0.0;
+  else sat = 0;
+  *u = f;
+  if (sat) {
+    c->saturated++;
+    return CT_SATURATED;
+  }
+  c->ok++;
+  return CT_OK;
+}
+
+/* ---- CDR WrenchStamped (cdr.encode_wrench_stamped, frame_id "main_mass", force (u, 0, 0)) ---- */
+#define CT_WRENCH_BYTES 76
+
+static int64_t floor_div(int64_t a, int64_t b) {
+  int64_t q = a / b;
+  return (a % b != 0 && ((a < 0) != (b < 0))) ? q - 1 : q;
+}
+
+static void ct_encode_wrench(uint8_t *out, double u, int64_t stamp_ns) {
+  static const uint8_t head[4] = {0, 1, 0, 0};
+  int64_t sec = floor_div(stamp_ns, 1000000000);
+  int32_t s32 = (int32_t)sec;
+  uint32_t nsec = (uint32_t)(stamp_ns - sec * 1000000000), len = 10;
+  double zero = 0.0;
+  if (!isfinite(u)) u = 0.0; /* the node's last guard (_encode_force) */
+  memset(out, 0, CT_WRENCH_BYTES);
+  memcpy(out, head, 4);
+  memcpy(out + 4, &s32, 4);
+  memcpy(out + 8, &nsec, 4);
+  memcpy(out + 12, &len, 4);
+  memcpy(out + 16, "main_mass", 10); /* ends at 26 (22 after the header); padded to 24 */
+  memcpy(out + 28, &u, 8);
+  for (int i = 1; i < 6; i++) memcpy(out + 28 + 8 * i, &zero, 8);
+}
+
+#endif
