@@ -1,0 +1,228 @@
+"""The C tick (tmd_control.ros._ctick) equals ControllerCore bit for bit: recorded and fuzzed streams.
+
+Both are driven with the same CDR bytes and times: the reference is the Python node's path
+(controller_node.sample_from_cdr with a JointStateReader, then ControllerCore.put_disp/put_vel
+and tick), the C one the extension's pure entry point (Core.put/tick, no middleware). Every
+force is compared as its bit pattern, every status, stamp and counter exactly. last_problem
+is compared exactly for the policy's texts (stale, skew, out of order, future stamp,
+implausible); for a malformed message, whose Python text quotes the exception or the names
+list, the C text names the same topic and field, which is what is compared.
+"""
+import math
+import os
+import struct
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from tmd_control.core.controller import Active, ControllerCore, active_from_params
+from tmd_control.recording import cdr
+from tmd_control.recording.bag import read_bag
+from tmd_control.ros import ctick
+from tmd_control.ros.controller_node import ControllerNode, sample_from_cdr
+
+from ros_helpers import ROOT
+
+pytestmark = pytest.mark.skipif(ctick._ctick is None, reason=str(ctick.BUILD_PROBLEM))
+FIELDS = ("position", "velocity")
+POLICY_TEXTS = ("stamp ", "sample stamped ", "implausible reading", "newest sample is", "displacement and velocity")
+
+
+def bits(u: float) -> bytes:
+    return struct.pack("<d", u)
+
+
+class Pair:
+    """The reference and the C core side by side, fed the same bytes."""
+
+    def __init__(self, active: Active):
+        self.py = ControllerCore(active)
+        self.c = ctick._ctick.Core(ctick.gains_block(active))
+        self.readers = (cdr.JointStateReader(), cdr.JointStateReader())
+        self.ticks = 0
+
+    def put(self, topic: int, raw: bytes, received_ns: int, now_ns: int | None) -> None:
+        s = sample_from_cdr(raw, received_ns, FIELDS[topic], self.readers[topic])
+        (self.py.put_disp if topic == 0 else self.py.put_vel)(s, now_ns)
+        self.c.put(topic, raw, received_ns, now_ns)
+
+    def swap(self, active: Active) -> None:
+        self.py.swap(active)
+        self.c.swap(ctick.gains_block(active))
+
+    def tick(self, now_ns: int | None) -> str:
+        u, stamp, status = self.py.tick(now_ns)
+        cu, cstamp, cstatus = self.c.tick(now_ns)
+        self.ticks += 1
+        assert (bits(cu), cstamp, cstatus) == (bits(u), stamp, status), f"tick {self.ticks}"
+        self.same_counters()
+        stamp_out = stamp if stamp is not None else 1_700_000_000_000_000_000
+        assert ctick._ctick.encode_wrench(cu, stamp_out) == ControllerNode._encode_force(u, stamp_out)
+        return status
+
+    def same_counters(self) -> None:
+        py = {k: getattr(self.py.counters, k) for k in self.c.counters()}
+        c = self.c.counters()
+        pp, cp = py.pop("last_problem"), c.pop("last_problem")
+        assert c == py, f"tick {self.ticks}"
+        if pp.startswith(POLICY_TEXTS) or cp.startswith(POLICY_TEXTS):
+            assert cp == pp
+        else:
+            assert cp.split(":")[0] == pp.split(":")[0]
+
+
+def design(law: str = "ida_pbc", **extra) -> Active:
+    return active_from_params({"control.law": law, **extra})
+
+
+# ---- recorded: the reference bag's sensor streams, in log-time order ---------------------------
+
+def test_recorded_run_gives_the_same_forces_and_counters():
+    bag = read_bag(os.path.join(ROOT, "bags", "reference"))
+    events = [(t, 0, raw) for t, _, raw in bag.messages["/relative_displacement"]]
+    events += [(t, 1, raw) for t, _, raw in bag.messages["/relative_velocity"]]
+    events.sort(key=lambda e: (e[0], e[1]))
+    statuses = {}
+    for law in ("ida_pbc", "pd", "passive"):
+        extra = {"control.kp": 300.0, "control.kd": 20.0} if law == "pd" else {}
+        for realtime in (False, True):
+            p = Pair(design(law, **extra))
+            for i, (_t, topic, raw) in enumerate(events):
+                stamp = cdr.decode_stamp(raw)
+                now = stamp + 300_000 if realtime else None  # 0.3 ms after the stamp (the node's age)
+                p.put(topic, raw, stamp + 100_000 if realtime else 0, now)
+                if topic == 1 or i % 7 == 0:
+                    s = p.tick(now)
+                    statuses[s] = statuses.get(s, 0) + 1
+    assert statuses.get("ok", 0) > 30_000  # the law ran: 6 designs x ~6000 pairs
+    assert p.ticks > 6000
+
+
+def test_gains_match_the_law_registry():
+    """The gain block carries the design's six gains and the PD gains, in core.h's order."""
+    a = design()
+    g = a.design.gains
+    block = ctick.gains_block(a)
+    assert block[:7] == (1, g.beta_delta, g.beta_x1, g.k_delta, g.k_x1, g.c_delta, g.c_x1)
+    assert block[9] == a.force_limit and block[10:] == (0.02, 0.0015, 0.005, 1.0, 10.0)
+    assert ctick.unavailable("c", design("excitation", **{"excitation.amplitude": 1.0})) is not None
+    assert ctick.unavailable("c", a) is None and "expected one of" in ctick.unavailable("cee", a)
+
+
+# ---- fuzzed: every input class, bad inputs included ---------------------------------------------
+
+T0 = 1_700_000_000_000_000_000
+finite = st.floats(-2.0, 2.0, allow_nan=False)
+value = st.one_of(finite, finite.map(lambda v: v * 20.0), st.sampled_from([math.nan, math.inf, -math.inf, 0.0, -0.0]))
+NAMES = st.sampled_from([("main_mass", "tmd"), ("tmd", "main_mass"), ("main_mass", "main_mass"), ("main_mass",),
+                         ("main_mass", "tmd", "x"), ("main_masss", "tmd"), ("main_mass\x00", "tmd"), ()])
+
+
+@st.composite
+def message(draw, topic: int):
+    """One sensor message's bytes: well formed or any of the ways one can be bad."""
+    stamp = T0 + draw(st.integers(-30_000_000, 30_000_000))
+    kind = draw(st.sampled_from(["good"] * 6 + ["names", "values", "truncated", "junk", "endian", "huge", "effort"]))
+    names = ("main_mass", "tmd") if kind not in ("names",) else draw(NAMES)
+    n = draw(st.integers(0, 3)) if kind == "values" else len(names)
+    vals = [draw(value) for _ in range(n)]
+    pos, vel = (vals, [0.1] * len(names)) if topic == 0 else ([0.0] * len(names), vals)
+    effort = [1.0] * draw(st.integers(0, 2)) if kind == "effort" else []
+    raw = cdr.encode_joint_state(stamp, list(names), pos, vel, effort, frame_id=draw(st.sampled_from(["", "rig"])))
+    if kind == "truncated":
+        raw = raw[:draw(st.integers(0, len(raw) - 1))]
+    elif kind == "junk":
+        raw = draw(st.binary(min_size=0, max_size=120))
+    elif kind == "endian":
+        raw = b"\x00\x00" + raw[2:]
+    elif kind == "huge":
+        raw = raw + b"\x00" * 1024
+    return raw
+
+
+@st.composite
+def stream(draw):
+    events = []
+    for _ in range(draw(st.integers(1, 60))):
+        what = draw(st.sampled_from(["disp", "vel", "pair", "tick", "tick", "swap"]))
+        if what in ("disp", "vel"):
+            events.append((what, draw(message(0 if what == "disp" else 1)), draw(st.integers(0, 2_000_000))))
+        elif what == "pair":  # the plant's normal output: both topics with one stamp
+            stamp = T0 + draw(st.integers(-30_000_000, 30_000_000))
+            x, v = [draw(finite) for _ in range(2)], [draw(finite) for _ in range(2)]
+            for topic, vals in ((0, x), (1, v)):
+                pos, vel = (vals, [0.0, 0.0]) if topic == 0 else ([0.0, 0.0], vals)
+                events.append(("disp" if topic == 0 else "vel",
+                               cdr.encode_joint_state(stamp, ["main_mass", "tmd"], pos, vel), 150_000))
+        elif what == "tick":
+            events.append(("tick", draw(st.integers(-30_000_000, 60_000_000)), 0))
+        else:
+            events.append(("swap", draw(st.integers(0, len(DESIGNS) - 1)), 0))
+    return events
+
+
+DESIGNS = [design(), design("passive"), design("pd", **{"control.kp": 500.0, "control.kd": 30.0}),
+           design(**{"control.force_limit": 0.5, "control.sensor_timeout": 0.005, "control.max_stamp_skew": 0.0,
+                     "control.max_future_stamp": 0.0, "control.max_position": 0.3, "control.max_velocity": 0.5}),
+           design(**{"design.r1": 1.1})]
+
+
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(events=stream(), first=st.integers(0, len(DESIGNS) - 1), realtime=st.booleans())
+def test_fuzzed_streams_give_the_same_forces_and_counters(events, first, realtime):
+    p = Pair(DESIGNS[first])
+    now = T0
+    for what, a, b in events:
+        if what == "tick":
+            now = T0 + a
+            p.tick(now if realtime else None)
+        elif what == "swap":
+            p.swap(DESIGNS[a])
+        else:
+            stamp = cdr.decode_stamp(a) if len(a) >= 12 else 0
+            p.put(0 if what == "disp" else 1, a, stamp + b if b else 0, now if realtime else None)
+    p.tick(now if realtime else None)
+
+
+@given(u=st.floats(allow_nan=True, allow_infinity=True), stamp=st.integers(-2**31 * 10**9, 2**31 * 10**9 - 1))
+def test_encoded_force_equals_the_python_encoder(u, stamp):
+    assert ctick._ctick.encode_wrench(u, stamp) == ControllerNode._encode_force(u, stamp)
+
+
+def test_every_input_class_is_counted_alike():
+    """A hand-made realtime stream that reaches each status and counter once or more (counts by hand)."""
+    ms = 1_000_000
+
+    def js(stamp, vals, topic):
+        pos, vel = (vals, [0.0, 0.0]) if topic == 0 else ([0.0, 0.0], vals)
+        return cdr.encode_joint_state(T0 + stamp, ["main_mass", "tmd"], pos, vel)
+
+    p = Pair(design())
+    p.tick(T0)  # missing
+    p.put(0, js(0, [1e-6, 0.0], 0), 0, T0)
+    p.put(1, js(2 * ms, [1e-5, 0.0], 1), 0, T0 + 2 * ms)
+    assert p.tick(T0 + 3 * ms) == "skew"  # no common stamp yet
+    p.put(0, js(2 * ms, [1e-6, 2e-6], 0), T0 + 2 * ms + 100_000, T0 + 3 * ms)
+    assert p.tick(T0 + 3 * ms) == "ok"
+    p.put(0, js(2 * ms, [1e-6, 2e-6], 0), 0, T0 + 3 * ms)  # repeated stamp: out of order
+    p.put(0, js(3 * ms, [5.0, 0.0], 0), 0, T0 + 3 * ms)  # implausible
+    assert p.tick(T0 + 3 * ms) == "bad"
+    p.put(0, js(100 * ms, [0.0, 0.0], 0), 0, T0 + 5 * ms)  # future stamp
+    assert p.tick(T0 + 5 * ms) == "bad"
+    p.put(0, js(4 * ms, [0.0, 0.0], 0), 0, T0 + 5 * ms)
+    p.put(1, b"\x00\x01\x00\x00junk", 0, T0 + 5 * ms)  # malformed
+    assert p.tick(T0 + 5 * ms) == "bad"
+    p.put(1, js(5 * ms, [0.0, 0.0], 1), 0, T0 + 5 * ms)
+    p.put(0, js(5 * ms, [0.0, 0.0], 0), 0, T0 + 5 * ms)
+    assert p.tick(T0 + 50 * ms) == "stale"
+    p.swap(design("pd", **{"control.kp": 1e3, "control.kd": 0.0, "control.force_limit": 1.0}))
+    p.put(0, js(60 * ms, [0.5, 0.0], 0), 0, T0 + 60 * ms)
+    p.put(1, js(60 * ms, [0.0, 0.0], 1), 0, T0 + 60 * ms)
+    assert p.tick(T0 + 61 * ms) == "saturated"
+    c = p.c.counters()
+    assert {k: c[k] for k in ("ok", "saturated", "stale", "missing", "bad", "skew", "future_stamp", "out_of_order",
+                              "implausible", "malformed", "latency_count")} == {
+        "ok": 1, "saturated": 1, "stale": 1, "missing": 1, "bad": 3, "skew": 1, "future_stamp": 1,
+        "out_of_order": 1, "implausible": 1, "malformed": 1, "latency_count": 1}
+    assert c["latency_sum_ns"] == 100_000 and c["latency_max_ns"] == 100_000
