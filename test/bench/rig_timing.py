@@ -20,6 +20,13 @@ plant SCHED_FIFO 70 on CPU 0; a node warns and falls back when not permitted), `
 normal scheduler, no pinning, no mlockall), ``spin`` (defaults + a 300 µs busy-wait before each
 tick), ``shm`` (defaults + the Fast DDS profile config/fastdds_shm.xml: shared-memory transport
 only), ``sync`` / ``async`` (defaults + that Fast DDS publication mode).
+``c`` / ``python``: defaults with that controller tick (realtime.tick, docs/ctick.md), side by side;
+``c_gil`` / ``python_gil``: the same with a GIL hog inside the controller's process (a 5 ms
+pure-Python busy loop every 10 ms in its executor thread, TMD_BENCH_GIL_HOG_MS);
+``c_storm`` / ``python_storm``: the same during a parameter storm (150 accepted design changes
+over the run, from this process, as test/bench/tuning_storm.py sends them).
+The tick rows show where the C tick's time goes: take is rcl_take_serialized_message on both
+topics, publish is rcl_publish_serialized_message (rmw: Fast DDS).
 ``--hog`` adds one busy process (a CPU hog) for the run. Set ROS_DOMAIN_ID.
 """
 from __future__ import annotations
@@ -48,6 +55,12 @@ VARIANTS = {  # (extra node arguments, environment) on top of the shipped config
     "sync": ({}, {"RMW_FASTRTPS_PUBLICATION_MODE": "SYNCHRONOUS"}),
     "async": ({}, {"RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS"}),
 }
+for _tick in ("c", "python"):
+    _args = {"controller": ["-p", f"realtime.tick:={_tick}"]}
+    VARIANTS[_tick] = (_args, {})
+    VARIANTS[f"{_tick}_gil"] = (_args, {"TMD_BENCH_GIL_HOG_MS": "5"})
+    VARIANTS[f"{_tick}_storm"] = (_args, {})
+STORM_REQUESTS = 150  #: design changes sent during a *_storm variant's run
 TICK = os.sysconf("SC_CLK_TCK")
 
 
@@ -210,15 +223,67 @@ def stale_while_running(bag: str) -> int | None:
     return stale
 
 
-def _measure(out: str, hog: bool, run) -> dict:
+class Storm(threading.Thread):
+    """A parameter storm on the controller: STORM_REQUESTS design.c1a changes spread over the run,
+    each sent when the previous one was answered (tuning_storm._storm), from a node of this process."""
+
+    def __init__(self, seconds: float):
+        super().__init__(daemon=True)
+        self.seconds = seconds
+        self.answers: list = []
+        self.stop = threading.Event()
+        self.error = ""
+
+    def run(self):
+        import rclpy
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.parameter import Parameter
+
+        from tuning_storm import _storm
+
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx)
+        node = rclpy.create_node("rig_timing_storm", context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        spin = threading.Thread(target=ex.spin, daemon=True)
+        spin.start()
+        try:
+            cli = node.create_client(SetParameters, "/tmd_controller/set_parameters")
+            if not cli.wait_for_service(60):
+                self.error = "no parameter service"
+                return
+            time.sleep(2.0)  # the run under way
+            reqs = [("design.c1a", v, True) for v in (45.0, 50.0, 55.0)]
+            _storm(cli, self.stop, self.answers, reqs, STORM_REQUESTS / max(1.0, self.seconds - 4.0), SetParameters,
+                   Parameter)
+        finally:
+            ex.shutdown(2.0)
+            spin.join(2.0)
+            node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+
+    def summary(self) -> str:
+        ok = sum(1 for _, _, want, got in self.answers if want == got)
+        return f"{ok}/{len(self.answers)} answered right" + (f" ({self.error})" if self.error else "")
+
+
+def _measure(out: str, hog: bool, run, storm: Storm | None = None) -> dict:
     """Call ``run()`` (one tmd-run writing its logs and bag to ``out``) with the CPU sampler and,
-    with ``hog``, one CPU hog beside it; then the CPU figures and both nodes' loop summaries."""
+    with ``hog``, one CPU hog beside it (``storm``: a parameter storm on the controller); then the
+    CPU figures and both nodes' loop summaries."""
     hog_p = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if hog else None
     sampler = CpuSampler()
     sampler.start()
+    if storm is not None:
+        storm.start()
     try:
         run()
     finally:
+        if storm is not None:
+            storm.stop.set()
+            storm.join(15.0)
         sampler.stop.set()
         if hog_p is not None:
             hog_p.kill()
@@ -243,8 +308,12 @@ def run_variant(name: str, seconds: float, hog: bool) -> dict:
         yaml.safe_dump(doc, f)
     saved = {k: os.environ.get(k) for k in env}
     os.environ.update(env)
+    storm = Storm(seconds) if name.endswith("_storm") else None
     try:
-        return _measure(out, hog, lambda: run_once(scenario, out, "run", seconds, extra, lambda: False))
+        res = _measure(out, hog, lambda: run_once(scenario, out, "run", seconds, extra, lambda: False), storm)
+        if storm is not None:
+            res["controller"]["storm_answers"] = storm.summary()
+        return res
     finally:
         for k, v in saved.items():
             os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
@@ -284,7 +353,7 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=60.0, help="simulated = wall seconds per run (default 60)")
     ap.add_argument("--quick", action="store_true", help="15 s runs")
     ap.add_argument("--hog", action="store_true", help="one CPU hog during each run")
-    ap.add_argument("--variants", default="defaults,plain,baseline",
+    ap.add_argument("--variants", default="c,python,c_gil,python_gil,c_storm,python_storm",
                     help="comma-separated, of: " + ", ".join(VARIANTS) + f", baseline (the branch point {BASE})")
     a = ap.parse_args()
     if a.quick:
@@ -315,9 +384,11 @@ def main() -> int:
          lambda r: f"{_f(r['controller'], 'period_err_p99_us')} / {_f(r['controller'], 'period_err_max_us')}"),
         ("controller rate [Hz] / overruns",
          lambda r: f"{_f(r['controller'], 'rate_hz', '{:.1f}')} / {_f(r['controller'], 'overruns')}"),
+        ("parameter storm: answers", lambda r: r["controller"].get("storm_answers", "–")),
         ("stale-input ticks while the plant runs (0) / in all",
          lambda r: f"{_f(r['controller'], 'stale_while_running')} / {_f(r['controller'], 'stale_input')}"),
-    ] + [(f"  tick: {p} p50 / p99 [µs]",
+    ] + [(f"  tick: {p} p50 / p99 [µs]" + {"take": " (C: rcl take, both topics)",
+                                             "publish": " (C: rmw publish)"}.get(p, ""),
           (lambda p: lambda r: f"{_f(r['controller'], p + '_p50_us', '{:.1f}')} / "
                                f"{_f(r['controller'], p + '_p99_us', '{:.1f}')}")(p))
          for p in ("take", "decode", "law", "encode", "publish")] + [

@@ -39,6 +39,7 @@ from tmd_control.core.law import make_law
 from tmd_control.core.params import ParameterError
 from tmd_control.runtime.design_worker import DesignWorker, WorkerError
 from tmd_control.runtime.rate_loop import FixedRateLoop, PhaseTimes, renice_threads
+from tmd_control.ros.ctick import start_bench_gil_hog, start_c_tick
 from tmd_control.ros.diagnostics import controller_health, diagnostic_array
 from tmd_control.ros.polling import LATCHED_QOS, SENSOR_QOS, PolledSubscription, Waiter, io_node
 from tmd_control.ros.process import Interrupted, exit_process, run_node, stop_mark
@@ -182,15 +183,18 @@ class ControllerNode(LifecycleNode):
         self.t_activated = time.monotonic()
         if self.mode == "realtime":
             rate = float(self.get_parameter("control.rate_hz").value)
-            self.loop = FixedRateLoop(
-                rate, self._tick, priority=int(self.get_parameter("realtime.priority").value),
-                cpu=int(self.get_parameter("realtime.cpu").value),
-                lock_memory=bool(self.get_parameter("realtime.lock_memory").value),
-                name="tmd_control_loop", on_error=self._loop_failed)
-            for w in self.loop.start():
-                self.get_logger().warning(w)
+            self.loop = start_c_tick(self, rate)  # the C tick where built and the law allows (else None)
+            if self.loop is None:
+                self.loop = FixedRateLoop(
+                    rate, self._tick, priority=int(self.get_parameter("realtime.priority").value),
+                    cpu=int(self.get_parameter("realtime.cpu").value),
+                    lock_memory=bool(self.get_parameter("realtime.lock_memory").value),
+                    name="tmd_control_loop", on_error=self._loop_failed)
+                for w in self.loop.start():
+                    self.get_logger().warning(w)
             for w in renice_threads(int(self.get_parameter("realtime.helper_nice").value), HELPER_THREADS, ("dds.",)):
                 self.get_logger().warning(w)
+            start_bench_gil_hog(self)  # a benchmark's option (TMD_BENCH_GIL_HOG_MS), else nothing
         self._closed = False
         self.active_flag = True
         if self.mode == "lockstep":
@@ -435,8 +439,12 @@ class ControllerNode(LifecycleNode):
             self.tuning["worker_errors"] += 1
             self.get_logger().error(f"parameter change rejected: {e}")
             return SetParametersResult(successful=False, reason=str(e))
-        self.core.swap(Active(design, make_law(design.control, design.gains), design.control.force_limit,
-                              policy))  # whole, between two ticks
+        try:
+            self.core.swap(Active(design, make_law(design.control, design.gains), design.control.force_limit,
+                                  policy))  # whole, between two ticks
+        except ValueError as e:  # the C tick cannot run this law (tmd_control.ros.ctick)
+            self.tuning["refused"] += 1
+            return SetParametersResult(successful=False, reason=str(e))
         self._values = values
         self.tuning["accepted"] += 1
         self._log_tuning(f"parameter change accepted: {sorted(names)}")

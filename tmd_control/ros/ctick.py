@@ -17,6 +17,8 @@ says why the C tick cannot run a given design.
 """
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import rclpy  # noqa: F401 - loads librcl and its middleware before the extension links to them
 
@@ -100,6 +102,9 @@ class CTickLoop:
         self._loop = _ctick.Loop(sub_disp.handle.pointer, sub_vel.handle.pointer, pub_force.handle.pointer,
                                  int(round(1e9 / rate_hz)), gains_block(active), priority, cpu, lock_memory, window)
         self.rings = RingStats(self._loop, self.period)
+        #: the node reads these as it reads FixedRateLoop.stats and its PhaseTimes
+        self.stats = _LoopCounts(self)
+        self.phases = _Summary(self.rings.phase_summary)
         self._entered: list = []
         self._stopped = False
 
@@ -132,17 +137,57 @@ class CTickLoop:
         return self._loop.snapshot()
 
 
+class _Summary:
+    def __init__(self, fn):
+        self.summary = fn
+
+
+class _LoopCounts:
+    """The C loop's counts and summary as FixedRateLoop.stats (LoopStats) shows them."""
+
+    def __init__(self, loop: CTickLoop):
+        self._loop = loop
+
+    def summary(self, last: int | None = None) -> dict[str, float]:
+        return self._loop.rings.loop_summary(self._loop.snapshot(), last)
+
+    ticks = property(lambda self: self._loop.snapshot()["ticks"])
+    overruns = property(lambda self: self._loop.snapshot()["overruns"])
+    skipped = property(lambda self: self._loop.snapshot()["skipped"])
+
+
 def counters_of(snapshot: dict) -> Counters:
     """The snapshot's counters as the core's Counters (the node's summary and health read those)."""
     return Counters(**snapshot["counters"])
 
 
 class CTickCore:
-    """What the node sees of the core while the C loop runs: ``active``, ``counters``, ``swap``."""
+    """What the node sees of the core while the C loop runs: ``active``, ``counters``, ``swap``;
+    a zero-force tick is logged at most once a second (as the Python tick does) by a 1 Hz thread."""
 
-    def __init__(self, loop: CTickLoop, active: Active):
+    def __init__(self, loop: CTickLoop, active: Active, logger=None):
         self.loop = loop
         self.active = active
+        self._logger = logger
+        self._stop = threading.Event()
+        self._zero = 0
+        if logger is not None:
+            threading.Thread(target=self._warn_zero, name="tmd_ctick_warn", daemon=True).start()
+
+    def _warn_zero(self) -> None:
+        while not self._stop.wait(1.0):
+            snap = self.loop.snapshot()
+            st = snap["status"]
+            zero = snap["ticks"] - st["ok"] - st["saturated"]
+            if zero > self._zero:
+                worst = max((k for k in st if k not in ("ok", "saturated")), key=st.get)
+                self._logger.warning(f"zero force: {worst} input ({snap['counters']['last_problem']})")
+            self._zero = zero
+            if not snap["running"]:
+                return
+
+    def close(self) -> None:
+        self._stop.set()
 
     @property
     def counters(self) -> Counters:
@@ -155,3 +200,42 @@ class CTickCore:
                              f"realtime.tick:=python to run it")
         self.loop.swap(active)
         self.active = active
+
+
+def start_c_tick(node, rate_hz: float) -> CTickLoop | None:
+    """The node's realtime loop in C, started, with ``node.core`` and ``node.phases`` replaced by its
+    views; None (said once in the log) when realtime.tick, the build or the law asks for the Python tick."""
+    tick = str(node.get_parameter("realtime.tick").value)
+    why = unavailable(tick, node.core.active)
+    if why is not None:
+        (node.get_logger().info if tick == "python" else node.get_logger().warning)(f"realtime tick: Python ({why})")
+        return None
+    get = lambda name: node.get_parameter(name).value  # noqa: E731
+    loop = CTickLoop(node.poll_disp.sub, node.poll_vel.sub, node.pub_force, rate_hz, node.core.active,
+                     priority=int(get("realtime.priority")), cpu=int(get("realtime.cpu")),
+                     lock_memory=bool(get("realtime.lock_memory")))
+    for w in loop.start():
+        node.get_logger().warning(w)
+    node.core = CTickCore(loop, node.core.active, node.get_logger())
+    node.phases = loop.phases
+    node.get_logger().info("realtime tick: C (tmd_control.ros._ctick; the loop never waits for the GIL)")
+    return loop
+
+
+def start_bench_gil_hog(node) -> None:
+    """Benchmark option (test/bench/rig_timing.py): with TMD_BENCH_GIL_HOG_MS=m, a pure-Python busy
+    loop of m ms every 10 ms in the node's executor thread, holding the GIL the Python tick needs."""
+    import os
+    import time
+
+    ms = float(os.environ.get("TMD_BENCH_GIL_HOG_MS", "0") or 0)
+    if ms <= 0:
+        return
+
+    def hog():
+        end = time.perf_counter() + ms * 1e-3
+        while time.perf_counter() < end:
+            pass
+
+    node.get_logger().warning(f"benchmark: a {ms:g} ms pure-Python busy loop every 10 ms in the executor")
+    node._bench_gil_hog = node.create_timer(0.01, hog)

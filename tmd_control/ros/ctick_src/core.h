@@ -111,6 +111,8 @@ typedef struct {
   int64_t stamp_ns;
   uint32_t count;       /* names */
   int64_t i_main, i_tmd; /* first index of "main_mass" / "tmd", -1 when absent */
+  const uint8_t *name[CT_JOINTS]; /* the first two names' bytes (for the error text) */
+  uint32_t name_len[CT_JOINTS];
   uint32_t len[3];      /* position, velocity, effort lengths */
   const uint8_t *seq[3];
 } ct_joint_state;
@@ -150,6 +152,10 @@ static int ct_decode_joint_state(const uint8_t *data, uint64_t size, ct_joint_st
   m->i_main = m->i_tmd = -1;
   for (uint32_t k = 0; k < count; k++) {
     if (!rd_u32(&r, &u) || !rd_take(&r, u, &p)) goto fail;
+    if (k < CT_JOINTS) {
+      m->name[k] = p;
+      m->name_len[k] = u;
+    }
     if (m->i_main < 0 && name_is(p, u, "main_mass")) m->i_main = k;
     if (m->i_tmd < 0 && name_is(p, u, "tmd")) m->i_tmd = k;
   }
@@ -176,6 +182,21 @@ static double seq_at(const uint8_t *seq, int64_t k) {
   double v;
   memcpy(&v, seq + 8 * k, 8);
   return v;
+}
+
+/* Python's repr of a name (bytes[:-1] decoded) for the plain ASCII ones; other bytes as \xNN. */
+static void name_repr(char *out, size_t room, const uint8_t *p, uint32_t n) {
+  size_t o = 0;
+  uint32_t len = n ? n - 1 : 0;
+  if (room < 8) return;
+  out[o++] = '\'';
+  for (uint32_t i = 0; i < len && o + 6 < room; i++) {
+    uint8_t ch = p[i];
+    if (ch >= 0x20 && ch < 0x7f && ch != '\'' && ch != '\\') out[o++] = (char)ch;
+    else o += (size_t)snprintf(out + o, room - o, "\\x%02x", ch);
+  }
+  out[o++] = '\'';
+  out[o] = 0;
 }
 
 /* sample_from_cdr + parse_joints: field 0 position (relative_displacement), 1 velocity. */
@@ -206,7 +227,10 @@ static void ct_sample_from_cdr(const uint8_t *data, uint64_t size, int64_t recei
   }
   if (m.i_main < 0 || m.i_tmd < 0) {
     s->error = 1;
-    snprintf(s->text, CT_PROBLEM, "%s: joint names are not ['main_mass', 'tmd']", what);
+    char a[80], b[80];
+    name_repr(a, sizeof a, m.name[0], m.name_len[0]);
+    name_repr(b, sizeof b, m.name[1], m.name_len[1]);
+    snprintf(s->text, CT_PROBLEM, "%s: joint names [%s, %s], expected ['main_mass', 'tmd']", what, a, b);
     return;
   }
   double a = seq_at(m.seq[field], m.i_main), b = seq_at(m.seq[field], m.i_tmd);
