@@ -1,0 +1,96 @@
+"""The controller node on the C tick (realtime.tick): which tick runs, its forces over rcl, its
+independence from the GIL, live tuning through the gain block."""
+import sys
+import time
+
+import pytest
+
+from ros_helpers import wait_for
+from test_controller_node import Rig, activate, hand_force, make_controller, ros  # noqa: F401 (fixture)
+
+from tmd_control.ros import ctick
+
+pytestmark = [pytest.mark.timeout(90), pytest.mark.ros,
+              pytest.mark.skipif(ctick._ctick is None, reason=str(ctick.BUILD_PROBLEM))]
+
+
+def test_the_c_tick_is_the_default_and_python_is_a_parameter(ros):  # noqa: F811
+    from tmd_control.runtime.rate_loop import FixedRateLoop
+
+    c = make_controller(ros)
+    activate(c)
+    assert isinstance(c.loop, ctick.CTickLoop)
+    c.stop_and_zero()
+    p = make_controller(ros, **{"realtime.tick": "python"})
+    activate(p)
+    assert isinstance(p.loop, FixedRateLoop)
+    p.stop_and_zero()
+
+
+def test_a_law_that_needs_python_runs_on_the_python_tick(ros):  # noqa: F811
+    from tmd_control.runtime.rate_loop import FixedRateLoop
+
+    from tmd_control.core.controller import active_from_params
+
+    assert "needs Python" in ctick.unavailable("c", active_from_params(
+        {"control.law": "excitation", "excitation.amplitude": 1.0}))
+    node = make_controller(ros, **{"control.law": "excitation", "excitation.amplitude": 1.0})
+    activate(node)
+    assert isinstance(node.loop, FixedRateLoop)
+    node.stop_and_zero()
+
+
+def test_c_tick_forces_over_rcl_equal_the_law_and_follow_live_tuning(ros):  # noqa: F811
+    node = make_controller(ros)
+    rig = Rig(ros)
+    activate(node)
+    assert wait_for(rig.connected)
+    x, v = (1e-3, 2e-3), (1e-2, -1e-2)
+    want = hand_force(*x, *v)
+    stamp = time.time_ns()
+
+    def force_near(u):
+        rig.send(time.time_ns(), x, v)
+        return bool(rig.forces) and abs(rig.forces[-1][1] - u) < 1e-9 * max(1.0, abs(u))
+
+    assert wait_for(lambda: force_near(want), 10), (rig.forces[-1:], want)
+    assert rig.forces[-1][0] > stamp  # stamped with the sensor's stamp
+    from rclpy.parameter import Parameter
+
+    r = node.set_parameters([Parameter("design.c1a", value=80.0)])
+    assert r[0].successful, r[0].reason
+    want2 = hand_force(*x, *v, c1a=80.0)
+    assert wait_for(lambda: force_near(want2), 10), (rig.forces[-1:], want2)
+    c = node.core.counters
+    assert c.ok > 0 and c.latency_count > 0
+    s = node._summary()  # the loop summary's and /diagnostics' figures, from the C loop
+    assert s["ticks"] > 0 and s["publish_p50_us"] > 0 and s["ok_ticks"] >= c.ok
+
+
+def _ticks_while_the_gil_is_held(node, seconds: float) -> int:
+    """Ticks the loop made while this thread held the GIL for ``seconds`` (no other Python thread ran)."""
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(100.0)  # no GIL hand-over during the busy loop
+    try:
+        n0 = node.loop.stats.ticks
+        end = time.perf_counter() + seconds
+        while time.perf_counter() < end:
+            pass
+        return node.loop.stats.ticks - n0  # read before any other Python thread gets the GIL
+    finally:
+        sys.setswitchinterval(old)
+
+
+def test_the_c_loop_ticks_while_python_holds_the_gil_and_the_python_loop_does_not(ros):  # noqa: F811
+    c = make_controller(ros)
+    activate(c)
+    assert wait_for(lambda: c.loop.stats.ticks > 100, 10)
+    c_ticks = _ticks_while_the_gil_is_held(c, 0.3)
+    c.stop_and_zero()
+    p = make_controller(ros, **{"realtime.tick": "python"})
+    activate(p)
+    assert wait_for(lambda: p.loop.stats.ticks > 100, 10)
+    p_ticks = _ticks_while_the_gil_is_held(p, 0.3)
+    p.stop_and_zero()
+    assert p_ticks <= 1  # the Python tick needs the GIL: at most the tick under way when it was taken
+    assert c_ticks >= 100, c_ticks  # 300 at 1 kHz; a third of that on a loaded machine
