@@ -23,8 +23,8 @@ only), ``sync`` / ``async`` (defaults + that Fast DDS publication mode).
 ``c`` / ``python``: defaults with that controller tick (realtime.tick, docs/ctick.md), side by side;
 ``c_gil`` / ``python_gil``: the same with a GIL hog inside the controller's process (a 5 ms
 pure-Python busy loop every 10 ms in its executor thread, TMD_BENCH_GIL_HOG_MS);
-``c_storm`` / ``python_storm``: the same during a parameter storm (150 accepted design changes
-over the run, from this process, as test/bench/tuning_storm.py sends them).
+``c_storm`` / ``python_storm``: the same during a parameter storm (150 set-parameter
+requests over the run, valid and invalid, from this process, as test/bench/tuning_storm.py sends them).
 The tick rows show where the C tick's time goes: take is rcl_take_serialized_message on both
 topics, publish is rcl_publish_serialized_message (rmw: Fast DDS).
 ``--hog`` adds one busy process (a CPU hog) for the run. Set ROS_DOMAIN_ID.
@@ -224,7 +224,7 @@ def stale_while_running(bag: str) -> int | None:
 
 
 class Storm(threading.Thread):
-    """A parameter storm on the controller: STORM_REQUESTS design.c1a changes spread over the run,
+    """A parameter storm on the controller: STORM_REQUESTS set-parameter requests spread over the run,
     each sent when the previous one was answered (tuning_storm._storm), from a node of this process."""
 
     def __init__(self, seconds: float):
@@ -240,7 +240,8 @@ class Storm(threading.Thread):
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.parameter import Parameter
 
-        from tuning_storm import _storm
+        from tuning_storm import _storm  # puts test/ on the path
+        from test_faults_tuning import requests
 
         ctx = rclpy.Context()
         rclpy.init(context=ctx)
@@ -254,8 +255,9 @@ class Storm(threading.Thread):
             if not cli.wait_for_service(60):
                 self.error = "no parameter service"
                 return
-            time.sleep(2.0)  # the run under way
-            reqs = [("design.c1a", v, True) for v in (45.0, 50.0, 55.0)]
+            reqs = requests()  # valid and invalid changes, as tuning_storm.py sends them
+            warm: list = []  # one change answered first: the controller is configured, its worker started
+            _storm(cli, self.stop, warm, reqs[:1], 0.0, SetParameters, Parameter, once=True)
             _storm(cli, self.stop, self.answers, reqs, STORM_REQUESTS / max(1.0, self.seconds - 4.0), SetParameters,
                    Parameter)
         finally:

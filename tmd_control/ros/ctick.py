@@ -170,19 +170,25 @@ class CTickCore:
         self.active = active
         self._logger = logger
         self._stop = threading.Event()
-        self._zero = 0
         if logger is not None:
             threading.Thread(target=self._warn_zero, name="tmd_ctick_warn", daemon=True).start()
 
     def _warn_zero(self) -> None:
+        seen: dict[str, int] = {}
+        errors = {"take_errors": 0, "publish_errors": 0}
         while not self._stop.wait(1.0):
             snap = self.loop.snapshot()
-            st = snap["status"]
-            zero = snap["ticks"] - st["ok"] - st["saturated"]
-            if zero > self._zero:
-                worst = max((k for k in st if k not in ("ok", "saturated")), key=st.get)
+            for key, n in errors.items():
+                if snap[key] > n:
+                    call = "rcl_take_serialized_message" if key == "take_errors" else "rcl_publish_serialized_message"
+                    self._logger.error(f"{call} failed {snap[key] - n} times in the last second "
+                                       f"({snap[key]} in all); the loop goes on")
+                    errors[key] = snap[key]
+            new = {k: n - seen.get(k, 0) for k, n in snap["status"].items() if k not in ("ok", "saturated")}
+            seen = snap["status"]
+            if any(new.values()):
+                worst = max(new, key=new.get)  # the commonest zero-force status of the last second
                 self._logger.warning(f"zero force: {worst} input ({snap['counters']['last_problem']})")
-            self._zero = zero
             if not snap["running"]:
                 return
 
@@ -239,3 +245,30 @@ def start_bench_gil_hog(node) -> None:
 
     node.get_logger().warning(f"benchmark: a {ms:g} ms pure-Python busy loop every 10 ms in the executor")
     node._bench_gil_hog = node.create_timer(0.01, hog)
+
+
+class SerializedPublishers:
+    """Publishers whose CDR messages go out together through the extension, without the GIL (the
+    plant's four a tick): one call instead of four rclpy publishes. Holds rclpy's handles in use
+    until :meth:`close`; None from :func:`serialized_publishers` where the extension is not built."""
+
+    def __init__(self, pubs):
+        self._pubs = list(pubs)
+        self._handles = [p.handle for p in self._pubs]
+        for h in self._handles:
+            h.__enter__()
+        self._ptrs = {id(p): h.pointer for p, h in zip(self._pubs, self._handles)}
+        self.errors = 0  #: messages rcl refused
+
+    def publish(self, messages) -> None:
+        """``messages``: (rclpy Publisher of this set, CDR bytes) pairs, published in order."""
+        ptrs = tuple(self._ptrs[id(p)] for p, _ in messages)
+        self.errors += _ctick.publish_serialized(ptrs, tuple(d for _, d in messages))
+
+    def close(self) -> None:
+        while self._handles:
+            self._handles.pop().__exit__(None, None, None)
+
+
+def serialized_publishers(pubs) -> SerializedPublishers | None:
+    return SerializedPublishers(pubs) if _ctick is not None else None

@@ -356,8 +356,43 @@ static PyObject *encode_wrench(PyObject *m, PyObject *args) {
   return PyBytes_FromStringAndSize((const char *)out, CT_WRENCH_BYTES);
 }
 
+#define CT_MAX_BATCH 8
+
+/* publish_serialized(pointers, datas): rcl_publish_serialized_message of each datas[i] on the
+ * rcl_publisher_t at pointers[i], all with the GIL released (the plant's four messages a tick). */
+static PyObject *publish_serialized(PyObject *m, PyObject *args) {
+  PyObject *ptrs, *datas;
+  Py_buffer buf[CT_MAX_BATCH];
+  const rcl_publisher_t *pub[CT_MAX_BATCH];
+  int errors = 0;
+  if (!PyArg_ParseTuple(args, "O!O!", &PyTuple_Type, &ptrs, &PyTuple_Type, &datas)) return NULL;
+  Py_ssize_t n = PyTuple_GET_SIZE(ptrs);
+  if (n != PyTuple_GET_SIZE(datas) || n > CT_MAX_BATCH)
+    return PyErr_Format(PyExc_ValueError, "publish_serialized: %zd publishers, %zd messages (at most %d, equal)", n,
+                        PyTuple_GET_SIZE(datas), CT_MAX_BATCH);
+  for (Py_ssize_t i = 0; i < n; i++) {
+    pub[i] = (const rcl_publisher_t *)(uintptr_t)PyLong_AsUnsignedLongLong(PyTuple_GET_ITEM(ptrs, i));
+    if (PyErr_Occurred() || PyObject_GetBuffer(PyTuple_GET_ITEM(datas, i), &buf[i], PyBUF_SIMPLE) < 0) {
+      for (Py_ssize_t j = 0; j < i; j++) PyBuffer_Release(&buf[j]);
+      return NULL;
+    }
+  }
+  Py_BEGIN_ALLOW_THREADS for (Py_ssize_t i = 0; i < n; i++) {
+    rcl_serialized_message_t msg = {buf[i].buf, (size_t)buf[i].len, (size_t)buf[i].len,
+                                    rcutils_get_default_allocator()};
+    if (rcl_publish_serialized_message(pub[i], &msg, NULL) != RCL_RET_OK) {
+      rcutils_reset_error();
+      errors++;
+    }
+  }
+  Py_END_ALLOW_THREADS for (Py_ssize_t i = 0; i < n; i++) PyBuffer_Release(&buf[i]);
+  return PyLong_FromLong(errors);
+}
+
 static PyMethodDef module_methods[] = {
     {"encode_wrench", encode_wrench, METH_VARARGS, "encode_wrench(u, stamp_ns) -> WrenchStamped CDR bytes"},
+    {"publish_serialized", publish_serialized, METH_VARARGS,
+     "publish_serialized(pointers, datas) -> errors: each CDR message on its rcl publisher, without the GIL"},
     {NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_ctick", "The controller's tick and loop in C", -1,
