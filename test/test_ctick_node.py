@@ -94,3 +94,46 @@ def test_the_c_loop_ticks_while_python_holds_the_gil_and_the_python_loop_does_no
     p.stop_and_zero()
     assert p_ticks <= 1  # the Python tick needs the GIL: at most the tick under way when it was taken
     assert c_ticks >= 100, c_ticks  # 300 at 1 kHz; a third of that on a loaded machine
+
+
+class _FakeRig:
+    """Any state: the plant's messages of it, from the node's encoders and from the C step."""
+
+    def __init__(self, r):
+        self.s = tuple(r.uniform(-1, 1, 5))
+        self.g = dict(zip(("z0", "z1", "z2", "v0", "v1", "v2", "F"), r.uniform(-1, 1, 7)))
+        self.u_applied = float(r.uniform(-5, 5))
+
+    def sample(self):
+        return self.s
+
+    def truth(self):
+        return self.g
+
+
+def test_the_plants_c_step_publishes_the_bytes_of_its_python_encoders(ros):  # noqa: F811
+    import types
+
+    import numpy as np
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from tmd_plant_sim.node import PlantNode
+
+    n = ros.add(Node("step_test", context=ros.context))
+    pubs = {name: n.create_publisher(WrenchStamped if name == "pub_dist" else JointState, topic, 10)
+            for name, topic in (("pub_disp", "d"), ("pub_vel", "v"), ("pub_truth", "t"), ("pub_dist", "f"))}
+    r = np.random.default_rng(5)
+    fake = types.SimpleNamespace(rig=_FakeRig(r), pub_clock=None, **pubs)
+    fake._encode_truth = types.MethodType(PlantNode._encode_truth, fake)
+    step = ctick.StepPublisher(PlantNode._encode_step(fake, 0))
+    try:
+        for stamp in (0, 1_700_000_000_123_456_789, 17 * 10**9 + 5):
+            fake.rig = _FakeRig(r)
+            step.publish(stamp, ctick.plant_step_values(fake.rig))
+            want = PlantNode._encode_step(fake, stamp)
+            assert [step.last(i) for i in range(4)] == [d for _, d in want]
+        assert step.errors == 0
+    finally:
+        step.close()

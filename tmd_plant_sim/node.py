@@ -34,6 +34,7 @@ from tmd_control.recording import cdr
 from tmd_control.ros import params as rp
 from tmd_control.core.params import ParameterError
 from tmd_control.runtime.rate_loop import FixedRateLoop, PhaseTimes, Ring, renice_threads
+from tmd_control.ros.ctick import plant_step_publisher, plant_step_values
 from tmd_control.ros.diagnostics import diagnostic_array
 from tmd_control.ros.polling import PROGRESS_QOS, SENSOR_QOS, PolledSubscription, Waiter, io_node
 from tmd_control.ros.process import exit_process, run_node
@@ -58,6 +59,8 @@ class LagError(RuntimeError):
 
 class PlantNode(Node):
     """Publishes sensors and ground truth, takes the actuator force, integrates the Rig."""
+
+    _c_step = None  #: realtime: the step's encode and publishes in C (tmd_control.ros.ctick), or None
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
@@ -150,6 +153,7 @@ class PlantNode(Node):
             return 0
         self.get_logger().info("stepping from t = 0")
         if self.mode == "realtime":
+            self._c_step = plant_step_publisher(self)
             self.loop = FixedRateLoop(
                 self.rate, self._realtime_tick, name="tmd_plant_loop", on_error=self._failed,
                 priority=int(self.get_parameter("realtime.priority").value),
@@ -179,6 +183,9 @@ class PlantNode(Node):
             st = {**self.loop.stats.summary(), **self._latency_summary(), **self._lag_summary(),
                   **self.rt_phases.summary(), "watchdog_faults": self.rig.watchdog_faults}
             self.get_logger().info("loop summary: " + json.dumps({k: round(v, 3) for k, v in st.items()}))
+            if self._c_step is not None and not self.loop.running:
+                self._c_step.close()
+                self._c_step = None
         if self.thread is not None:
             self.thread.join(1.5)
             if self.thread.is_alive():
@@ -277,10 +284,15 @@ class PlantNode(Node):
             return False
         t1 = clock()
         stamp = self._origin_ns + self.rig.k * self.period_ns  # the time of this step's own state
-        messages = self._encode_step(stamp)
-        t2 = clock()
-        for pub, data in messages:
-            pub.publish(data)
+        if self._c_step is not None:  # encode and the four publishes in C, without the GIL
+            values = plant_step_values(self.rig)
+            t2 = clock()
+            self._c_step.publish(stamp, values)
+        else:
+            messages = self._encode_step(stamp)
+            t2 = clock()
+            for pub, data in messages:
+                pub.publish(data)
         t3 = clock()
         self.lag.append(time.time_ns() - stamp)
         arrivals += self._take_forces()

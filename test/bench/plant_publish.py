@@ -1,10 +1,12 @@
-"""The plant's four publishes a tick: rclpy's Publisher.publish vs the extension's publish_serialized.
+"""The plant's encode and four publishes a tick: Python's encoders + rclpy publish vs the extension's Step.
 
     python test/bench/plant_publish.py [--ticks N] [--gil]
 
-Four JointState/WrenchStamped-sized CDR messages (the plant's sensors, ground truth and
-disturbance) a tick at 1 kHz, to a subscriber in another process, published both ways in
-alternating blocks of the same run; prints the time of a tick's four publishes p50/p99/max [µs].
+The plant's four messages (sensors, ground truth, disturbance) a tick at 1 kHz, to a subscriber
+in another process, encoded and published both ways in alternating blocks of 500 ticks of the
+same run: tmd_control.recording.cdr's encoders and rclpy's Publisher.publish, or
+tmd_control.ros.ctick.StepPublisher (templates filled and published in C without the GIL);
+prints a tick's encode + four publishes p50/p99/max [µs].
 ``--gil``: a Python thread busy beside the publisher (the plant's helpers competing for the GIL).
 Set ROS_DOMAIN_ID.
 """
@@ -66,7 +68,15 @@ def main() -> int:
                 for t in TOPICS]
         while any(p.get_subscription_count() == 0 for p in pubs):
             time.sleep(0.05)
-        fast = ctick.serialized_publishers(pubs)
+        def encode(s):
+            return [(pubs[0], cdr.encode_joint_state(s, ["main_mass", "tmd"], (1e-3, 2e-3))),
+                    (pubs[1], cdr.encode_joint_state(s, ["main_mass", "tmd"], (), (1e-2, 2e-2))),
+                    (pubs[2], cdr.encode_joint_state(s, ["floor", "main_mass", "tmd"], (0.0,) * 3, (0.0,) * 3,
+                                                     (0.0,) * 3)),
+                    (pubs[3], cdr.encode_wrench_stamped(s, (1.0, 0.0, 0.0), frame_id="main_mass"))]
+
+        fast = ctick.StepPublisher(encode(0))
+        values = (1e-3, 2e-3, 1e-2, 2e-2) + (0.0,) * 9 + (1.0,) + (0.0,) * 5
         stop = threading.Event()
         if a.gil:
             threading.Thread(target=lambda: [None for _ in iter(stop.is_set, True)], daemon=True).start()
@@ -75,24 +85,19 @@ def main() -> int:
         t_next = time.perf_counter()
         for k in range(a.ticks):
             s = time.time_ns()
-            msgs = [(pubs[0], cdr.encode_joint_state(s, ["main_mass", "tmd"], (1e-3, 2e-3))),
-                    (pubs[1], cdr.encode_joint_state(s, ["main_mass", "tmd"], (), (1e-2, 2e-2))),
-                    (pubs[2], cdr.encode_joint_state(s, ["floor", "main_mass", "tmd"], (0.0,) * 3, (0.0,) * 3,
-                                                     (0.0,) * 3)),
-                    (pubs[3], cdr.encode_wrench_stamped(s, (1.0, 0.0, 0.0), frame_id="main_mass"))]
             way = "C" if (k // 500) % 2 else "rclpy"
             t0 = time.perf_counter()
             if way == "C":
-                fast.publish(msgs)
+                fast.publish(s, values)
             else:
-                for p, d in msgs:
+                for p, d in encode(s):
                     p.publish(d)
             times[way].append(time.perf_counter() - t0)
             t_next += period
             time.sleep(max(0.0, t_next - time.perf_counter()))
         stop.set()
         fast.close()
-        print(f"four publishes a tick, {a.ticks} ticks{' + a GIL-busy thread' if a.gil else ''}, "
+        print(f"encode + four publishes a tick, {a.ticks} ticks{' + a GIL-busy thread' if a.gil else ''}, "
               f"load {os.getloadavg()[0]:.2f}")
         for way, v in times.items():
             v = np.array(v[50:]) * 1e6

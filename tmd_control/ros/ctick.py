@@ -247,28 +247,62 @@ def start_bench_gil_hog(node) -> None:
     node._bench_gil_hog = node.create_timer(0.01, hog)
 
 
-class SerializedPublishers:
-    """Publishers whose CDR messages go out together through the extension, without the GIL (the
-    plant's four a tick): one call instead of four rclpy publishes. Holds rclpy's handles in use
-    until :meth:`close`; None from :func:`serialized_publishers` where the extension is not built."""
+def _float_offsets(data: bytes, wrench: bool) -> tuple[int, ...]:
+    """Byte offsets of every float64 of a JointState's (position, velocity, effort) or a WrenchStamped's six."""
+    from tmd_control.recording import cdr
 
-    def __init__(self, pubs):
-        self._pubs = list(pubs)
-        self._handles = [p.handle for p in self._pubs]
+    fields = cdr._wrench_fields(data) if wrench else cdr._joint_state_fields(data)[1]
+    return tuple(off + 8 * i for off, n in fields for i in range(n))
+
+
+class StepPublisher:
+    """A node's messages of one tick, encoded and published by the extension without the GIL: the
+    CDR of each message comes once from the Python encoders (a template); each tick sets its stamp
+    and floats (in the order the encoder took them) and publishes all, in order, in one call.
+    Holds rclpy's publisher handles in use until :meth:`close`."""
+
+    def __init__(self, templates):
+        """``templates``: (rclpy Publisher, CDR bytes of one message it publishes) pairs."""
+        self._handles = [pub.handle for pub, _ in templates]
         for h in self._handles:
             h.__enter__()
-        self._ptrs = {id(p): h.pointer for p, h in zip(self._pubs, self._handles)}
-        self.errors = 0  #: messages rcl refused
+        offsets = tuple(_float_offsets(data, pub.msg_type.__name__ == "WrenchStamped") for pub, data in templates)
+        self.slots = sum(map(len, offsets))  #: floats a tick
+        self._step = _ctick.Step(tuple(h.pointer for h in self._handles), tuple(d for _, d in templates), offsets)
 
-    def publish(self, messages) -> None:
-        """``messages``: (rclpy Publisher of this set, CDR bytes) pairs, published in order."""
-        ptrs = tuple(self._ptrs[id(p)] for p, _ in messages)
-        self.errors += _ctick.publish_serialized(ptrs, tuple(d for _, d in messages))
+    def publish(self, stamp_ns: int, values: tuple) -> None:
+        """Every message stamped ``stamp_ns`` with ``values`` (all messages' floats, in order), published."""
+        self._step.publish(stamp_ns, values)
+
+    @property
+    def errors(self) -> int:
+        """Messages rcl refused so far."""
+        return self._step.errors
+
+    def last(self, i: int) -> bytes:
+        return self._step.last(i)
 
     def close(self) -> None:
         while self._handles:
             self._handles.pop().__exit__(None, None, None)
 
 
-def serialized_publishers(pubs) -> SerializedPublishers | None:
-    return SerializedPublishers(pubs) if _ctick is not None else None
+def plant_step_publisher(node) -> StepPublisher | None:
+    """The plant's realtime step messages (relative_displacement, relative_velocity, ground_truth,
+    disturbance_force) through the extension; None (said once) for realtime.tick python or no build."""
+    tick = str(node.get_parameter("realtime.tick").value)
+    if tick != "c" or _ctick is None:
+        node.get_logger().info("realtime publishing: Python (" + (BUILD_PROBLEM or f"realtime.tick = {tick!r}") + ")")
+        return None
+    step = StepPublisher(node._encode_step(0))  # realtime: no /clock; the node's own encoders give the layout
+    node.get_logger().info("realtime publishing: C (encode and the four publishes without the GIL)")
+    return step
+
+
+def plant_step_values(rig) -> tuple:
+    """The floats of the plant's step messages, in the order of tmd_plant_sim.node's _encode_step:
+    (x1, x2), (ẋ1, ẋ2), ground truth (z0, z1, z2, ż0, ż1, ż2, 0, u, 0), disturbance (F, 0, 0, 0, 0, 0)."""
+    x1, x2, v1, v2, _ = rig.sample()
+    g = rig.truth()
+    return (x1, x2, v1, v2, g["z0"], g["z1"], g["z2"], g["v0"], g["v1"], g["v2"], 0.0, rig.u_applied, 0.0,
+            g["F"], 0.0, 0.0, 0.0, 0.0, 0.0)

@@ -166,10 +166,7 @@ static void loop_free(ct_loop *L) {
   for (int i = 0; i < CT_NPHASE; i++) free(L->phase[i].buf);
   for (int i = 0; i < 2; i++)
     for (int j = 0; j < 2; j++)
-      if (L->in[i][j].buffer) {
-        rmw_serialized_message_fini(&L->in[i][j]);
-        rcutils_reset_error();
-      }
+      if (L->in[i][j].buffer && rmw_serialized_message_fini(&L->in[i][j]) != RMW_RET_OK) rcutils_reset_error();
   free(L);
 }
 
@@ -358,52 +355,159 @@ static PyObject *encode_wrench(PyObject *m, PyObject *args) {
 
 #define CT_MAX_BATCH 8
 
-/* publish_serialized(pointers, datas): rcl_publish_serialized_message of each datas[i] on the
- * rcl_publisher_t at pointers[i], all with the GIL released (the plant's four messages a tick). */
-static PyObject *publish_serialized(PyObject *m, PyObject *args) {
-  PyObject *ptrs, *datas;
-  Py_buffer buf[CT_MAX_BATCH];
+/* ---- Step: a node's messages of one tick from templates, filled and published without the GIL ---- */
+#define CT_MAX_BATCH 8
+
+typedef struct {
+  PyObject_HEAD Py_ssize_t n;        /* messages */
   const rcl_publisher_t *pub[CT_MAX_BATCH];
-  int errors = 0;
-  if (!PyArg_ParseTuple(args, "O!O!", &PyTuple_Type, &ptrs, &PyTuple_Type, &datas)) return NULL;
-  Py_ssize_t n = PyTuple_GET_SIZE(ptrs);
-  if (n != PyTuple_GET_SIZE(datas) || n > CT_MAX_BATCH)
-    return PyErr_Format(PyExc_ValueError, "publish_serialized: %zd publishers, %zd messages (at most %d, equal)", n,
-                        PyTuple_GET_SIZE(datas), CT_MAX_BATCH);
+  uint8_t *buf[CT_MAX_BATCH];
+  size_t len[CT_MAX_BATCH];
+  Py_ssize_t nslots;                 /* float64 slots over all messages, in order */
+  int *slot_msg, *slot_off;
+  int64_t errors;
+} StepObject;
+
+static int Step_init(StepObject *self, PyObject *args, PyObject *kw) {
+  PyObject *ptrs, *templates, *offsets;
+  if (!PyArg_ParseTuple(args, "O!O!O!", &PyTuple_Type, &ptrs, &PyTuple_Type, &templates, &PyTuple_Type, &offsets))
+    return -1;
+  Py_ssize_t n = PyTuple_GET_SIZE(ptrs), total = 0;
+  if (n > CT_MAX_BATCH || PyTuple_GET_SIZE(templates) != n || PyTuple_GET_SIZE(offsets) != n) {
+    PyErr_Format(PyExc_ValueError, "Step: %zd publishers need as many templates and offset tuples (at most %d)", n,
+                 CT_MAX_BATCH);
+    return -1;
+  }
   for (Py_ssize_t i = 0; i < n; i++) {
-    pub[i] = (const rcl_publisher_t *)(uintptr_t)PyLong_AsUnsignedLongLong(PyTuple_GET_ITEM(ptrs, i));
-    if (PyErr_Occurred() || PyObject_GetBuffer(PyTuple_GET_ITEM(datas, i), &buf[i], PyBUF_SIMPLE) < 0) {
-      for (Py_ssize_t j = 0; j < i; j++) PyBuffer_Release(&buf[j]);
-      return NULL;
+    PyObject *o = PyTuple_GET_ITEM(offsets, i);
+    if (!PyTuple_Check(o) || !PyBytes_Check(PyTuple_GET_ITEM(templates, i))) {
+      PyErr_SetString(PyExc_TypeError, "Step: templates are bytes, offsets tuples of ints");
+      return -1;
+    }
+    total += PyTuple_GET_SIZE(o);
+  }
+  self->slot_msg = calloc((size_t)total + 1, sizeof(int));
+  self->slot_off = calloc((size_t)total + 1, sizeof(int));
+  if (!self->slot_msg || !self->slot_off) {
+    PyErr_NoMemory();
+    return -1;
+  }
+  Py_ssize_t k = 0;
+  for (Py_ssize_t i = 0; i < n; i++) {
+    PyObject *t = PyTuple_GET_ITEM(templates, i), *o = PyTuple_GET_ITEM(offsets, i);
+    self->pub[i] = (const rcl_publisher_t *)(uintptr_t)PyLong_AsUnsignedLongLong(PyTuple_GET_ITEM(ptrs, i));
+    if (PyErr_Occurred()) return -1;
+    self->len[i] = (size_t)PyBytes_GET_SIZE(t);
+    self->buf[i] = malloc(self->len[i]);
+    if (!self->buf[i]) {
+      PyErr_NoMemory();
+      return -1;
+    }
+    self->n = i + 1;
+    memcpy(self->buf[i], PyBytes_AS_STRING(t), self->len[i]);
+    if (self->len[i] < 12) {
+      PyErr_SetString(PyExc_ValueError, "Step: a template shorter than a header stamp");
+      return -1;
+    }
+    for (Py_ssize_t j = 0; j < PyTuple_GET_SIZE(o); j++, k++) {
+      long off = PyLong_AsLong(PyTuple_GET_ITEM(o, j));
+      if (PyErr_Occurred()) return -1;
+      if (off < 12 || (size_t)off + 8 > self->len[i]) {
+        PyErr_Format(PyExc_ValueError, "Step: float offset %ld outside message %zd (%zu bytes)", off, i, self->len[i]);
+        return -1;
+      }
+      self->slot_msg[k] = (int)i;
+      self->slot_off[k] = (int)off;
     }
   }
-  Py_BEGIN_ALLOW_THREADS for (Py_ssize_t i = 0; i < n; i++) {
-    rcl_serialized_message_t msg = {buf[i].buf, (size_t)buf[i].len, (size_t)buf[i].len,
-                                    rcutils_get_default_allocator()};
-    if (rcl_publish_serialized_message(pub[i], &msg, NULL) != RCL_RET_OK) {
+  self->nslots = total;
+  return 0;
+}
+
+/* publish(stamp_ns, values): every template's stamp and float slots set, then all published in order. */
+static PyObject *Step_publish(StepObject *self, PyObject *args) {
+  long long stamp;
+  PyObject *values;
+  if (!PyArg_ParseTuple(args, "LO!", &stamp, &PyTuple_Type, &values)) return NULL;
+  if (PyTuple_GET_SIZE(values) != self->nslots)
+    return PyErr_Format(PyExc_ValueError, "Step.publish: %zd values for %zd slots", PyTuple_GET_SIZE(values),
+                        self->nslots);
+  for (Py_ssize_t k = 0; k < self->nslots; k++) {
+    double v = PyFloat_AsDouble(PyTuple_GET_ITEM(values, k));
+    if (v == -1.0 && PyErr_Occurred()) return NULL;
+    memcpy(self->buf[self->slot_msg[k]] + self->slot_off[k], &v, 8);
+  }
+  int64_t sec = floor_div(stamp, 1000000000);
+  int32_t s32 = (int32_t)sec;
+  uint32_t nsec = (uint32_t)(stamp - sec * 1000000000);
+  int errors = 0;
+  Py_BEGIN_ALLOW_THREADS for (Py_ssize_t i = 0; i < self->n; i++) {
+    memcpy(self->buf[i] + 4, &s32, 4);
+    memcpy(self->buf[i] + 8, &nsec, 4);
+    rcl_serialized_message_t msg = {self->buf[i], self->len[i], self->len[i], rcutils_get_default_allocator()};
+    if (rcl_publish_serialized_message(self->pub[i], &msg, NULL) != RCL_RET_OK) {
       rcutils_reset_error();
       errors++;
     }
   }
-  Py_END_ALLOW_THREADS for (Py_ssize_t i = 0; i < n; i++) PyBuffer_Release(&buf[i]);
+  Py_END_ALLOW_THREADS self->errors += errors;
   return PyLong_FromLong(errors);
 }
 
+/* last(i) -> the bytes message i was last published with (for the equality test) */
+static PyObject *Step_last(StepObject *self, PyObject *arg) {
+  Py_ssize_t i = PyLong_AsSsize_t(arg);
+  if (i == -1 && PyErr_Occurred()) return NULL;
+  if (i < 0 || i >= self->n) return PyErr_Format(PyExc_IndexError, "message %zd of %zd", i, self->n);
+  return PyBytes_FromStringAndSize((const char *)self->buf[i], (Py_ssize_t)self->len[i]);
+}
+
+static void Step_dealloc(StepObject *self) {
+  for (Py_ssize_t i = 0; i < self->n; i++) free(self->buf[i]);
+  free(self->slot_msg);
+  free(self->slot_off);
+  Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static PyObject *Step_errors(StepObject *self, void *unused) { return PyLong_FromLongLong(self->errors); }
+
+static PyGetSetDef Step_getset[] = {{"errors", (getter)Step_errors, NULL, "messages rcl refused so far", NULL},
+                                    {NULL}};
+
+static PyMethodDef Step_methods[] = {
+    {"publish", (PyCFunction)Step_publish, METH_VARARGS,
+     "publish(stamp_ns, values) -> errors: fill the templates' stamps and float slots, publish all without the GIL"},
+    {"last", (PyCFunction)Step_last, METH_O, "last(i): message i's bytes as last published"},
+    {NULL}};
+
+static PyTypeObject StepType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "tmd_control.ros._ctick.Step",
+    .tp_basicsize = sizeof(StepObject),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "Step(publisher pointers, template bytes, float offsets per template)",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)Step_init,
+    .tp_dealloc = (destructor)Step_dealloc,
+    .tp_methods = Step_methods,
+    .tp_getset = Step_getset,
+};
+
 static PyMethodDef module_methods[] = {
     {"encode_wrench", encode_wrench, METH_VARARGS, "encode_wrench(u, stamp_ns) -> WrenchStamped CDR bytes"},
-    {"publish_serialized", publish_serialized, METH_VARARGS,
-     "publish_serialized(pointers, datas) -> errors: each CDR message on its rcl publisher, without the GIL"},
+
     {NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_ctick", "The controller's tick and loop in C", -1,
                                     module_methods};
 
 PyMODINIT_FUNC PyInit__ctick(void) {
-  if (PyType_Ready(&CoreType) < 0 || PyType_Ready(&LoopType) < 0) return NULL;
+  if (PyType_Ready(&CoreType) < 0 || PyType_Ready(&LoopType) < 0 || PyType_Ready(&StepType) < 0) return NULL;
   PyObject *m = PyModule_Create(&module);
   if (!m) return NULL;
   Py_INCREF(&CoreType);
   Py_INCREF(&LoopType);
+  Py_INCREF(&StepType);
+  PyModule_AddObject(m, "Step", (PyObject *)&StepType);
   PyModule_AddObject(m, "Core", (PyObject *)&CoreType);
   PyModule_AddObject(m, "Loop", (PyObject *)&LoopType);
   PyModule_AddIntConstant(m, "WRENCH_BYTES", CT_WRENCH_BYTES);
