@@ -99,6 +99,33 @@ def test_recorded_run_gives_the_same_forces_and_counters():
     assert p.ticks > 6000
 
 
+def test_c_core_in_lockstep_gives_the_reference_bags_recorded_forces():
+    """The reference bag (config/reference.yaml, lockstep): the C core, answering each new pair as the
+    node's lockstep does, gives every recorded /actuator_force, bit for bit, at its stamp."""
+    from ros_helpers import yaml_params
+
+    bag = read_bag(os.path.join(ROOT, "bags", "reference"))
+    params = yaml_params(os.path.join(ROOT, "config", "reference.yaml"), "tmd_controller")
+    core = ctick._ctick.Core(ctick.gains_block(active_from_params(params)))
+    recorded = {}
+    for _, _, raw in bag.messages["/actuator_force"]:
+        stamp, _, force, _ = cdr.decode_wrench_stamped(raw)
+        recorded.setdefault(stamp, bits(force[0]))  # the final zero comes after the last step
+    events = sorted([(t, 0, raw) for t, _, raw in bag.messages["/relative_displacement"]]
+                    + [(t, 1, raw) for t, _, raw in bag.messages["/relative_velocity"]], key=lambda e: (e[0], e[1]))
+    newest, answered, same = [-1, -1], -1, 0
+    for _, topic, raw in events:
+        core.put(topic, raw, 0, None)
+        newest[topic] = cdr.decode_stamp(raw)
+        if newest[0] == newest[1] > answered:
+            answered = newest[0]
+            u, stamp, status = core.tick(None)
+            assert stamp == answered and status == "ok", (stamp, status)
+            assert bits(u) == recorded[stamp], stamp
+            same += 1
+    assert same == 6000
+
+
 def test_gains_match_the_law_registry():
     """The gain block carries the design's six gains and the PD gains, in core.h's order."""
     a = design()
