@@ -20,7 +20,8 @@ plant SCHED_FIFO 70 on CPU 0; a node warns and falls back when not permitted), `
 normal scheduler, no pinning, no mlockall), ``spin`` (defaults + a 300 µs busy-wait before each
 tick), ``shm`` (defaults + the Fast DDS profile config/fastdds_shm.xml: shared-memory transport
 only), ``sync`` / ``async`` (defaults + that Fast DDS publication mode).
-``c`` / ``python``: defaults with that controller tick (realtime.tick, docs/ctick.md), side by side;
+``c`` / ``python``: defaults with that realtime tick in both nodes (realtime.tick, docs/ctick.md: the
+controller's whole loop, the plant's encode and publishes), side by side;
 ``c_gil`` / ``python_gil``: the same with a GIL hog inside the controller's process (a 5 ms
 pure-Python busy loop every 10 ms in its executor thread, TMD_BENCH_GIL_HOG_MS);
 ``c_storm`` / ``python_storm``: the same during a parameter storm (150 set-parameter
@@ -56,7 +57,7 @@ VARIANTS = {  # (extra node arguments, environment) on top of the shipped config
     "async": ({}, {"RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS"}),
 }
 for _tick in ("c", "python"):
-    _args = {"controller": ["-p", f"realtime.tick:={_tick}"]}
+    _args = {node: ["-p", f"realtime.tick:={_tick}"] for node in ("controller", "plant")}
     VARIANTS[_tick] = (_args, {})
     VARIANTS[f"{_tick}_gil"] = (_args, {"TMD_BENCH_GIL_HOG_MS": "5"})
     VARIANTS[f"{_tick}_storm"] = (_args, {})
