@@ -37,6 +37,7 @@ from tmd_control.recording import cdr
 from tmd_control.ros import params as rp
 from tmd_control.core.params import ParameterError
 from tmd_control.runtime.rate_loop import FixedRateLoop, Ring, renice_threads
+from tmd_control.ros.ctick import CStepOutputs, plant_step_publisher
 from tmd_control.ros.diagnostics import diagnostic_array
 from tmd_control.ros import qos as rq
 from tmd_control.ros.polling import PROGRESS_QOS, SENSOR_QOS, PolledSubscription, Waiter, io_node
@@ -162,6 +163,8 @@ class PlantNode(Node):
     (the stepping), a RecorderFlow (lockstep with a recorder).
     """
 
+    _c_step = None  #: realtime: the step's encode and publishes in C (tmd_control.ros.ctick), or None
+
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         rp.declare(self, SCHEMA)
@@ -261,6 +264,9 @@ class PlantNode(Node):
             return 0
         self.get_logger().info("stepping from t = 0")
         if self.mode == "realtime":
+            self._c_step = plant_step_publisher(self, self.outputs)
+            if self._c_step is not None:  # the step's encode and four publishes in C, without the GIL
+                self.driver.outputs = CStepOutputs(self.outputs, self._c_step)
             self.loop = FixedRateLoop(
                 self.rate, self.driver.tick, name="tmd_plant_loop", on_error=self._failed,
                 priority=int(self.get_parameter("realtime.priority").value),
@@ -286,6 +292,9 @@ class PlantNode(Node):
                 self.get_logger().error("plant loop thread did not stop within 1 s; waiting for it")
                 self.loop.stop(5.0)
             self.get_logger().info("loop summary: " + json.dumps(self._loop_summary()))
+            if self._c_step is not None and not self.loop.running:
+                self._c_step.close()
+                self._c_step = None
         if self.mode == "lockstep" and not self.driver.join(1.5):
             self.get_logger().error("lockstep thread did not stop within 1.5 s; waiting for it")
             self.driver.join(5.0)

@@ -20,6 +20,14 @@ plant SCHED_FIFO 70 on CPU 0; a node warns and falls back when not permitted), `
 normal scheduler, no pinning, no mlockall), ``spin`` (defaults + a 300 µs busy-wait before each
 tick), ``shm`` (defaults + the Fast DDS profile config/fastdds_shm.xml: shared-memory transport
 only), ``sync`` / ``async`` (defaults + that Fast DDS publication mode).
+``c`` / ``python``: defaults with that realtime tick in both nodes (realtime.tick, docs/ctick.md: the
+controller's whole loop, the plant's encode and publishes), side by side;
+``c_gil`` / ``python_gil``: the same with a GIL hog inside the controller's process (a 5 ms
+pure-Python busy loop every 10 ms in its executor thread, TMD_BENCH_GIL_HOG_MS);
+``c_storm`` / ``python_storm``: the same during a parameter storm (150 set-parameter
+requests over the run, valid and invalid, from this process, as test/bench/tuning_storm.py sends them).
+The tick rows show where the C tick's time goes: take is rcl_take_serialized_message on both
+topics, publish is rcl_publish_serialized_message (rmw: Fast DDS).
 ``--hog`` adds one busy process (a CPU hog) for the run. ``--live`` runs each variant also with
 tmd-live beside the rig (``NAME+live``: tmd-run --live's bridge, and one Foxglove client from
 test/live_client subscribed to every topic at full rate, counting what it receives) and adds the
@@ -51,6 +59,12 @@ VARIANTS = {  # (extra node arguments, environment) on top of the shipped config
     "sync": ({}, {"RMW_FASTRTPS_PUBLICATION_MODE": "SYNCHRONOUS"}),
     "async": ({}, {"RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS"}),
 }
+for _tick in ("c", "python"):
+    _args = {node: ["-p", f"realtime.tick:={_tick}"] for node in ("controller", "plant")}
+    VARIANTS[_tick] = (_args, {})
+    VARIANTS[f"{_tick}_gil"] = (_args, {"TMD_BENCH_GIL_HOG_MS": "5"})
+    VARIANTS[f"{_tick}_storm"] = (_args, {})
+STORM_REQUESTS = 150  #: design changes sent during a *_storm variant's run
 TICK = os.sysconf("SC_CLK_TCK")
 
 
@@ -213,15 +227,69 @@ def stale_while_running(bag: str) -> int | None:
     return stale
 
 
-def _measure(out: str, hog: bool, run) -> dict:
+class Storm(threading.Thread):
+    """A parameter storm on the controller: STORM_REQUESTS set-parameter requests spread over the run,
+    each sent when the previous one was answered (tuning_storm._storm), from a node of this process."""
+
+    def __init__(self, seconds: float):
+        super().__init__(daemon=True)
+        self.seconds = seconds
+        self.answers: list = []
+        self.stop = threading.Event()
+        self.error = ""
+
+    def run(self):
+        import rclpy
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.parameter import Parameter
+
+        from tuning_storm import _storm  # puts test/ on the path
+        from test_faults_tuning import requests
+
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx)
+        node = rclpy.create_node("rig_timing_storm", context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        spin = threading.Thread(target=ex.spin, daemon=True)
+        spin.start()
+        try:
+            cli = node.create_client(SetParameters, "/tmd_controller/set_parameters")
+            if not cli.wait_for_service(60):
+                self.error = "no parameter service"
+                return
+            reqs = requests()  # valid and invalid changes, as tuning_storm.py sends them
+            warm: list = []  # one change answered first: the controller is configured, its worker started
+            _storm(cli, self.stop, warm, reqs[:1], 0.0, SetParameters, Parameter, once=True)
+            _storm(cli, self.stop, self.answers, reqs, STORM_REQUESTS / max(1.0, self.seconds - 4.0), SetParameters,
+                   Parameter)
+        finally:
+            ex.shutdown(2.0)
+            spin.join(2.0)
+            node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+
+    def summary(self) -> str:
+        ok = sum(1 for _, _, want, got in self.answers if want == got)
+        return f"{ok}/{len(self.answers)} answered right" + (f" ({self.error})" if self.error else "")
+
+
+def _measure(out: str, hog: bool, run, storm: Storm | None = None) -> dict:
     """Call ``run()`` (one tmd-run writing its logs and bag to ``out``) with the CPU sampler and,
-    with ``hog``, one CPU hog beside it; then the CPU figures and both nodes' loop summaries."""
+    with ``hog``, one CPU hog beside it (``storm``: a parameter storm on the controller); then the
+    CPU figures and both nodes' loop summaries."""
     hog_p = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if hog else None
     sampler = CpuSampler()
     sampler.start()
+    if storm is not None:
+        storm.start()
     try:
         run()
     finally:
+        if storm is not None:
+            storm.stop.set()
+            storm.join(15.0)
         sampler.stop.set()
         if hog_p is not None:
             hog_p.kill()
@@ -263,8 +331,12 @@ def run_variant(name: str, seconds: float, hog: bool, live: bool = False) -> dic
     saved = {k: os.environ.get(k) for k in env}
     os.environ.update(env)
     port, client, result = _live_client(out) if live else (None, None, None)
+    storm = Storm(seconds) if name.endswith("_storm") else None
     try:
-        r = _measure(out, hog, lambda: run_once(scenario, out, "run", seconds, extra, lambda: False, port))
+        r = _measure(out, hog, lambda: run_once(scenario, out, "run", seconds, extra, lambda: False,
+                                                live_port=port), storm)
+        if storm is not None:
+            r["controller"]["storm_answers"] = storm.summary()
         if client is not None:
             client.wait(60)
             r["client"] = json.load(open(result))["counts"]
@@ -310,7 +382,7 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=60.0, help="simulated = wall seconds per run (default 60)")
     ap.add_argument("--quick", action="store_true", help="15 s runs")
     ap.add_argument("--hog", action="store_true", help="one CPU hog during each run")
-    ap.add_argument("--variants", default="defaults,plain,baseline",
+    ap.add_argument("--variants", default="c,python,c_gil,python_gil,c_storm,python_storm",
                     help="comma-separated, of: " + ", ".join(VARIANTS) + f", baseline (the branch point {BASE})")
     ap.add_argument("--live", action="store_true", help="each variant also with tmd-live and one client "
                     "subscribed to every topic (NAME+live)")
@@ -352,9 +424,11 @@ def main() -> int:
          lambda r: f"{_f(r['controller'], 'period_err_p99_us')} / {_f(r['controller'], 'period_err_max_us')}"),
         ("controller rate [Hz] / overruns",
          lambda r: f"{_f(r['controller'], 'rate_hz', '{:.1f}')} / {_f(r['controller'], 'overruns')}"),
+        ("parameter storm: answers", lambda r: r["controller"].get("storm_answers", "–")),
         ("stale-input ticks while the plant runs (0) / in all",
          lambda r: f"{_f(r['controller'], 'stale_while_running')} / {_f(r['controller'], 'stale_input')}"),
-    ] + [(f"  tick: {p} p50 / p99 [µs]",
+    ] + [(f"  tick: {p} p50 / p99 [µs]" + {"take": " (C: rcl take, both topics)",
+                                             "publish": " (C: rmw publish)"}.get(p, ""),
           (lambda p: lambda r: f"{_f(r['controller'], p + '_p50_us', '{:.1f}')} / "
                                f"{_f(r['controller'], p + '_p99_us', '{:.1f}')}")(p))
          for p in ("take", "decode", "law", "encode", "publish")] + [

@@ -41,6 +41,7 @@ from tmd_control.core.schema import CONTROLLER
 from tmd_control.core.params import ParameterError
 from tmd_control.runtime.rate_loop import FixedRateLoop, renice_threads
 from tmd_control.ros.controller_tick import RealtimeTick, ZeroForceWarning
+from tmd_control.ros.ctick import CTickCore, CTickLoop, start_bench_gil_hog, start_c_tick
 from tmd_control.ros.diagnostics import Periodic, controller_health, controller_summary, diagnostic_array
 from tmd_control.ros.force_output import ForceOutput
 from tmd_control.ros.live_tuning import REPORT_THREAD, DesignReports, LiveTuning
@@ -78,7 +79,7 @@ class ControllerNode(LifecycleNode):
         rp.refuse_undeclared(self)
         self.mode = self.get_parameter("control.mode").value
         self.core: ControllerCore | None = None  #: configured: the core the parts share
-        self.loop: FixedRateLoop | None = None  #: realtime, while active
+        self.loop: FixedRateLoop | CTickLoop | None = None  #: realtime, while active
         self.active_flag = False
         self.fatal: str | None = None
         self.pub_design = self.pub_diag = self.io = None
@@ -160,22 +161,33 @@ class ControllerNode(LifecycleNode):
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         if self.mode == "realtime":
-            self.loop = FixedRateLoop(
-                float(self.get_parameter("control.rate_hz").value), self.ticker.tick,
-                priority=int(self.get_parameter("realtime.priority").value),
-                cpu=int(self.get_parameter("realtime.cpu").value),
-                lock_memory=bool(self.get_parameter("realtime.lock_memory").value),
-                name="tmd_control_loop", on_error=self._loop_failed)
-            for w in self.loop.start():
-                self.get_logger().warning(w)
+            self._start_loop()
             for w in renice_threads(int(self.get_parameter("realtime.helper_nice").value), HELPER_THREADS, ("dds.",)):
                 self.get_logger().warning(w)
+            start_bench_gil_hog(self)  # a benchmark's option (TMD_BENCH_GIL_HOG_MS), else nothing
         self.output.reopen()
         self.active_flag = True
         if self.responder is not None:
             self.responder.active = True
             self.responder.answer()  # a pair that arrived between configure and activate is answered now
         return super().on_activate(state)
+
+    def _start_loop(self) -> None:
+        """realtime: the C tick where built and the design and input allow it (the core is then its
+        view of the C loop's), else the Python tick in a FixedRateLoop."""
+        rate = float(self.get_parameter("control.rate_hz").value)
+        c = start_c_tick(self, rate, self.ticker.inputs, self.output.publisher, self.core.active)
+        if c is not None:
+            self.loop, self.core = c
+            self.tuning.core = self.core
+            return
+        self.loop = FixedRateLoop(
+            rate, self.ticker.tick, priority=int(self.get_parameter("realtime.priority").value),
+            cpu=int(self.get_parameter("realtime.cpu").value),
+            lock_memory=bool(self.get_parameter("realtime.lock_memory").value),
+            name="tmd_control_loop", on_error=self._loop_failed)
+        for w in self.loop.start():
+            self.get_logger().warning(w)
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.stop_and_zero()
@@ -229,11 +241,19 @@ class ControllerNode(LifecycleNode):
             self.get_logger().info("loop summary: " + json.dumps(self._summary()))
             if not self.loop.running:
                 self.loop = None
+                self._back_to_python_core()
         r = self.responder
         with r.lock if r is not None else nullcontext():
             if self.output is not None and self.context.ok():
                 stamp = r.final_stamp() if r is not None else None  # lockstep: in simulated time
                 self.output.close_with_zero(stamp if stamp is not None else time.time_ns())
+
+    def _back_to_python_core(self) -> None:
+        """After a C loop: the Python core again, with the design the C loop ran last."""
+        if isinstance(self.core, CTickCore):
+            self.core.close()
+            self.ticker.core.swap(self.core.active)
+            self.core = self.tuning.core = self.ticker.core
 
     def _stop_threads(self) -> None:
         """The lockstep responder (before rclpy tears its wait set's entities down), diagnostics, reports."""
@@ -265,7 +285,8 @@ class ControllerNode(LifecycleNode):
     def _summary(self, last: int | None = None) -> dict:
         """Loop statistics (the newest ``last`` ticks) and every counter: loop summary and /diagnostics."""
         running = self.loop is not None and self.ticker is not None  # realtime, since activation
-        return controller_summary(self.loop.stats if running else None, self.ticker.phases if running else None,
+        phases = self.loop.phases if isinstance(self.loop, CTickLoop) else self.ticker.phases if running else None
+        return controller_summary(self.loop.stats if running else None, phases,
                                   self.core.counters if self.core else None, self.tuning.counts, last)
 
     def _publish_diagnostics(self) -> None:

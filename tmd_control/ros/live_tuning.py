@@ -157,8 +157,12 @@ class LiveTuning:
             self.counts["worker_errors"] += 1
             self.logger.error(f"parameter change rejected: {e}")
             return SetParametersResult(successful=False, reason=str(e))
-        self.core.swap(Active(design, make_law(design.control, design.gains), design.control.force_limit,
-                              policy))  # whole, between two ticks
+        try:
+            self.core.swap(Active(design, make_law(design.control, design.gains), design.control.force_limit,
+                                  policy))  # whole, between two ticks
+        except ValueError as e:  # the C tick cannot run this law (tmd_control.ros.ctick)
+            self.counts["refused"] += 1
+            return SetParametersResult(successful=False, reason=str(e))
         self.values = values
         self.counts["accepted"] += 1
         self._log_outcome(f"parameter change accepted: {sorted(names)}")
