@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from conftest import cfg
-from tmd_control.core import model, tuning
+from tmd_control.core import model, tuning, tuning_choice
 from tmd_control.core.design import make_design
 from tmd_control.core.frequency import sampled_responses
 from tmd_control.core.params import DesignParams, ParameterError, PlantParams
@@ -27,7 +27,7 @@ def test_stacked_frf_equals_the_single_design_frf(delay):
     ds, rows = _rows(DESIGNS)
     w = np.array([0.5, 3.0, 20.0, 300.0])
     GF, Gz = tuning.sampled_frf(PLANT, rows, 1000.0, delay, w)
-    for i in range(len(ds)):
+    for i, d in enumerate(ds):
         Kx, Kv = model.law_state_gain(PLANT, d.control, d.gains)
         gf, gz = sampled_responses(PLANT, Kx, Kv, 1000.0, delay, w)
         np.testing.assert_allclose(GF[i], gf, rtol=1e-9)
@@ -51,7 +51,8 @@ def test_delay_radii_equal_the_scalar_sampled_check():
     for i, d in enumerate(ds):
         Kx, _ = d.kx()
         for j, delay in enumerate((1, 3)):
-            assert radii[i, j] == pytest.approx(sampled_stability(A, b, Kx, 1000.0, delay).spectral_radius, rel=1e-12)
+            r = sampled_stability(A, b, Kx, 1000.0, delay).spectral_radius
+            assert radii[i, j] == pytest.approx(r, rel=1e-12)
 
 
 def test_box_vertex_check_is_the_worst_vertex_of_the_scalar_check():
@@ -59,7 +60,7 @@ def test_box_vertex_check_is_the_worst_vertex_of_the_scalar_check():
     box = tuning.Box.percent(PLANT, 20.0)
     assert len(box.vertices()) == 64
     ok, worst = tuning.box_vertex_stable(box, rows, 1000.0, 1)
-    for i, d in enumerate(ds):
+    for i in range(len(ds)):
         r = 0.0
         for p in box.vertices():  # the true plant is the vertex; the gains stay the nominal design's
             A, b, _ = model.plant_matrices(p)
@@ -103,7 +104,8 @@ def test_cubic_plants_search_beta1a_and_linear_plants_keep_it():
 
 
 def test_identification_box_nested_flat_and_bad():
-    nested = {"parameters": {"m1": {"estimate": 10.2, "ci95": [9.9, 10.5]}, "k2": {"estimate": 3.1, "ci95": [3.0, 3.3]}}}
+    nested = {"parameters": {"m1": {"estimate": 10.2, "ci95": [9.9, 10.5]},
+                             "k2": {"estimate": 3.1, "ci95": [3.0, 3.3]}}}
     box = tuning.plant_from_identification(nested, PLANT)
     assert box.nominal.m1 == 10.2 and box.lo["m1"] == 9.9 and box.hi["k2"] == 3.3
     assert box.lo["c1"] == box.hi["c1"] == PLANT.c1  # not identified: nominal, no width
@@ -116,8 +118,58 @@ def test_identification_box_nested_flat_and_bad():
         tuning.Box.percent(PLANT, math.nan)
 
 
-def test_rank_by_p95_and_worst():
-    att = np.array([[-10.0] * 19 + [0.0], [-8.0] * 20])
-    assert tuning.rank_nonlinear(att, np.array([True, True]), "worst").tolist() == [0.0, -8.0]
-    p95 = tuning.rank_nonlinear(att, np.array([True, False]), "p95")
-    assert p95[0] == pytest.approx(np.percentile(att[0], 95)) and p95[1] == math.inf
+def test_summaries_by_hand():
+    att = np.array([[-10.0] * 19 + [0.0], [-8.0] * 20, [-9.0] * 19 + [math.nan]])
+    worst = tuning_choice.summarise(att, "worst")
+    assert worst.tolist() == [0.0, -8.0, math.inf]  # a failed run makes the design's summary +inf
+    # numpy's linear percentile: position 0.95 * 19 = 18.05 between -10 (18th) and 0 (19th)
+    assert tuning_choice.summarise(att, "p95")[0] == pytest.approx(-10.0 + 0.05 * 10.0)
+    assert tuning_choice.attenuation_db(np.array([0.1]), np.array([1.0]))[0] == pytest.approx(-20.0)
+
+
+# three designs, two samples each: A is best on the scenario but 2 dB worse than passive on the floor
+SCENARIO = np.array([[-20.0, -19.0], [-15.0, -14.0], [-10.0, -9.0]])
+FLOOR = np.array([[2.0, 1.0], [-6.0, -5.0], [-12.0, -11.0]])
+FORCE = np.array([[-25.0, -24.0], [-16.0, -15.0], [-8.0, -7.0]])
+NAMES = ["A", "B", "default"]
+
+
+def _choose(scores=None, feasible=(True, True, True), **rule):
+    scores = scores or tuning_choice.ChannelScores(SCENARIO, FLOOR, FORCE)
+    return tuning_choice.choose(scores, np.array(feasible), tuning_choice.Rule(**rule), default=2, names=NAMES)
+
+
+def test_the_default_rule_refuses_a_design_worse_than_passive_on_a_channel():
+    assert _choose().index == 1  # A (scenario -19 dB worst) is 1..2 dB worse than passive on the floor
+    assert _choose(floor_min_db=None).index == 0  # without the rule: A
+    assert _choose(floor_min_db=-2.5).index == 0  # accepting 2.5 dB worse than passive: A again
+    assert _choose(floor_min_db=5.5).index == 2  # B's floor (-5 worst, -5.05 p95) misses 5.5 dB: the default
+
+
+def test_ranks_by_channel_and_balanced():
+    assert _choose(rank="floor").index == 2  # the default is best on the floor alone: kept
+    assert _choose(rank="force", floor_min_db=None).index == 0
+    # balanced: the worse channel, A max(1.95, -24.05) = 1.95, B -5.05, default -7.05: the default
+    assert _choose(rank="balanced").index == 2
+    ch = _choose(rank="balanced", floor_min_db=None)
+    np.testing.assert_allclose(ch.score, [1.95, -5.05, -7.05])
+
+
+def test_nothing_eligible_beats_the_default_keeps_it_and_says_why():
+    ch = _choose(feasible=(False, True, True), force_min_db=15.5)  # B's force (-15.05 p95) misses 15.5 dB
+    assert ch.index == 2 and "no design meets the channel rule" in ch.reason and "kept" in ch.reason
+    scores = tuning_choice.ChannelScores(np.array([[-20.0], [-15.0], [-17.0]]), np.array([[-1.0], [-1.0], [1.0]]),
+                                         np.array([[-1.0], [-1.0], [-1.0]]))
+    ch = _choose(scores, feasible=(False, True, True))  # B eligible but worse than the (ineligible) default
+    assert ch.index == 2 and "no eligible design beats the shipped default" in ch.reason
+    ch = _choose(scores, feasible=(False, True, False))
+    assert ch.index == 1  # the default fails a hard constraint: the eligible design
+
+
+def test_a_one_channel_scenario_ranks_and_checks_that_channel_only():
+    floor_only = tuning_choice.ChannelScores(FLOOR, FLOOR, None)
+    assert _choose(floor_only).index == 2
+    with pytest.raises(ParameterError, match="no force disturbance"):
+        _choose(floor_only, rank="force")
+    with pytest.raises(ParameterError, match="tmd_tune.statistic"):
+        tuning_choice.Rule(rank="p95")

@@ -110,7 +110,8 @@ def plant_from_identification(doc: dict, fallback: PlantParams) -> Box:
             raise ParameterError(f"identification result: {k} ci95 lower end {a} must be > 0 (a physical value)")
         nominal[k], lo[k], hi[k] = est, a, b
     plant = PlantParams(**nominal)
-    return Box(plant, {k: lo[k] for k in PLANT_KEYS}, {k: hi[k] for k in PLANT_KEYS}, "95 % intervals of identification")
+    return Box(plant, {k: lo[k] for k in PLANT_KEYS}, {k: hi[k] for k in PLANT_KEYS},
+               "95 % intervals of identification")
 
 
 @dataclass
@@ -162,7 +163,10 @@ def sample_candidates(n: int, plant: PlantParams, seed: int, bounds: dict | None
     vals = {}
     for j, k in enumerate(keys):
         lo, hi, scale = b[k]
-        vals[k] = np.exp(np.log(lo) + u[:, j] * (np.log(hi) - np.log(lo))) if scale == "log" else lo + u[:, j] * (hi - lo)
+        if scale == "log":
+            vals[k] = np.exp(np.log(lo) + u[:, j] * (np.log(hi) - np.log(lo)))
+        else:
+            vals[k] = lo + u[:, j] * (hi - lo)
     r1 = vals["r1"]
     c4a = -plant.c2 * r1 * (vals["c4a_ratio"] if not use_recommended else 1.0)
     k1a = plant.k1 / r1 * (vals["k1a_ratio"] if not use_recommended else 1.0)
@@ -373,15 +377,3 @@ def pick_finalists(st: LinearStage, k: int, weight: float = 0.5) -> np.ndarray:
     rest = [i for i in np.argsort(score, kind="stable") if st.feasible[i] and i not in front]
     out = list(dict.fromkeys(front + rest))[:k]
     return np.array(out, dtype=int)
-
-
-def rank_nonlinear(att_db: np.ndarray, feasible: np.ndarray, how: str = "p95") -> np.ndarray:
-    """Score per candidate from its (candidates, samples) attenuations in dB (smaller is better):
-    the worst sample or the 95th percentile; infeasible candidates score +inf."""
-    if how == "worst":
-        s = np.max(att_db, axis=1)
-    elif how == "p95":
-        s = np.percentile(att_db, 95, axis=1)
-    else:
-        raise ParameterError(f"--rank {how!r}: expected worst or p95")
-    return np.where(feasible & np.all(np.isfinite(att_db), axis=1), s, np.inf)
