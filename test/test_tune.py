@@ -1,4 +1,5 @@
-"""tmd-tune end to end: local Dask cluster, a real `dask scheduler` + two `dask worker`s, a killed worker."""
+"""tmd-tune end to end: both disturbance channels, one-channel scenarios, the tuned design against
+designs it did not see (scalar rig), a real `dask scheduler` + two `dask worker`s and a killed worker."""
 import json
 import os
 import signal
@@ -7,6 +8,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 import yaml
 
@@ -15,17 +17,41 @@ from tmd_control.core.params import config_from_dict, load_yaml
 from tmd_control.tools import tune
 
 BIN = os.path.dirname(sys.executable)
-SMALL = {"budget": 64, "finalists": 3, "realisations": 2, "draws": 2, "lanes_per_unit": 2, "duration": 2.0}
+SMALL = {"budget": 64, "finalists": 3, "realisations": 2, "draws": 2, "lanes_per_unit": 2, "duration": 3.0}
+# enough candidates for the force end of the front to beat the rest on the default scenario's z1 (one
+# 20 N pulse in 6 s of 5 mm floor noise), few lanes
+CHANNELS = {"budget": 400, "finalists": 6, "realisations": 2, "draws": 2, "lanes_per_unit": 64, "duration": 6.0}
 
 
-def _scenario(tmp_path, **extra):
+def _scenario(tmp_path, name="scenario.yaml", drop=None, **extra):
     from tmd_control.core.scenario import default_scenario
 
     doc = default_scenario()
     doc["tmd_tune"] = {"ros__parameters": {**SMALL, **extra}}
-    path = tmp_path / "scenario.yaml"
+    if drop:  # a one-channel scenario
+        doc["tmd_plant_sim"]["ros__parameters"]["disturbance"].pop(drop)
+    path = tmp_path / name
     path.write_text(yaml.safe_dump(doc))
     return str(path)
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    from dask.distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as c:
+        yield c.scheduler_address
+
+
+@pytest.fixture(scope="module")
+def channels_result(tmp_path_factory, cluster):
+    tmp = tmp_path_factory.mktemp("tune_channels")
+    res = tune.tune(_scenario(tmp, **CHANNELS), seed=3, out=str(tmp / "out"), quiet=True, scheduler=cluster)
+    return tmp, res
+
+
+def _row(res, name):
+    return next(r for r in res["designs"] if r["name"] == name)
 
 
 def _comparable(res):
@@ -39,9 +65,9 @@ def _free_port():
 
 
 @pytest.fixture(scope="module")
-def local_result(tmp_path_factory):
+def local_result(tmp_path_factory, cluster):
     tmp = tmp_path_factory.mktemp("tune_local")
-    res = tune.tune(_scenario(tmp), seed=3, out=str(tmp / "out"), quiet=True)
+    res = tune.tune(_scenario(tmp), seed=3, out=str(tmp / "out"), quiet=True, scheduler=cluster)
     return tmp, res
 
 
@@ -53,9 +79,7 @@ def test_local_tune_writes_a_parameter_file_the_design_tool_reads(local_result):
     d = make_design(cfg)
     assert d.valid  # every check, incl. the sampled loop at 1 kHz with one sample of delay
     chosen = next(r for r in res["designs"] if r["name"] == res["chosen"])
-    default = next(r for r in res["designs"] if r["name"] == "default")
     assert chosen["design"]["r2"] == pytest.approx(cfg.design.r2, rel=1e-12)
-    assert chosen["score_db"] <= default["score_db"]  # the default is in the pool: never worse
     assert d.sampled.max_stable_delay_steps >= 1 + 2  # the stated delay margin
     assert chosen["radius_box"] < 1.0
     assert (out / "front.png").stat().st_size > 1000
@@ -65,6 +89,7 @@ def test_local_tune_writes_a_parameter_file_the_design_tool_reads(local_result):
     assert "tmd_tune" not in run and "disturbance" in run["tmd_plant_sim"]["ros__parameters"]
     text = (out / "report.md").read_text()
     assert "front.png" in text and "seed 3" in text and "default" in text and "paper" in text
+    assert "floor alone" in text and "force alone" in text and "Trade-off" in text.split("## Run")[0]
     paper = next(r for r in res["designs"] if r["name"] == "paper")
     assert not paper["feasible"]  # r2 = 1e-4 is unstable at 1 kHz with one sample of delay
 
@@ -143,3 +168,126 @@ def test_bad_inputs_give_a_clear_message_and_exit_1(tmp_path, capsys):
     ident.write_text(json.dumps({"parameters": {"m1": {"estimate": 10.0, "ci95": [-1.0, 11.0]}}}))
     assert tune.main([_scenario(tmp_path), "--plant-from", str(ident), "--out", str(tmp_path / "o")]) == 1
     assert "m1 ci95 lower end -1.0 must be > 0" in capsys.readouterr().err
+
+
+@pytest.mark.timeout(400)
+def test_without_the_channel_rule_the_default_scenario_buys_force_with_floor_and_with_it_not(channels_result):
+    _, res = channels_result
+    rows = [r for r in res["designs"] if r["feasible"]]
+    # what a ranking by the scenario's z1 alone would choose, found here from the rows
+    by_scenario = min(rows, key=lambda r: r["z1_db_p95"])
+    assert by_scenario["floor_db_p95"] > 0.0  # worse than the passive TMD on floor vibration
+    chosen = _row(res, res["chosen"])
+    assert chosen["name"] != by_scenario["name"]
+    assert chosen["floor_db_p95"] <= 0.0 and chosen["force_db_p95"] <= 0.0  # both channels, as the paper promises
+    for r in rows:  # eligibility is exactly "neither channel worse than passive at the 95th percentile"
+        assert r["eligible"] == (r["floor_db_p95"] <= 0.0 and r["force_db_p95"] <= 0.0), r["name"]
+    eligible = [r for r in rows if r["eligible"]]
+    assert chosen["z1_db_p95"] == min(r["z1_db_p95"] for r in eligible)
+
+
+@pytest.mark.timeout(400)
+def test_per_channel_scores_agree_with_the_linear_ranking_on_the_nominal_plant(channels_result):
+    _, res = channels_result
+    rows = [r for r in res["designs"] if r["feasible"]]
+    pairs = 0
+    for key in ("floor", "force"):
+        for a in rows:
+            lin = a[f"linear_{key}_db"]
+            if abs(lin) > 3.0:  # clearly better or worse than passive by the linear model: the same sign
+                assert np.sign(a[f"{key}_db_nominal"]) == np.sign(lin), (key, a["name"])
+            for b in rows:
+                diff = lin - b[f"linear_{key}_db"]
+                if diff > 3.0:  # a clearly worse than b by the linear model: worse on the nonlinear run too
+                    pairs += 1
+                    assert a[f"{key}_db_nominal"] > b[f"{key}_db_nominal"], (key, a["name"], b["name"])
+    assert pairs >= 4
+
+
+@pytest.mark.timeout(400)
+def test_the_report_states_the_trade_off_at_its_top(channels_result):
+    tmp, res = channels_result
+    top = (tmp / "out" / "report.md").read_text().split("## Run")[0]
+    for name in (res["chosen"], "shipped default", "paper", "passive TMD"):
+        assert name in top
+    chosen, default = _row(res, res["chosen"]), _row(res, "default")
+    assert f"{chosen['floor_db_p95']:+.2f}" in top and f"{default['force_db_p95']:+.2f}" in top
+    worse = chosen["floor_db_p95"] - default["floor_db_p95"] > 1.0 or chosen["force_db_p95"] - default[
+        "force_db_p95"] > 1.0
+    assert ("Warning" in top) == worse
+
+
+def _scalar_z1(design_cfg, doc, channel, steps):
+    """z1 RMS on the scalar rig (Rig + run_lockstep) of a design (None: the passive TMD), the scenario's
+    own disturbance on one channel, nominal plant: without the tuner's batch simulator or its scores."""
+    from tmd_control.core.law import make_law
+    from tmd_control.core.params import PlantParams
+    from tmd_plant_sim.disturbances import make_floor, make_profile
+    from tmd_plant_sim.rig import ActuatorModel, Rig, SensorModel, run_lockstep
+
+    sim = doc["tmd_plant_sim"]["ros__parameters"]
+    spec = {"seed": sim["sim"]["seed"], **yaml.safe_load(sim["disturbance"][channel])}
+    floor = make_floor(spec if channel == "floor" else None)
+    force = make_profile(spec if channel == "force" else None)
+    act = {**sim["actuator"], "delay_steps": 1, "force_limit": None}  # control.delay_steps 1 on a 0-delay rig
+    rig = Rig(PlantParams(**sim["plant"]), 1000.0, floor, force, SensorModel.from_dict(sim["sensor"]),
+              ActuatorModel.from_dict(act), seed=sim["sim"]["seed"])
+    if design_cfg is None:
+        run = run_lockstep(rig, lambda *a: 0.0, steps)
+    else:
+        d = make_design(design_cfg)
+        run = run_lockstep(rig, make_law(d.control, d.gains), steps, d.control.force_limit)
+    return float(np.sqrt(np.mean(run.z1 ** 2)))
+
+
+def _linear_costs(cfg):
+    """Floor and force → z1 cost of one design from tmd_control.core.frequency (not the tuner's stack)."""
+    from tmd_control.core import model
+    from tmd_control.core.frequency import sampled_responses
+
+    d = make_design(cfg)
+    Kx, Kv = model.law_state_gain(cfg.plant, d.control, d.gains)
+    wf = 2 * np.pi * np.geomspace(0.05, 20.0, 200)
+    wz = 2 * np.pi * np.geomspace(0.2, 5.0, 200)
+    gf, _ = sampled_responses(cfg.plant, Kx, Kv, 1000.0, 1, wf)
+    _, gz = sampled_responses(cfg.plant, Kx, Kv, 1000.0, 1, wz)
+    return np.sum(np.abs(gz) ** 2 * np.gradient(wz)), np.sum(np.abs(gf) ** 2 * np.gradient(wf))
+
+
+@pytest.mark.timeout(400)
+def test_the_tuned_design_beats_the_passive_tmd_and_a_design_it_did_not_see(channels_result):
+    from dataclasses import replace
+
+    tmp, _ = channels_result
+    doc = yaml.safe_load((tmp / "out" / "scenario.yaml").read_text())
+    tuned = config_from_dict(load_yaml(str(tmp / "out" / "tuned.yaml")))
+    # not in the tuner's pool: the shipped design with 20x less injected damping c1a and r2 at the search's top
+    unseen = replace(tuned, design=replace(config_from_dict(doc["tmd_controller"]["ros__parameters"]).design,
+                                           c1a=5.0, r2=3e-2, use_recommended=False, c4a=-2.0, k1a=10.0))
+    assert make_design(unseen).valid
+    lin_t, lin_u = _linear_costs(tuned), _linear_costs(unseen)
+    assert lin_t[0] < lin_u[0] and lin_t[1] < lin_u[1]  # the linear model says: unseen is worse on both
+    steps = 6000
+    for channel in ("floor", "force"):
+        z_t = _scalar_z1(tuned, doc, channel, steps)
+        z_u = _scalar_z1(unseen, doc, channel, steps)
+        z_p = _scalar_z1(None, doc, channel, steps)
+        assert z_t < z_u, channel
+        assert z_t < z_p, channel
+
+
+@pytest.mark.timeout(400)
+@pytest.mark.parametrize("drop,end", [("force", "floor"), ("floor", "force")])
+def test_a_one_channel_scenario_gets_a_design_at_its_end_of_the_front(tmp_path, cluster, channels_result, drop, end):
+    _, both = channels_result
+    res = tune.tune(_scenario(tmp_path, drop=drop, **CHANNELS), seed=3, out=str(tmp_path / "out"), quiet=True,
+                    scheduler=cluster)
+    assert res["channels"] == ["scenario"]
+    chosen = _row(res, res["chosen"])
+    other = "force" if end == "floor" else "floor"
+    assert chosen[f"{other}_db_p95"] is None and chosen[f"{end}_db_p95"] == chosen["z1_db_p95"]
+    # the same linear stage as the two-channel run: the chosen design is the finalist best on its
+    # channel's linear cost, up to 3 dB, and better on it than the two-channel run's choice
+    fin = [r for r in res["designs"][:res["finalists"]] if r["feasible"]]
+    assert chosen[f"linear_{end}_db"] <= min(r[f"linear_{end}_db"] for r in fin) + 3.0
+    assert chosen[f"linear_{end}_db"] < _row(both, both["chosen"])[f"linear_{end}_db"]

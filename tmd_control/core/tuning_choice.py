@@ -115,7 +115,7 @@ class Choice:
 
     index: int | None
     reason: str
-    eligible: np.ndarray  #: per design, the channel rule holds
+    eligible: np.ndarray  #: per design, the channel rule holds (hard constraints aside)
     score: np.ndarray  #: per design, the rank score [dB]
 
 
@@ -132,8 +132,8 @@ def choose(scores: ChannelScores, feasible: np.ndarray, rule: Rule, default: int
         if best == default:
             return Choice(best, f"the shipped default is the best eligible design by its {what}", ok_el, score)
         if not usable or score[best] < score[default]:
-            return Choice(best, f"{names[best]}: the lowest {what} among the {int(ok.sum())} eligible design(s)",
-                          ok_el, score)
+            return Choice(best, f"the lowest {what} among the {int(ok.sum())} eligible design(s), "
+                                f"{score[best] - score[default]:+.2f} dB against the shipped default", ok_el, score)
         why = (f"no eligible design beats the shipped default's {what} ({score[default]:+.2f} dB; best eligible "
                f"{names[best]} {score[best]:+.2f} dB)")
     else:

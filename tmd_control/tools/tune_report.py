@@ -113,7 +113,8 @@ def write_all(out: str, job, lin, nl: Nonlinear, sel: Selection) -> dict:
         "steps": plan.steps, "realisations": R, "draws": D, "channels": list(plan.channels),
         "passive_z1_rms_nominal": {c: _f(v) for c, v in zip(plan.channels, z1p)},
         "candidates": len(lin.cand), "feasible": int(lin.st.feasible.sum()), "front": len(lin.st.front),
-        "finalists": len(lin.fin), "rule": choice.rule_text(sel.rule), "eligible": int(sel.choice.eligible.sum()),
+        "finalists": len(lin.fin), "rule": choice.rule_text(sel.rule),
+        "eligible": int((sel.choice.eligible & sel.feasible).sum()),
         "chosen": rows[best]["name"], "why": sel.choice.reason,
         "warnings": warnings(rows, best, default, sel.rule.statistic), "designs": rows, "workers": nl.workers,
         "time_linear_s": round(lin.seconds, 2), "time_nonlinear_s": round(nl.seconds, 2), "lanes": C * R * G * D,
@@ -202,6 +203,12 @@ def _fmt(v, spec="+.2f"):
     return "—" if v is None else format(v, spec)
 
 
+def _eligible(r) -> str:
+    if not r["feasible"]:
+        return "no: fails a hard constraint"
+    return "yes" if r["eligible"] else "no: channel rule"
+
+
 def _row(rows, name):
     return next(r for r in rows if r["name"] == name)
 
@@ -242,12 +249,12 @@ def tradeoff_lines(result: dict) -> list[str]:
         label = {"default": "shipped default", "paper": "paper (Section 4.4)"}.get(name, name)
         label += " (chosen)" if name == result["chosen"] else ""
         L.append(f"| {label} | {_fmt(r['z1_db_p95'])} | {_fmt(r['floor_db_p95'])} | {_fmt(r['floor_db_worst'])} | "
-                 f"{_fmt(r['force_db_p95'])} | {_fmt(r['force_db_worst'])} | {'yes' if r['eligible'] else 'no'} |")
+                 f"{_fmt(r['force_db_p95'])} | {_fmt(r['force_db_worst'])} | {_eligible(r)} |")
     zp = result["passive_z1_rms_nominal"]
     L += ["| passive TMD (reference) | 0 | 0 | 0 | 0 | 0 | — |", "",
           "Passive TMD's z1 RMS on the scenario's realisation, nominal plant: "
           + ", ".join(f"{c} {1e3 * v:.3g} mm" for c, v in zp.items() if v is not None) + ". "
-          f"Rule: {result['rule']}; {result['eligible']} of {len(rows)} designs eligible.", ""]
+          f"Rule: {result['rule']}; {result['eligible']} of {len(rows)} designs eligible and feasible.", ""]
     return L
 
 
