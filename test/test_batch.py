@@ -102,3 +102,27 @@ def test_bad_lane_counts_are_refused():
         simulate_batch([d.plant, d.plant], [d.gains], 1000.0, 10)
     with pytest.raises(ValueError, match="realisation"):
         simulate_batch([d.plant], [d.gains], 1000.0, 10, realisation=[3])
+
+
+def test_a_tune_unit_plays_one_channel_of_the_realisation_alone():
+    from tmd_plant_sim.disturbances import Zero
+    from tmd_plant_sim.tune_work import derive_seed, run_unit
+
+    d = _design({}, dict(r2=1e-3, c1a=100.0))
+    floor_spec = {"type": "noise", "rms": 0.005, "f_min": 0.2, "f_max": 5.0, "components": 20}
+    force_spec = {"type": "pulse", "amplitude": 20.0, "width": 0.1, "t0": 0.2, "shape": "half_sine"}
+    unit = {"id": 0, "lanes": [0, 1], "plants": [d.plant] * 2, "gains": [Gains(0, 0, 0, 0, 0, 0), d.gains],
+            "lane_seeds": [1, 2], "floor": floor_spec, "force": force_spec, "scenario_seed": 7, "realisation": 1,
+            "seed": 5, "rate_hz": 1000.0, "steps": 800, "sensor": SensorModel(), "actuator": ActuatorModel(),
+            "force_limit": math.inf}
+    s = derive_seed(5, 1)  # realisation 1 reseeds every random profile from (seed, r)
+    assert s == int(np.random.SeedSequence([5, 1]).generate_state(1)[0] % 2 ** 31)
+    floor = make_floor({**floor_spec, "seed": s})
+    force = make_profile({**force_spec, "seed": s})
+    for channel, fl, fo in (("scenario", floor, force), ("floor", floor, Zero()), ("force", Zero(), force)):
+        got = run_unit({**unit, "channel": channel})
+        ref = simulate_batch(unit["plants"], unit["gains"], 1000.0, 800, floors=[fl], forces=[fo],
+                             realisation=[0, 0], seeds=[1, 2])
+        np.testing.assert_array_equal(got["z1_rms"], ref.z1_rms)
+    with pytest.raises(ValueError, match="channel"):
+        run_unit({**unit, "channel": "both"})

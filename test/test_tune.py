@@ -18,9 +18,9 @@ from tmd_control.tools import tune
 
 BIN = os.path.dirname(sys.executable)
 SMALL = {"budget": 64, "finalists": 3, "realisations": 2, "draws": 2, "lanes_per_unit": 2, "duration": 3.0}
-# enough candidates for the force end of the front to beat the rest on the default scenario's z1 (one
-# 20 N pulse in 6 s of 5 mm floor noise), few lanes
-CHANNELS = {"budget": 400, "finalists": 6, "realisations": 2, "draws": 2, "lanes_per_unit": 64, "duration": 6.0}
+# the default scenario in full (three 20 N pulses, 12 s of 5 mm floor noise, 20 s): enough candidates
+# for the force end of the front to win on the scenario's z1 alone, few lanes
+CHANNELS = {"budget": 400, "finalists": 6, "realisations": 2, "draws": 2, "lanes_per_unit": 64, "duration": None}
 
 
 def _scenario(tmp_path, name="scenario.yaml", drop=None, **extra):
@@ -71,7 +71,7 @@ def local_result(tmp_path_factory, cluster):
     return tmp, res
 
 
-@pytest.mark.timeout(240)
+@pytest.mark.timeout(400)
 def test_local_tune_writes_a_parameter_file_the_design_tool_reads(local_result):
     tmp, res = local_result
     out = tmp / "out"
@@ -164,6 +164,10 @@ def test_bad_inputs_give_a_clear_message_and_exit_1(tmp_path, capsys):
     bad = _scenario(tmp_path, strok_max=0.01)
     assert tune.main([bad, "--out", str(tmp_path / "o")]) == 1
     assert "unknown setting(s) ['strok_max']" in capsys.readouterr().err
+    assert tune.main([_scenario(tmp_path, rank="p95"), "--out", str(tmp_path / "o")]) == 1
+    assert "tmd_tune.rank = 'p95'" in capsys.readouterr().err  # the statistic has its own setting now
+    assert tune.main([_scenario(tmp_path, floor_min_db="x"), "--out", str(tmp_path / "o")]) == 1
+    assert "floor_min_db = 'x'" in capsys.readouterr().err
     ident = tmp_path / "ident.json"
     ident.write_text(json.dumps({"parameters": {"m1": {"estimate": 10.0, "ci95": [-1.0, 11.0]}}}))
     assert tune.main([_scenario(tmp_path), "--plant-from", str(ident), "--out", str(tmp_path / "o")]) == 1
@@ -267,7 +271,7 @@ def test_the_tuned_design_beats_the_passive_tmd_and_a_design_it_did_not_see(chan
     assert make_design(unseen).valid
     lin_t, lin_u = _linear_costs(tuned), _linear_costs(unseen)
     assert lin_t[0] < lin_u[0] and lin_t[1] < lin_u[1]  # the linear model says: unseen is worse on both
-    steps = 6000
+    steps = 20000
     for channel in ("floor", "force"):
         z_t = _scalar_z1(tuned, doc, channel, steps)
         z_u = _scalar_z1(unseen, doc, channel, steps)
