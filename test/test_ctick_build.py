@@ -26,10 +26,12 @@ def test_without_a_compiler_the_build_succeeds_and_says_why(tmp_path):
 
 
 def test_without_the_extension_the_realtime_loop_runs_the_python_tick(monkeypatch):
+    from ros_helpers import paper_values
+
     from tmd_control.core.controller import active_from_params
     from tmd_control.ros import ctick
 
     monkeypatch.setattr(ctick, "_ctick", None)
     monkeypatch.setattr(ctick, "BUILD_PROBLEM", "the C tick is not built (No module named '_ctick')")
-    why = ctick.unavailable("c", active_from_params({}))
+    why = ctick.unavailable("c", active_from_params(paper_values()))
     assert why.startswith("the C tick is not built") and "running the Python tick" in why

@@ -30,10 +30,12 @@ def test_the_c_tick_is_the_default_and_python_is_a_parameter(ros):  # noqa: F811
 def test_a_law_that_needs_python_runs_on_the_python_tick(ros):  # noqa: F811
     from tmd_control.runtime.rate_loop import FixedRateLoop
 
+    from ros_helpers import paper_values
+
     from tmd_control.core.controller import active_from_params
 
     assert "needs Python" in ctick.unavailable("c", active_from_params(
-        {"control.law": "excitation", "excitation.amplitude": 1.0}))
+        paper_values(**{"control.law": "excitation", "excitation.amplitude": 1.0})))
     node = make_controller(ros, **{"control.law": "excitation", "excitation.amplitude": 1.0})
     activate(node)
     assert isinstance(node.loop, FixedRateLoop)
@@ -112,27 +114,24 @@ class _FakeRig:
 
 
 def test_the_plants_c_step_publishes_the_bytes_of_its_python_encoders(ros):  # noqa: F811
-    import types
-
     import numpy as np
     from geometry_msgs.msg import WrenchStamped
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
-    from tmd_plant_sim.node import PlantNode
+    from tmd_plant_sim.node import StepOutputs
 
     n = ros.add(Node("step_test", context=ros.context))
     pubs = {name: n.create_publisher(WrenchStamped if name == "pub_dist" else JointState, topic, 10)
             for name, topic in (("pub_disp", "d"), ("pub_vel", "v"), ("pub_truth", "t"), ("pub_dist", "f"))}
     r = np.random.default_rng(5)
-    fake = types.SimpleNamespace(rig=_FakeRig(r), pub_clock=None, **pubs)
-    fake._encode_truth = types.MethodType(PlantNode._encode_truth, fake)
-    step = ctick.StepPublisher(PlantNode._encode_step(fake, 0))
+    outputs = StepOutputs(_FakeRig(r), pubs["pub_disp"], pubs["pub_vel"], pubs["pub_truth"], pubs["pub_dist"])
+    step = ctick.StepPublisher(outputs.encode_step(0))
     try:
         for stamp in (0, 1_700_000_000_123_456_789, 17 * 10**9 + 5):
-            fake.rig = _FakeRig(r)
-            step.publish(stamp, ctick.plant_step_values(fake.rig))
-            want = PlantNode._encode_step(fake, stamp)
+            outputs.rig = _FakeRig(r)
+            step.publish(stamp, ctick.plant_step_values(outputs.rig))
+            want = outputs.encode_step(stamp)
             assert [step.last(i) for i in range(4)] == [d for _, d in want]
         assert step.errors == 0
     finally:
