@@ -23,8 +23,9 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- No rosdep key exists for these (rosdistro rosdep/python.yaml, checked at 8468e88 of 2026-08-22):
-       pip-only: mcap (bags), zstandard (mcap's zstd chunks), dask and distributed (tmd-tune).
-       rosdep cannot install them: `pip install mcap==1.6.0 zstandard dask distributed`
+       pip-only: mcap (bags), zstandard (mcap's zstd chunks), dask and distributed (tmd-tune);
+       foxglove-sdk (tmd-live) was not in that check and is treated the same. rosdep cannot install them:
+       `pip install mcap==1.6.0 zstandard dask distributed foxglove-sdk==0.30.3`
        (setup.py's install_requires, which pip honours and colcon does not). -->
 
   <test_depend>python3-pytest</test_depend>

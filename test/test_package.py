@@ -18,7 +18,8 @@ ROS = {m: m for m in ("rclpy", "rcl_interfaces", "std_msgs", "sensor_msgs", "geo
 ROSDEP_KEY = {**ROS, "numpy": "python3-numpy", "scipy": "python3-scipy", "yaml": "python3-yaml",
               "matplotlib": "python3-matplotlib", "pytest": "python3-pytest", "hypothesis": "python3-hypothesis",
               "rosbags": "python3-rosbags-pip",
-              "mcap": None, "zstandard": None, "dask.distributed": None, "distributed": None, "dask": None}
+              "mcap": None, "zstandard": None, "dask.distributed": None, "distributed": None, "dask": None,
+              "foxglove": None}
 #: used without an import: the package's bags are zstd-compressed through mcap; pytest.ini's timeout; .ci/run's lint
 RUNTIME_WITHOUT_IMPORT = {"zstandard"}
 TEST_TOOLS = {"python3-pytest-timeout", "python3-ruff-pip"}
