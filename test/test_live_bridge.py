@@ -130,7 +130,8 @@ def test_read_only_bridge_and_tls(node_client, tmp_path):  # noqa: F811 (the fix
         codes = [stop(plain), stop(tls)]
     assert codes == [0, 0], [open(tmp_path / f"{n}.log").read()[-1500:] for n in ("plain", "tls")]
     r1, r2, r3 = (json.load(open(o)) for o in (out1, out2, out3))
-    assert len(r1["channels"]) == 8 and len(r2["channels"]) == 8  # served, over ws:// and wss://
+    # every topic of the interface (both input forms), over ws:// and wss://
+    assert len(r1["channels"]) == 9 and len(r2["channels"]) == 9
     assert any("setting parameters is off" in s["message"] for s in r1["statuses"]), r1["statuses"]
     # with --allow-set and TLS the set goes to the controller (here: none, and it says so)
     assert any("no_such_controller/set_parameters is not available" in s["message"] or

@@ -14,6 +14,7 @@ import yaml
 
 from tmd_control.core.design import make_design
 from tmd_control.core.params import config_from_dict, load_yaml
+from tmd_control.core.scenario import by_node_name
 from tmd_control.tools import tune
 
 BIN = os.path.dirname(sys.executable)
@@ -267,10 +268,10 @@ def test_the_tuned_design_beats_the_passive_tmd_and_a_design_it_did_not_see(chan
     from dataclasses import replace
 
     tmp, _ = channels_result
-    doc = yaml.safe_load((tmp / "out" / "scenario.yaml").read_text())
+    doc = by_node_name(yaml.safe_load((tmp / "out" / "scenario.yaml").read_text()))  # keyed /**/node
     tuned = config_from_dict(load_yaml(str(tmp / "out" / "tuned.yaml")))
     # not in the tuner's pool: the shipped design with 10x less injected damping c1a and 10x its r2
-    unseen = replace(tuned, design=replace(config_from_dict(doc["/**/tmd_controller"]["ros__parameters"]).design,
+    unseen = replace(tuned, design=replace(config_from_dict(doc["tmd_controller"]["ros__parameters"]).design,
                                            c1a=10.0, r2=1e-2))
     assert make_design(unseen).valid
     lin_t, lin_u = _linear_costs(tuned), _linear_costs(unseen)

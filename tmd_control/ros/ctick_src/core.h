@@ -236,13 +236,13 @@ static void ct_sample_from_cdr(const uint8_t *data, uint64_t size, int64_t recei
              m.count);
     return;
   }
-  if (m.i_main < 0 || m.i_tmd < 0) { /* the Python text lists every name; the first two here */
+  if (m.i_main < 0 || m.i_tmd < 0) { /* Python's text lists every name; up to the first two here */
     s->error = 1;
     char a[80] = "", b[80] = "";
     if (m.count > 0) name_repr(a, sizeof a, m.name[0], m.name_len[0]);
     if (m.count > 1) name_repr(b, sizeof b, m.name[1], m.name_len[1]);
-    snprintf(s->text, CT_PROBLEM, "%s: joint names [%s, %s, ...] lack ['main_mass', 'tmd'] (parameter input.joints)",
-             what, a, b);
+    snprintf(s->text, CT_PROBLEM, "%s: joint names [%s%s%s%s] lack ['main_mass', 'tmd'] (parameter input.joints)",
+             what, a, m.count > 1 ? ", " : "", b, m.count > 2 ? ", ..." : "");
     return;
   }
   double a = seq_at(m.seq[field], m.i_main), b = seq_at(m.seq[field], m.i_tmd);
