@@ -16,7 +16,6 @@ from typing import Any, Callable
 from rcl_interfaces.msg import SetParametersResult
 
 from tmd_control.core.controller import Active, ControllerCore, derive_for_tuning, design_topic_text
-from tmd_control.core.law import make_law
 from tmd_control.runtime.design_worker import DesignWorker, WorkerError
 from tmd_control.ros import qos as rq
 from tmd_control.ros.throttle import Throttle
@@ -158,8 +157,7 @@ class LiveTuning:
             self.logger.error(f"parameter change rejected: {e}")
             return SetParametersResult(successful=False, reason=str(e))
         try:
-            self.core.swap(Active(design, make_law(design.control, design.gains), design.control.force_limit,
-                                  policy))  # whole, between two ticks
+            self.core.swap(Active.build(design, policy))  # whole, between two ticks
         except ValueError as e:  # the C tick cannot run this law (tmd_control.ros.ctick)
             self.counts["refused"] += 1
             return SetParametersResult(successful=False, reason=str(e))
