@@ -118,6 +118,22 @@ def wait_for(pred, timeout: float = 5.0, step: float = 0.005) -> bool:
     return pred()
 
 
+def call_service(client, request, timeout: float = 30.0, resend_after: float = 5.0):
+    """The response to ``request`` (None if none came within ``timeout`` s), sent again every
+    ``resend_after`` s until one comes: only for requests that are idempotent (a set of the same
+    values). A request is lost when the client matched a server that is not the one it will meet:
+    a killed node's service stays in the graph until its lease ends, and a new server's reader
+    that is not matched yet gets nothing of what was sent before (volatile)."""
+    end = time.monotonic() + timeout
+    while True:
+        fut = client.call_async(request)
+        if wait_for(fut.done, min(resend_after, max(end - time.monotonic(), 0.0))):
+            return fut.result()
+        client.remove_pending_request(fut)
+        if time.monotonic() >= end:
+            return None
+
+
 def executable(name: str) -> str:
     """The installed console script next to this Python (what a user runs)."""
     path = os.path.join(os.path.dirname(sys.executable), name)

@@ -76,7 +76,7 @@ def lockstep_pair(ros):
     node = make_controller(ros, **{"control.mode": "lockstep"})
     rig = Rig(ros)
     activate(node)
-    assert wait_for(rig.connected)
+    assert wait_for(rig.connected, 30)  # discovery, slow on a loaded machine
     time.sleep(0.2)
     return node, rig
 
@@ -85,7 +85,7 @@ def test_valid_yaml_starts_and_publishes_at_rate(ros):
     node = make_controller(ros)
     rig = Rig(ros)
     activate(node)
-    assert wait_for(rig.connected)
+    assert wait_for(rig.connected, 30)  # discovery, slow on a loaded machine
     assert wait_for(lambda: node.loop.stats.ticks >= 1000, 30)  # a second of 1 kHz ticks (or more, loaded)
     ticks = node.loop.stats.ticks
     # every tick publishes one force, also without input (zero force: missing input, still at rate)
@@ -119,7 +119,7 @@ def test_bad_input_gives_zero_force_and_recovers(ros):
     node = make_controller(ros, **{"control.sensor_timeout": 0.1})
     rig = Rig(ros)
     activate(node)
-    assert wait_for(rig.connected)
+    assert wait_for(rig.connected, 30)  # discovery, slow on a loaded machine
     stop = threading.Event()
     mode = {"kind": "good"}
 
@@ -279,7 +279,7 @@ def test_excitation_law_is_open_loop_in_sample_time_and_says_so(ros):
     ros.add(Node("diag_listener", context=ros.context)).create_subscription(
         DiagnosticArray, "/diagnostics", lambda m: diags.extend(s.message for s in m.status), 10)
     activate(node)
-    assert wait_for(rig.connected)
+    assert wait_for(rig.connected, 30)  # discovery, slow on a loaded machine
     time.sleep(0.2)
     table = one_period(ExcitationParams("multisine", 3.0, 0.5, 5.0, 2), 1000.0)
     steps = (0, 1, 2, 1999, 2000, 2001, 4003)  # sample k at t = k ms; the period is 2 s = 2000 samples

@@ -101,6 +101,18 @@ def test_realtime_tick_publishes_the_newest_pair_stamped_with_it():
     assert len(pub.sent) == 5  # a closed gate: the tick does nothing
 
 
+def test_missing_input_warning_names_the_topics_nothing_came_from():
+    core, pub, out, d, v = parts()
+    log = Log()
+    tick = RealtimeTick(core, two_topics(d, v), out,
+                        ZeroForceWarning(log, core, ["/rig1/relative_displacement", "/rig1/relative_velocity"]))
+    tick.tick(0, 0.0)  # no sample ever: missing, and the core has no problem text for it
+    assert pub.sent[0][1] == 0.0 and core.counters.missing == 1 and core.counters.last_problem == ""
+    assert log.lines == ["zero force: missing input (no sample yet on /rig1/relative_displacement and "
+                         "/rig1/relative_velocity: is the driver publishing there, with a QoS this "
+                         "subscription matches (tmd_control.ros.qos)?)"]
+
+
 def test_responder_answers_each_pair_once_and_only_while_active():
     core, pub, out, d, v = parts()
     r = LockstepResponder(core, two_topics(d, v), None, out, ZeroForceWarning(Log(), core), on_error=None)

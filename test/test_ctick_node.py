@@ -46,7 +46,7 @@ def test_c_tick_forces_over_rcl_equal_the_law_and_follow_live_tuning(ros):  # no
     node = make_controller(ros)
     rig = Rig(ros)
     activate(node)
-    assert wait_for(rig.connected)
+    assert wait_for(rig.connected, 30)  # discovery, slow on a loaded machine
     x, v = (1e-3, 2e-3), (1e-2, -1e-2)
     want = hand_force(*x, *v)
     stamp = time.time_ns()

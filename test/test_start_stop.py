@@ -130,7 +130,7 @@ def test_ctrl_c_after_a_live_parameter_change_leaves_nothing_in_the_process_grou
     from rclpy.node import Node
     from rclpy.parameter import Parameter
 
-    from ros_helpers import Ros, wait_for
+    from ros_helpers import Ros, call_service, wait_for
 
     log = tmp_path / "controller.log"
     p = subprocess.Popen([executable("tmd-controller"), "--ros-args", "--params-file", CTRL_YAML],
@@ -141,9 +141,9 @@ def test_ctrl_c_after_a_live_parameter_change_leaves_nothing_in_the_process_grou
             SetParameters, "/tmd_controller/set_parameters")
         assert cli.wait_for_service(timeout_sec=60), log.read_text()
         for c1a in (60.0, 70.0):
-            fut = cli.call_async(SetParameters.Request(parameters=[Parameter("design.c1a", value=c1a)
-                                                                   .to_parameter_msg()]))
-            assert wait_for(fut.done, 30) and fut.result().results[0].successful, log.read_text()
+            answer = call_service(cli, SetParameters.Request(parameters=[Parameter("design.c1a", value=c1a)
+                                                                         .to_parameter_msg()]))
+            assert answer is not None and answer.results[0].successful, log.read_text()
         assert wait_for(lambda: len(_group(p.pid)) >= 3, 30), _group(p.pid)  # node, worker(s), tracker
         before = _group(p.pid)
         os.killpg(p.pid, signal.SIGINT)  # Ctrl-C in a terminal

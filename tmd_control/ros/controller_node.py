@@ -149,7 +149,7 @@ class ControllerNode(LifecycleNode):
 
     def _create_parts(self, inputs: SensorInput) -> None:
         """The mode's input part (realtime tick or lockstep responder), diagnostics, design reports."""
-        warn = ZeroForceWarning(self.get_logger(), self.core)
+        warn = ZeroForceWarning(self.get_logger(), self.core, inputs.topics)
         if self.mode == "lockstep":
             self.responder = LockstepResponder(self.core, inputs, Waiter(self.context, inputs.polled),
                                                self.output, warn, self._loop_failed)

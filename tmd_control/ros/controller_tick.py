@@ -7,7 +7,7 @@ in the core (``core.counters``), so another implementation of the tick can repla
 from __future__ import annotations
 
 import time
-from typing import Callable
+from typing import Callable, Sequence
 
 from tmd_control.core.controller import ControllerCore
 from tmd_control.runtime.rate_loop import PhaseTimes
@@ -20,16 +20,26 @@ from tmd_control.ros.throttle import Throttle
 PHASES = ("take", "decode", "law", "encode", "publish")
 
 
+def zero_force_text(status: str, last_problem: str, topics: Sequence[str]) -> str:
+    """The warning of a zero-force tick: its status and why; for missing input, where none came from."""
+    why = last_problem
+    if status == "missing" or not why:
+        why = (f"no sample yet on {' and '.join(topics) or 'the sensor topics'}: is the driver publishing "
+               f"there, with a QoS this subscription matches (tmd_control.ros.qos)?")
+    return f"zero force: {status} input ({why})"
+
+
 class ZeroForceWarning:
     """'zero force: <status> input (<why>)', at most once a second (the loops call it per tick)."""
 
-    def __init__(self, logger, core: ControllerCore, clock: Callable[[], float] = time.monotonic):
-        self.logger, self.core = logger, core
+    def __init__(self, logger, core: ControllerCore, topics: Sequence[str] = (),
+                 clock: Callable[[], float] = time.monotonic):
+        self.logger, self.core, self.topics = logger, core, tuple(topics)
         self.throttle = Throttle(1.0, clock)
 
     def __call__(self, status: str) -> None:
         if status not in ("ok", "saturated") and self.throttle.ready() is not None:
-            self.logger.warning(f"zero force: {status} input ({self.core.counters.last_problem})")
+            self.logger.warning(zero_force_text(status, self.core.counters.last_problem, self.topics))
 
 
 class RealtimeTick:

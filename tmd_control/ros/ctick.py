@@ -18,12 +18,14 @@ says why the C tick cannot run a given design.
 from __future__ import annotations
 
 import threading
+from typing import Sequence
 
 import numpy as np
 import rclpy  # noqa: F401 - loads librcl and its middleware before the extension links to them
 
 from tmd_control.core.controller import JOINTS, Active, Counters
 from tmd_control.runtime.rate_loop import LoopStats, PhaseTimes, Ring
+from tmd_control.ros.controller_tick import zero_force_text
 
 try:
     from tmd_control.ros import _ctick
@@ -165,9 +167,10 @@ class CTickCore:
     """What the node sees of the core while the C loop runs: ``active``, ``counters``, ``swap``;
     a zero-force tick is logged at most once a second (as the Python tick does) by a 1 Hz thread."""
 
-    def __init__(self, loop: CTickLoop, active: Active, logger=None):
+    def __init__(self, loop: CTickLoop, active: Active, logger=None, topics: Sequence[str] = ()):
         self.loop = loop
         self.active = active
+        self.topics = tuple(topics)  #: the sensor topics, named in the missing-input warning
         self._logger = logger
         self._stop = threading.Event()
         if logger is not None:
@@ -188,7 +191,7 @@ class CTickCore:
             seen = snap["status"]
             if any(new.values()):
                 worst = max(new, key=new.get)  # the commonest zero-force status of the last second
-                self._logger.warning(f"zero force: {worst} input ({snap['counters']['last_problem']})")
+                self._logger.warning(zero_force_text(worst, snap["counters"]["last_problem"], self.topics))
             if not snap["running"]:
                 return
 
@@ -233,7 +236,7 @@ def start_c_tick(node, rate_hz: float, inputs, pub_force, active: Active) -> tup
     for w in loop.start():
         node.get_logger().warning(w)
     node.get_logger().info("realtime tick: C (tmd_control.ros._ctick; the loop never waits for the GIL)")
-    return loop, CTickCore(loop, active, node.get_logger())
+    return loop, CTickCore(loop, active, node.get_logger(), inputs.topics)
 
 
 def start_bench_gil_hog(node) -> None:
