@@ -6,14 +6,19 @@ fixed-rate loop takes the messages itself: the subscriptions live on a hidden he
 (name starting with '_', so ``ros2 node list`` does not show it) that no executor spins;
 it takes no command-line arguments of its own (a global ``__node:=`` must not rename it),
 and subscribes to names its owner has already resolved (the owner's remaps, node-specific
-ones included, and its namespace), declaring the standard QoS overrides on the owner and
-handing its incompatible-QoS events to the owner's executor (tmd_control.ros.qos);
+ones included, and its namespace), declaring the standard QoS overrides on the owner; its
+incompatible-QoS events are polled once a second by a timer of the owner's executor (never in
+that executor's wait set, see ``IoNode.lend_events``; tmd_control.ros.qos);
 ``drain_with_time()`` takes every waiting message and keeps the newest (the controller's
 sensors), ``take_all()`` returns them all in order (the plant's commands, each placed at
 the time it was sent), as raw CDR bytes.
 """
 from __future__ import annotations
 
+from contextlib import ExitStack
+
+from rclpy.exceptions import InvalidHandle
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
 from tmd_control.ros import qos as rq
@@ -21,6 +26,7 @@ from tmd_control.ros.qos import LATCHED_QOS, PROGRESS_QOS, RELIABLE_DATA  # noqa
 
 #: the rig's data topics as published (reliable, KEEP_LAST 100: tmd_control.ros.qos)
 SENSOR_QOS = RELIABLE_DATA
+EVENT_POLL_S = 1.0  #: how often the owner's executor polls the polled subscriptions' QoS events [s]
 
 
 class PolledSubscription:
@@ -87,27 +93,62 @@ class PolledSubscription:
 
 class IoNode(Node):
     """A hidden, unspun node for an owner's polled subscriptions: no arguments of its own
-    (names come resolved by the owner), its subscriptions' event handlers run by the owner's executor."""
+    (names come resolved by the owner), its subscriptions' event handlers polled by a timer of the owner."""
 
     def __init__(self, owner: Node, suffix: str = "io"):
         super().__init__(f"_{owner.get_name()}_{suffix}", namespace=owner.get_namespace(), context=owner.context,
                          start_parameter_services=False, enable_rosout=False, use_global_arguments=False)
         self.owner = owner
-        self._lent = []
+        self._lent: list = []
+        self._poll_timer = None
 
     def lend_events(self, sub) -> None:
-        """Move ``sub``'s event handlers (incompatible QoS) to the owner, whose executor spins."""
+        """Take ``sub``'s event handlers (incompatible QoS) off this node; a timer of the owner polls
+        them (:meth:`poll_events`), so their callbacks still run in the owner's executor thread.
+
+        Not in the owner's executor's wait set: there (Fast DDS) a subscription's event waits on
+        the reader's status condition, which every arriving sample triggers, so the executor woke
+        at each sample, found no event and rebuilt its wait set in Python (a third of a core for
+        the controller's two 1 kHz sensor topics, with the GIL held the Python tick needs)."""
         for h in sub.event_handlers:
             self.remove_waitable(h)
-            self.owner.add_waitable(h)
             self._lent.append(h)
+        if self._lent and self._poll_timer is None:
+            self._poll_timer = self.owner.create_timer(EVENT_POLL_S, self.poll_events)
+
+    def poll_events(self) -> int:
+        """Run the callback of each lent event handler whose event is pending (one wait set,
+        no waiting); returns how many ran."""
+        handlers = list(self._lent)
+        if not handlers:
+            return 0
+        ready = []
+        try:
+            with ExitStack() as stack:
+                stack.enter_context(self.context.handle)
+                for h in handlers:
+                    stack.enter_context(h)
+                ws = _rclpy.WaitSet(0, 0, 0, 0, 0, len(handlers), self.context.handle)
+                ws.clear_entities()
+                for h in handlers:
+                    h.add_to_wait_set(ws)
+                ws.wait(0)
+                ready = [(h, h.take_data()) for h in handlers if h.is_ready(ws)]
+        except InvalidHandle:  # a subscription destroyed meanwhile (the io node going down)
+            return 0
+        for h, data in ready:
+            if data is not None:
+                h.callback(data)
+        return sum(1 for _, data in ready if data is not None)
 
     def destroy_node(self) -> None:
-        for h in self._lent:  # back first: destroying a subscription removes its handlers from this node
+        if self._poll_timer is not None:
             try:
-                self.owner.remove_waitable(h)
-            except ValueError:
+                self.owner.destroy_timer(self._poll_timer)
+            except (InvalidHandle, ValueError):
                 pass  # the owner has already gone
+            self._poll_timer = None
+        for h in self._lent:  # back first: destroying a subscription destroys its handlers with this node's
             self.add_waitable(h)
         self._lent = []
         super().destroy_node()
@@ -125,7 +166,6 @@ class Waiter:
 
     def __init__(self, context, subs: list[PolledSubscription]):
         from rclpy.guard_condition import GuardCondition
-        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
         self.context, self.subs = context, subs
         self._gc = GuardCondition(None, None, context=context)
@@ -133,8 +173,6 @@ class Waiter:
 
     def wait(self, timeout: float) -> bool:
         """Wait up to ``timeout`` seconds; True when a subscription has a message to take."""
-        from contextlib import ExitStack
-
         ws = self._ws
         with ExitStack() as stack:
             stack.enter_context(self.context.handle)
