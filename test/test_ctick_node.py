@@ -130,7 +130,7 @@ def test_the_plants_c_step_publishes_the_bytes_of_its_python_encoders(ros):  # n
     try:
         for stamp in (0, 1_700_000_000_123_456_789, 17 * 10**9 + 5):
             outputs.rig = _FakeRig(r)
-            step.publish(stamp, ctick.plant_step_values(outputs.rig))
+            step.publish((stamp, outputs.step_values()))
             want = outputs.encode_step(stamp)
             assert [step.last(i) for i in range(4)] == [d for _, d in want]
         assert step.errors == 0

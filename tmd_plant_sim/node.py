@@ -37,7 +37,7 @@ from tmd_control.recording import cdr
 from tmd_control.ros import params as rp
 from tmd_control.core.params import ParameterError
 from tmd_control.runtime.rate_loop import FixedRateLoop, Ring, renice_threads
-from tmd_control.ros.ctick import CStepOutputs, plant_step_publisher
+from tmd_control.ros.ctick import plant_step_publisher
 from tmd_control.ros.diagnostics import diagnostic_array
 from tmd_control.ros import qos as rq
 from tmd_control.ros.polling import PROGRESS_QOS, SENSOR_QOS, PolledSubscription, Waiter, io_node
@@ -59,13 +59,21 @@ WINDOW = 120_000
 
 class StepOutputs:
     """The messages of a plant step, encoded to CDR here: rclpy's own message conversion would be
-    the larger part of a 1 kHz step's time."""
+    the larger part of a 1 kHz step's time. With ``c_step`` (realtime, two-topic form) the step's
+    encode and four publishes run in C without the GIL: these encoders give it its templates once,
+    :meth:`step_values` the floats of each step."""
+
+    #: a tmd_control.ros.ctick.StepPublisher made from :meth:`encode_step`'s messages, or None
+    c_step = None
 
     def __init__(self, rig, disp, vel, truth, dist, clock=None):
         self.rig, self.disp, self.vel, self.truth, self.dist, self.clock = rig, disp, vel, truth, dist, clock
 
     def encode_step(self, stamp_ns: int) -> list[tuple]:
-        """(publisher, CDR bytes) of /clock (lockstep), the sensors, ground truth and F of the current step."""
+        """(publisher, CDR bytes) of /clock (lockstep), the sensors, ground truth and F of the current
+        step; with ``c_step``: [(c_step, (stamp, step_values()))], its publish does the rest."""
+        if self.c_step is not None:
+            return [(self.c_step, (stamp_ns, self.step_values()))]
         x1, x2, v1, v2, _ = self.rig.sample()
         if self.disp is self.vel:  # sim.sensor_form joint_states: one message with both
             out = [(self.disp, cdr.encode_joint_state(stamp_ns, STATE_NAMES, (x1, x2), (v1, v2)))]
@@ -84,6 +92,14 @@ class StepOutputs:
                     stamp_ns, TRUTH_NAMES, (g["z0"], g["z1"], g["z2"]), (g["v0"], g["v1"], g["v2"]),
                     (0.0, rig.u_applied, 0.0))),
                 (self.dist, cdr.encode_wrench_stamped(stamp_ns, (g["F"], 0.0, 0.0), frame_id="main_mass"))]
+
+    def step_values(self) -> tuple:
+        """The floats of :meth:`encode_step`'s two-topic messages, in its order: (x1, x2), (ẋ1, ẋ2),
+        ground truth (z0, z1, z2, ż0, ż1, ż2, 0, u, 0), disturbance (F, 0, 0, 0, 0, 0)."""
+        x1, x2, v1, v2, _ = self.rig.sample()
+        g = self.rig.truth()
+        return (x1, x2, v1, v2, g["z0"], g["z1"], g["z2"], g["v0"], g["v1"], g["v2"], 0.0, self.rig.u_applied, 0.0,
+                g["F"], 0.0, 0.0, 0.0, 0.0, 0.0)
 
     def publish_step(self, stamp_ns: int) -> None:
         for pub, data in self.encode_step(stamp_ns):
@@ -264,9 +280,8 @@ class PlantNode(Node):
             return 0
         self.get_logger().info("stepping from t = 0")
         if self.mode == "realtime":
-            self._c_step = plant_step_publisher(self, self.outputs)
-            if self._c_step is not None:  # the step's encode and four publishes in C, without the GIL
-                self.driver.outputs = CStepOutputs(self.outputs, self._c_step)
+            # the step's encode and four publishes in C, without the GIL (None: in Python)
+            self._c_step = self.outputs.c_step = plant_step_publisher(self, self.outputs)
             self.loop = FixedRateLoop(
                 self.rate, self.driver.tick, name="tmd_plant_loop", on_error=self._failed,
                 priority=int(self.get_parameter("realtime.priority").value),
@@ -293,6 +308,7 @@ class PlantNode(Node):
                 self.loop.stop(5.0)
             self.get_logger().info("loop summary: " + json.dumps(self._loop_summary()))
             if self._c_step is not None and not self.loop.running:
+                self.outputs.c_step = None
                 self._c_step.close()
                 self._c_step = None
         if self.mode == "lockstep" and not self.driver.join(1.5):

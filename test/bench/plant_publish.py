@@ -88,7 +88,7 @@ def main() -> int:
             way = "C" if (k // 500) % 2 else "rclpy"
             t0 = time.perf_counter()
             if way == "C":
-                fast.publish(s, values)
+                fast.publish((s, values))
             else:
                 for p, d in encode(s):
                     p.publish(d)

@@ -278,9 +278,10 @@ class StepPublisher:
         self.slots = sum(map(len, offsets))  #: floats a tick
         self._step = _ctick.Step(tuple(h.pointer for h in self._handles), tuple(d for _, d in templates), offsets)
 
-    def publish(self, stamp_ns: int, values: tuple) -> None:
-        """Every message stamped ``stamp_ns`` with ``values`` (all messages' floats, in order), published."""
-        self._step.publish(stamp_ns, values)
+    def publish(self, data: tuple) -> None:
+        """``data`` = (stamp_ns, values): every message stamped ``stamp_ns`` with ``values`` (all messages'
+        floats, in order), published (a publisher's ``publish(data)``, as the realtime driver calls it)."""
+        self._step.publish(*data)
 
     @property
     def errors(self) -> int:
@@ -298,7 +299,8 @@ class StepPublisher:
 def plant_step_publisher(node, outputs) -> StepPublisher | None:
     """The plant's realtime step messages (relative_displacement, relative_velocity, ground_truth,
     disturbance_force) through the extension; None (said once) for realtime.tick python, no build or
-    the joint_states form. ``outputs``: the node's StepOutputs, whose encoders give the layout."""
+    the joint_states form. ``outputs``: the node's StepOutputs, whose encoders give the layout (its
+    ``step_values`` the floats of each step)."""
     tick = str(node.get_parameter("realtime.tick").value)
     why = BUILD_PROBLEM if tick == "c" else f"realtime.tick = {tick!r}"
     if why is None and outputs.disp is outputs.vel:
@@ -309,29 +311,3 @@ def plant_step_publisher(node, outputs) -> StepPublisher | None:
     step = StepPublisher(outputs.encode_step(0))  # realtime: no /clock
     node.get_logger().info("realtime publishing: C (encode and the four publishes without the GIL)")
     return step
-
-
-class CStepOutputs:
-    """A plant's StepOutputs whose realtime step is encoded and published by a StepPublisher: the
-    realtime driver's encode is reading the rig's values, its publish the C call (without the GIL)."""
-
-    def __init__(self, outputs, step: StepPublisher):
-        self.outputs, self.step = outputs, step
-
-    def encode_step(self, stamp_ns: int) -> list[tuple]:
-        return [(self, (stamp_ns, plant_step_values(self.outputs.rig)))]
-
-    def publish(self, data: tuple) -> None:
-        self.step.publish(*data)
-
-    def publish_truth(self, stamp_ns: int) -> None:
-        self.outputs.publish_truth(stamp_ns)
-
-
-def plant_step_values(rig) -> tuple:
-    """The floats of the plant's step messages, in the order of tmd_plant_sim.node's StepOutputs.encode_step:
-    (x1, x2), (ẋ1, ẋ2), ground truth (z0, z1, z2, ż0, ż1, ż2, 0, u, 0), disturbance (F, 0, 0, 0, 0, 0)."""
-    x1, x2, v1, v2, _ = rig.sample()
-    g = rig.truth()
-    return (x1, x2, v1, v2, g["z0"], g["z1"], g["z2"], g["v0"], g["v1"], g["v2"], 0.0, rig.u_applied, 0.0,
-            g["F"], 0.0, 0.0, 0.0, 0.0, 0.0)
