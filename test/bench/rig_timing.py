@@ -1,6 +1,6 @@
 """The full rig's timing: tmd-run's three processes (plant, controller, recorder) for N s.
 
-    python test/bench/rig_timing.py [--seconds S] [--quick] [--hog] [--variants NAMES] [--live]
+    python test/bench/rig_timing.py [--seconds S] [--quick] [--hog] [--variants NAMES] [--live] [--probe]
 
 Each variant runs tmd-run's default scenario once (tmd_control.tools.run.run_once: plant,
 controller and recorder, realtime, S s) and prints, from /proc and the nodes' own loop
@@ -28,10 +28,16 @@ pure-Python busy loop every 10 ms in its executor thread, TMD_BENCH_GIL_HOG_MS);
 requests over the run, valid and invalid, from this process, as test/bench/tuning_storm.py sends them).
 The tick rows show where the C tick's time goes: take is rcl_take_serialized_message on both
 topics, publish is rcl_publish_serialized_message (rmw: Fast DDS).
+``c_ddsfifo`` / ``python_ddsfifo``: the same with the plant's and the controller's Fast DDS threads
+(dds.*: the shared-memory listener that delivers the samples, the asynchronous writer) moved by this
+benchmark to SCHED_FIFO DDS_FIFO once they exist: an experiment, no node parameter does it yet
+(the shipped config gives them niceness -10, realtime.helper_nice).
 ``--hog`` adds one busy process (a CPU hog) for the run. ``--live`` runs each variant also with
 tmd-live beside the rig (``NAME+live``: tmd-run --live's bridge, and one Foxglove client from
 test/live_client subscribed to every topic at full rate, counting what it receives) and adds the
-bridge's CPU and what the client received. Set ROS_DOMAIN_ID.
+bridge's CPU and what the client received. ``--probe`` runs soak.py's machine-stall probes (one
+SCHED_FIFO 90 process per CPU, no ROS, 1 ms sleeps) beside each variant and prints what they saw:
+a stall of the machine itself, beside the rig's overruns and stale ticks. Set ROS_DOMAIN_ID.
 """
 from __future__ import annotations
 
@@ -62,8 +68,10 @@ VARIANTS = {  # (extra node arguments, environment) on top of the shipped config
 for _tick in ("c", "python"):
     _args = {node: ["-p", f"realtime.tick:={_tick}"] for node in ("controller", "plant")}
     VARIANTS[_tick] = (_args, {})
+    VARIANTS[f"{_tick}_ddsfifo"] = (_args, {})
     VARIANTS[f"{_tick}_gil"] = (_args, {"TMD_BENCH_GIL_HOG_MS": "5"})
     VARIANTS[f"{_tick}_storm"] = (_args, {})
+DDS_FIFO = 60  #: *_ddsfifo: SCHED_FIFO priority of the nodes' Fast DDS threads (below both loops: 80, 70)
 STORM_REQUESTS = 150  #: design changes sent during a *_storm variant's run
 TICK = os.sysconf("SC_CLK_TCK")
 
@@ -227,6 +235,36 @@ def stale_while_running(bag: str) -> int | None:
     return stale
 
 
+class DdsFifo(threading.Thread):
+    """*_ddsfifo: every 0.2 s, SCHED_FIFO ``priority`` for the dds.* threads of this run's plant and
+    controller (this process's descendants only); counts the threads moved and the refusals."""
+
+    def __init__(self, priority: int):
+        super().__init__(daemon=True)
+        self.priority, self.moved, self.refused = priority, set(), ""
+        self.stop = threading.Event()
+
+    def run(self):
+        while not self.stop.wait(0.2):
+            for pid in _descendants(os.getpid()):
+                if _role(pid) not in ("plant", "controller"):
+                    continue
+                try:
+                    tids = os.listdir(f"/proc/{pid}/task")
+                except OSError:
+                    continue
+                for tid in map(int, tids):
+                    try:
+                        if tid in self.moved or not open(f"/proc/{pid}/task/{tid}/comm").read().startswith("dds."):
+                            continue
+                        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(self.priority))
+                        self.moved.add(tid)
+                    except PermissionError as e:
+                        self.refused = str(e)
+                    except OSError:
+                        pass  # the thread ended
+
+
 class Storm(threading.Thread):
     """A parameter storm on the controller: STORM_REQUESTS set-parameter requests spread over the run,
     each sent when the previous one was answered (tuning_storm._storm), from a node of this process."""
@@ -275,11 +313,18 @@ class Storm(threading.Thread):
         return f"{ok}/{len(self.answers)} answered right" + (f" ({self.error})" if self.error else "")
 
 
-def _measure(out: str, hog: bool, run, storm: Storm | None = None) -> dict:
+def _measure(out: str, hog: bool, run, storm: Storm | None = None, probe: bool = False, dds_fifo: int = 0) -> dict:
     """Call ``run()`` (one tmd-run writing its logs and bag to ``out``) with the CPU sampler and,
-    with ``hog``, one CPU hog beside it (``storm``: a parameter storm on the controller); then the
-    CPU figures and both nodes' loop summaries."""
+    with ``hog``, one CPU hog beside it (``storm``: a parameter storm on the controller; ``probe``:
+    the machine-stall probes; ``dds_fifo``: the nodes' dds.* threads at that SCHED_FIFO priority);
+    then the CPU figures, both nodes' loop summaries and the probes' report."""
+    from soak import probe_report, start_probes, stop_probes
+
     hog_p = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if hog else None
+    probes = start_probes(out) if probe else []
+    dds = DdsFifo(dds_fifo) if dds_fifo else None
+    if dds is not None:
+        dds.start()
     sampler = CpuSampler()
     sampler.start()
     if storm is not None:
@@ -294,10 +339,17 @@ def _measure(out: str, hog: bool, run, storm: Storm | None = None) -> dict:
         if hog_p is not None:
             hog_p.kill()
             hog_p.wait()
+        stop_probes(probes)
+        if dds is not None:
+            dds.stop.set()
+            dds.join(2.0)
     ctrl = _summary(os.path.join(out, "logs", "run_controller.log"))
     ctrl["stale_while_running"] = stale_while_running(os.path.join(out, "run"))
+    if dds is not None:
+        ctrl["dds_fifo"] = f"{len(dds.moved)} threads" + (f", refused: {dds.refused}" if dds.refused else "")
     return {"cpu": {**sampler.percent(), **sampler.thread_percent()}, "controller": ctrl,
-            "plant": _summary(os.path.join(out, "logs", "run_plant.log")), "out": out}
+            "plant": _summary(os.path.join(out, "logs", "run_plant.log")), "out": out,
+            "probe": probe_report(probes) if probes else ""}
 
 
 def _live_client(out: str) -> tuple[int, subprocess.Popen, str]:
@@ -316,7 +368,7 @@ def _live_client(out: str) -> tuple[int, subprocess.Popen, str]:
     return port, subprocess.Popen(["node", os.path.join(client_dir, "client.mjs"), plan, result]), result
 
 
-def run_variant(name: str, seconds: float, hog: bool, live: bool = False) -> dict:
+def run_variant(name: str, seconds: float, hog: bool, live: bool = False, probe: bool = False) -> dict:
     from tmd_control.core.scenario import default_scenario
     from tmd_control.tools.run import run_once
     import yaml
@@ -334,7 +386,8 @@ def run_variant(name: str, seconds: float, hog: bool, live: bool = False) -> dic
     storm = Storm(seconds) if name.endswith("_storm") else None
     try:
         r = _measure(out, hog, lambda: run_once(scenario, out, "run", seconds, extra, lambda: False,
-                                                live_port=port), storm)
+                                                live_port=port), storm, probe,
+                     DDS_FIFO if name.endswith("_ddsfifo") else 0)
         if storm is not None:
             r["controller"]["storm_answers"] = storm.summary()
         if client is not None:
@@ -384,6 +437,7 @@ def main() -> int:
     ap.add_argument("--hog", action="store_true", help="one CPU hog during each run")
     ap.add_argument("--variants", default="c,python,c_gil,python_gil,c_storm,python_storm",
                     help="comma-separated, of: " + ", ".join(VARIANTS) + f", baseline (the branch point {BASE})")
+    ap.add_argument("--probe", action="store_true", help="the machine-stall probes beside each run (soak.py's)")
     ap.add_argument("--live", action="store_true", help="each variant also with tmd-live and one client "
                     "subscribed to every topic (NAME+live)")
     a = ap.parse_args()
@@ -399,7 +453,7 @@ def main() -> int:
         t = time.monotonic()
         try:
             res[n] = (run_baseline(a.seconds, a.hog) if n == "baseline"
-                      else run_variant(n.removesuffix("+live"), a.seconds, a.hog, n.endswith("+live")))
+                      else run_variant(n.removesuffix("+live"), a.seconds, a.hog, n.endswith("+live"), a.probe))
         except (subprocess.CalledProcessError, OSError, RuntimeError) as e:  # its column shows "–"
             print(f"  {n}: failed: {e}", flush=True)
             res[n] = {"cpu": {}, "controller": {}, "plant": {}, "out": "-"}
@@ -425,6 +479,7 @@ def main() -> int:
         ("controller rate [Hz] / overruns",
          lambda r: f"{_f(r['controller'], 'rate_hz', '{:.1f}')} / {_f(r['controller'], 'overruns')}"),
         ("parameter storm: answers", lambda r: r["controller"].get("storm_answers", "–")),
+        (f"dds.* threads moved to SCHED_FIFO {DDS_FIFO} (*_ddsfifo)", lambda r: r["controller"].get("dds_fifo", "–")),
         ("stale-input ticks while the plant runs (0) / in all",
          lambda r: f"{_f(r['controller'], 'stale_while_running')} / {_f(r['controller'], 'stale_input')}"),
     ] + [(f"  tick: {p} p50 / p99 [µs]" + {"take": " (C: rcl take, both topics)",
@@ -453,6 +508,9 @@ def main() -> int:
     print("|---|" + "---|" * len(names))
     for label, f in rows:
         print(f"| {label} | " + " | ".join(f(res[n]) for n in names) + " |")
+    for n in names:
+        if res[n].get("probe"):
+            print(f"\nmachine-stall probes during {n}:\n{res[n]['probe']}")
     print(f"\nload average at end: {load()}")
     return 0
 
