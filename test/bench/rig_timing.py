@@ -32,6 +32,7 @@ topics, publish is rcl_publish_serialized_message (rmw: Fast DDS).
 (dds.*: the shared-memory listener that delivers the samples, the asynchronous writer) moved by this
 benchmark to SCHED_FIFO DDS_FIFO once they exist: an experiment, no node parameter does it yet
 (the shipped config gives them niceness -10, realtime.helper_nice).
+``c_2k`` / ``python_2k``: the same with both nodes at 2 kHz.
 ``--hog`` adds one busy process (a CPU hog) for the run. ``--live`` runs each variant also with
 tmd-live beside the rig (``NAME+live``: tmd-run --live's bridge, and one Foxglove client from
 test/live_client subscribed to every topic at full rate, counting what it receives) and adds the
@@ -69,6 +70,8 @@ for _tick in ("c", "python"):
     _args = {node: ["-p", f"realtime.tick:={_tick}"] for node in ("controller", "plant")}
     VARIANTS[_tick] = (_args, {})
     VARIANTS[f"{_tick}_ddsfifo"] = (_args, {})
+    VARIANTS[f"{_tick}_2k"] = ({"controller": _args["controller"] + ["-p", "control.rate_hz:=2000.0"],
+                                "plant": _args["plant"] + ["-p", "sim.rate_hz:=2000.0"]}, {})
     VARIANTS[f"{_tick}_gil"] = (_args, {"TMD_BENCH_GIL_HOG_MS": "5"})
     VARIANTS[f"{_tick}_storm"] = (_args, {})
 DDS_FIFO = 60  #: *_ddsfifo: SCHED_FIFO priority of the nodes' Fast DDS threads (below both loops: 80, 70)
