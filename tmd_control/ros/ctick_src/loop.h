@@ -158,10 +158,16 @@ static void loop_tick(ct_loop *L) {
   ring_add(&L->phase[PH_PUBLISH], t5 - t4);
 }
 
+/* The realtime settings of the loop thread. Memory is locked first, at the normal scheduler:
+ * mlockall of a node-sized process takes tens of milliseconds in the kernel, which at SCHED_FIFO
+ * would hold off every thread of that priority on this CPU (another rig's loop) as long. */
 static void apply_realtime_c(ct_loop *L) {
   char *w = L->warnings;
   size_t room = sizeof L->warnings;
   w[0] = 0;
+  if (L->lock_memory && mlockall(MCL_CURRENT | MCL_FUTURE) != 0)
+    snprintf(w + strlen(w), room - strlen(w), "realtime.lock_memory: mlockall refused (%s); memory may page\n",
+             strerror(errno));
   if (L->cpu >= 0) {
     cpu_set_t set;
     CPU_ZERO(&set);
@@ -177,9 +183,6 @@ static void apply_realtime_c(ct_loop *L) {
                "realtime.priority = %d: SCHED_FIFO refused (%s); running with the normal scheduler\n", L->priority,
                strerror(e));
   }
-  if (L->lock_memory && mlockall(MCL_CURRENT | MCL_FUTURE) != 0)
-    snprintf(w + strlen(w), room - strlen(w), "realtime.lock_memory: mlockall refused (%s); memory may page\n",
-             strerror(errno));
 }
 
 static void *loop_main(void *arg) {
