@@ -36,9 +36,10 @@ benchmark to SCHED_FIFO DDS_FIFO once they exist: an experiment, no node paramet
 ``--hog`` adds one busy process (a CPU hog) for the run. ``--live`` runs each variant also with
 tmd-live beside the rig (``NAME+live``: tmd-run --live's bridge, and one Foxglove client from
 test/live_client subscribed to every topic at full rate, counting what it receives) and adds the
-bridge's CPU and what the client received. ``--probe`` runs soak.py's machine-stall probes (one
-SCHED_FIFO 90 process per CPU, no ROS, 1 ms sleeps) beside each variant and prints what they saw:
-a stall of the machine itself, beside the rig's overruns and stale ticks. Set ROS_DOMAIN_ID.
+bridge's CPU and what the client received. ``--probe`` runs soak.py's machine-stall probes (no ROS,
+1 ms sleeps: one SCHED_FIFO 90 process per CPU, and one at each loop's own priority and CPU of the
+shipped config, 80 on CPU 1 and 70 on CPU 0) beside each variant and prints what they saw: a stall of
+the machine itself, or of a loop's priority level, beside the rig's overruns and stale ticks. Set ROS_DOMAIN_ID.
 """
 from __future__ import annotations
 
@@ -74,6 +75,7 @@ for _tick in ("c", "python"):
                                 "plant": _args["plant"] + ["-p", "sim.rate_hz:=2000.0"]}, {})
     VARIANTS[f"{_tick}_gil"] = (_args, {"TMD_BENCH_GIL_HOG_MS": "5"})
     VARIANTS[f"{_tick}_storm"] = (_args, {})
+SAME_PRIORITY = [(1, 80), (0, 70)]  #: --probe: (CPU, SCHED_FIFO priority) of the controller's and the plant's loops
 DDS_FIFO = 60  #: *_ddsfifo: SCHED_FIFO priority of the nodes' Fast DDS threads (below both loops: 80, 70)
 STORM_REQUESTS = 150  #: design changes sent during a *_storm variant's run
 TICK = os.sysconf("SC_CLK_TCK")
@@ -324,7 +326,10 @@ def _measure(out: str, hog: bool, run, storm: Storm | None = None, probe: bool =
     from soak import probe_report, start_probes, stop_probes
 
     hog_p = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if hog else None
-    probes = start_probes(out) if probe else []
+    # at 90 (above the nodes) and at the shipped config's loop priorities and CPUs: another process's
+    # thread at a loop's own priority on its CPU (another rig starting, mlockall) holds that loop off
+    # while a probe at 90 runs on time
+    probes = start_probes(out, [(c, 90) for c in sorted(os.sched_getaffinity(0))] + SAME_PRIORITY) if probe else []
     dds = DdsFifo(dds_fifo) if dds_fifo else None
     if dds is not None:
         dds.start()

@@ -34,13 +34,13 @@ FAULT_KEYS = ("stale_input", "bad_input", "missing_input", "stamp_skew", "future
               "design_worker_errors")
 
 
-#: one CPU's stall probe: prints every gap between 1 ms sleeps longer than 8 ms [ms] and when it ended (no ROS, no
-#: GIL sharing)
+#: one CPU's stall probe (argv: CPU, SCHED_FIFO priority): prints every gap between 1 ms sleeps longer than
+#: 8 ms [ms] and when it ended (no ROS, no GIL sharing)
 MACHINE_PROBE = """
 import os, sys, time
 os.sched_setaffinity(0, {int(sys.argv[1])})
 try:
-    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(90))
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(sys.argv[2])))
 except OSError:
     print("normal-scheduler", flush=True)
 prev = time.perf_counter()
@@ -53,12 +53,14 @@ while True:
 """
 
 
-def start_probes(out: str) -> list[tuple[subprocess.Popen, str]]:
-    """The machine-stall probes, one per CPU, each writing its gaps to a file in ``out``."""
+def start_probes(out: str, at: list[tuple[int, int]] | None = None) -> list[tuple[subprocess.Popen, str]]:
+    """The machine-stall probes, each writing its gaps to a file in ``out``: one per (CPU, SCHED_FIFO
+    priority) of ``at``, by default one per CPU at priority 90 (above every node's loop)."""
     probes = []
-    for cpu in sorted(os.sched_getaffinity(0)):
-        path = os.path.join(out, f"machine_probe_cpu{cpu}.txt")
-        probes.append((subprocess.Popen([sys.executable, "-c", MACHINE_PROBE, str(cpu)], stdout=open(path, "w"),
+    for cpu, prio in at or [(c, 90) for c in sorted(os.sched_getaffinity(0))]:
+        path = os.path.join(out, f"machine_probe_cpu{cpu}{'' if prio == 90 else f'_fifo{prio}'}.txt")
+        probes.append((subprocess.Popen([sys.executable, "-c", MACHINE_PROBE, str(cpu), str(prio)],
+                                        stdout=open(path, "w"),
                                         start_new_session=True), path))
     return probes
 
