@@ -10,7 +10,8 @@ if [ ! -x "$VENV/bin/python" ]; then
   "$PY" -m venv "$VENV"
 fi
 stamp="$VENV/.tmd_installed"
-want=$(cat requirements.txt setup.py | sha256sum | cut -c1-16)
+# the C tick is compiled at install: its sources count too (an edit there rebuilds it)
+want=$(cat requirements.txt setup.py tmd_control/ros/ctick_src/* | sha256sum | cut -c1-16)
 if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
   echo "bootstrap: $VENV is up to date"
   exit 0
