@@ -196,3 +196,31 @@ def test_recorder_that_stalls_or_goes_is_not_waited_for():
     gone.publishers = 0
     g.hold(30)
     assert "no recorder_progress publisher" in glog.lines[0] and gclock[0] == 0.0
+
+
+def test_recorder_flow_drain_waits_until_the_last_step_is_recorded():
+    rec = Progress([95, None, 98, 99])  # the run's last step is 99; the recorder is 4 behind
+    f, log, clock = flow(rec)
+    f.recorded_k = 94
+    f.drain(99)
+    assert f.recorded_k == 99 and rec.takes == 4 and clock[0] == 0.75 and log.lines == []  # three waits
+
+
+def test_lockstep_run_ends_only_when_the_recorder_has_the_last_step():
+    rig = rig_from_params({})
+    forces, stop = [], threading.Event()
+    progress = []  # recorder_progress: 3 steps behind each step published, one more at each wait (lag 5)
+
+    def publish_step(stamp):
+        k = stamp // PERIOD_NS
+        forces.append((stamp, 0.0))
+        progress.append(k - 3)
+
+    f = RecorderFlow(5, lambda: progress.pop(0) if progress else None, lambda: 1,
+                     lambda t: progress.append((progress[-1] if progress else -1) + 1), stop, Log(),
+                     clock=time.monotonic, stall_s=3.0)
+    drv = LockstepDriver(rig, publish_step, lambda: [forces.pop(0) for _ in range(len(forces))],
+                         lambda t: None, rig.advance, period_ns=PERIOD_NS, steps=10,
+                         timeout=0.05, stop=stop, logger=Log(), on_error=pytest.fail, flow=f)
+    drv.run()
+    assert drv.finished and rig.k == 10 and f.recorded_k == 9

@@ -58,6 +58,8 @@ class LockstepDriver:
             while not self.stop.is_set():
                 k = self.rig.k
                 if self.steps is not None and k >= self.steps:
+                    if self.flow is not None and k > 0:
+                        self.flow.drain(k - 1)  # the run ends when its bag holds every step
                     self.finished = True
                     return
                 stamp = k * self.period_ns

@@ -63,6 +63,11 @@ class RecorderFlow:
                 since, seen = self.clock(), self.recorded_k
         self.waits += held
 
+    def drain(self, last_k: int) -> None:
+        """After the run's last step ``last_k``: return when the recorder has written it too (or is
+        taken for gone), so that a run stopped now leaves a bag with every step."""
+        self.hold(last_k + self.lag)
+
     def _give_up(self, k: int, gone: bool, stalled: bool) -> None:
         if self.recorded_k >= 0:
             why = "no recorder_progress publisher" if gone else \
