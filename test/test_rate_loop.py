@@ -134,3 +134,152 @@ def test_renice_threads_sets_only_the_named_threads():
     finally:
         done.set()
         named.join(5)
+
+
+class _Threads:
+    """Threads that name themselves in the OS (``name_os_thread``), optionally take SCHED_FIFO, and
+    wait until closed: stand-ins for a node's loop and middleware threads."""
+
+    def __init__(self):
+        import threading
+
+        self.tids: dict[str, int] = {}
+        self._done = threading.Event()
+        self._threads = []
+
+    def start(self, name: str, fifo: int = 0) -> int:
+        import os
+        import threading
+
+        from tmd_control.runtime.rate_loop import name_os_thread
+
+        ready, refused = threading.Event(), []
+
+        def body():
+            name_os_thread(name)
+            if fifo:
+                try:
+                    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo))
+                except PermissionError as e:
+                    refused.append(e)
+            self.tids[name] = threading.get_native_id()
+            ready.set()
+            self._done.wait(10)
+        t = threading.Thread(target=body, name=name, daemon=True)
+        t.start()
+        self._threads.append(t)
+        assert ready.wait(5)
+        if refused:
+            self.close()
+            pytest.skip(f"this process may not use SCHED_FIFO ({refused[0]}): the policy cannot be read back")
+        return self.tids[name]
+
+    def close(self):
+        self._done.set()
+        for t in self._threads:
+            t.join(5)
+
+
+@pytest.fixture
+def threads():
+    t = _Threads()
+    yield t
+    t.close()
+
+
+def _policy(tid: int) -> tuple[int, int]:
+    import os
+
+    return os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority
+
+
+def test_middleware_threads_get_the_fifo_priority_asked_and_no_other_thread_changes(threads):
+    """A loop at SCHED_FIFO 80: the threads whose OS name has the middleware's prefix get SCHED_FIFO 60,
+    read back from the kernel; a thread of another name and the calling thread keep the normal scheduler."""
+    import os
+    import threading
+
+    from tmd_control.runtime.rate_loop import middleware_fifo
+
+    threads.start("tmdtest_loop", fifo=80)
+    mw = [threads.start("tmdmw.shm.1"), threads.start("tmdmw.asyn.0")]
+    other = threads.start("tmdother")
+    assert middleware_fifo(60, ("tmdtest_loop",), ("tmdmw.",)) == []
+    for tid in mw:
+        assert _policy(tid) == (os.SCHED_FIFO, 60)
+    assert _policy(other) == (os.SCHED_OTHER, 0)
+    assert _policy(threading.get_native_id()) == (os.SCHED_OTHER, 0)
+    assert _policy(threads.tids["tmdtest_loop"]) == (os.SCHED_FIFO, 80)  # the loop untouched
+    assert middleware_fifo(0, ("tmdtest_loop",), ("tmdother",)) == []  # 0: leave them
+    assert _policy(other) == (os.SCHED_OTHER, 0)
+
+
+@pytest.mark.parametrize("loop_fifo, how", [(0, "the normal scheduler"), (50, "SCHED_FIFO 50")])
+def test_middleware_fifo_is_not_applied_above_the_running_loop(threads, loop_fifo, how):
+    """The loop at the normal scheduler (realtime.priority 0 or refused) or below the middleware's
+    priority: nothing changes, one warning says why."""
+    import os
+
+    from tmd_control.runtime.rate_loop import middleware_fifo
+
+    threads.start("tmdtest_loop", fifo=loop_fifo)
+    mw = threads.start("tmdmw.shm.1")
+    warnings = middleware_fifo(60, ("tmdtest_loop",), ("tmdmw.",))
+    assert len(warnings) == 1 and warnings[0].startswith("realtime.middleware_priority = 60: not applied")
+    assert f"the loop thread runs at {how}" in warnings[0]
+    assert _policy(mw) == (os.SCHED_OTHER, 0)
+    assert middleware_fifo(60, ("no_such_loop",), ("tmdmw.",)) == [
+        "realtime.middleware_priority = 60: not applied: no loop thread runs (no_such_loop); "
+        "the middleware threads keep their scheduling"]
+
+
+def test_middleware_fifo_refused_gives_one_warning(threads, monkeypatch):
+    """No permission (PermissionError from the kernel, as without CAP_SYS_NICE): one warning for all the
+    threads, and the node goes on."""
+    import os
+
+    from tmd_control.runtime import rate_loop
+
+    threads.start("tmdtest_loop", fifo=80)
+    for i in range(3):
+        threads.start(f"tmdmw.{i}")
+    calls = []
+
+    def refuse(tid, policy, param):
+        calls.append(tid)
+        raise PermissionError(1, "Operation not permitted")
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    warnings = rate_loop.middleware_fifo(60, ("tmdtest_loop",), ("tmdmw.",))
+    assert warnings == ["realtime.middleware_priority = 60: SCHED_FIFO refused ([Errno 1] Operation not "
+                        "permitted); the middleware threads keep their scheduling (realtime.helper_nice)"]
+    assert len(calls) == 1
+
+
+def test_the_loop_locks_memory_before_it_takes_sched_fifo(monkeypatch):
+    """mlockall of a node-sized process takes tens of ms in the kernel: at SCHED_FIFO it would hold off
+    every thread of that priority on the CPU. The loop thread locks first, then pins, then takes FIFO."""
+    import os
+    import types
+
+    from tmd_control.runtime import rate_loop
+
+    order = []
+
+    class Libc:
+        def __getattr__(self, name):
+            def call(*args):
+                order.append(name)
+                return 0
+            return call
+    monkeypatch.setattr(rate_loop, "ctypes", types.SimpleNamespace(CDLL=lambda *a, **k: Libc(),
+                                                                    get_errno=lambda: 0))
+    monkeypatch.setattr(os, "sched_setaffinity", lambda pid, cpus: order.append(("affinity", pid, set(cpus))))
+    monkeypatch.setattr(os, "sched_setscheduler", lambda pid, policy, param: order.append(
+        ("scheduler", pid, policy, param.sched_priority)))
+    loop = FixedRateLoop(100.0, lambda k, d: None, priority=80, cpu=0, lock_memory=True, name="tmdtest_order")
+    try:
+        assert loop.start() == []
+    finally:
+        assert loop.stop(2.0)
+    order = [o for o in order if o != "prctl"]  # the thread's OS name (name_os_thread)
+    assert order == ["mlockall", ("affinity", 0, {0}), ("scheduler", 0, os.SCHED_FIFO, 80)]

@@ -4,8 +4,10 @@ rclpy timers reach only about 880 Hz at 1 kHz on these machines with ~1.5 ms p99
 jitter; a thread that sleeps to an absolute deadline (minus ``spin_s``) and busy-waits
 the rest holds the rate. A tick that starts more than one period late is an overrun:
 it is counted and the missed ticks are skipped, never replayed in a burst.
-Optional real-time settings: SCHED_FIFO priority, CPU affinity, memory locking; each
-falls back with a warning where the OS refuses it.
+Optional real-time settings: SCHED_FIFO priority, CPU affinity, memory locking (locked
+first, before the thread takes SCHED_FIFO), and for the process's other threads a niceness
+or, for the middleware's, a SCHED_FIFO priority below the loop's; each falls back with a
+warning where the OS refuses it.
 
 The loop's Python needs the GIL at every tick. CPython lets a thread that holds it run on
 for the switch interval (5 ms by default) before it must hand it over, so any other
@@ -27,8 +29,21 @@ import numpy as np
 
 
 def apply_realtime(priority: int = 0, cpu: int = -1, lock_memory: bool = False) -> list[str]:
-    """Apply the real-time settings to the calling thread; return warnings for those refused."""
+    """Apply the real-time settings to the calling thread; return warnings for those refused.
+
+    Memory is locked first, while the thread still runs at the normal scheduler: mlockall of a
+    node-sized process takes tens of milliseconds in the kernel, which at SCHED_FIFO would hold
+    off every thread of that priority on this CPU (another rig's loop) as long (as the C loop,
+    tmd_control/ros/ctick_src/loop.h).
+    """
     warnings = []
+    if lock_memory:
+        try:
+            libc = ctypes.CDLL("libc.so.6", use_errno=True)
+            if libc.mlockall(3) != 0:  # MCL_CURRENT | MCL_FUTURE
+                raise OSError(ctypes.get_errno(), os.strerror(ctypes.get_errno()))
+        except OSError as e:
+            warnings.append(f"realtime.lock_memory: mlockall refused ({e}); memory may page")
     if cpu >= 0:
         try:
             os.sched_setaffinity(0, {cpu})
@@ -40,13 +55,6 @@ def apply_realtime(priority: int = 0, cpu: int = -1, lock_memory: bool = False) 
         except (OSError, PermissionError) as e:
             warnings.append(f"realtime.priority = {priority}: SCHED_FIFO refused ({e}); "
                             f"running with the normal scheduler")
-    if lock_memory:
-        try:
-            libc = ctypes.CDLL("libc.so.6", use_errno=True)
-            if libc.mlockall(3) != 0:  # MCL_CURRENT | MCL_FUTURE
-                raise OSError(ctypes.get_errno(), os.strerror(ctypes.get_errno()))
-        except OSError as e:
-            warnings.append(f"realtime.lock_memory: mlockall refused ({e}); memory may page")
     return warnings
 
 
@@ -85,6 +93,27 @@ def name_os_thread(name: str) -> None:
         pass
 
 
+def os_threads(prefixes: tuple[str, ...]) -> dict[int, str]:
+    """{thread id: OS name} of this process's threads whose OS name (/proc comm, at most 15
+    bytes) starts with one of ``prefixes``."""
+    found = {}
+    if not prefixes:
+        return found
+    try:
+        tids = os.listdir("/proc/self/task")
+    except OSError:
+        return found
+    for tid in tids:
+        try:
+            with open(f"/proc/self/task/{tid}/comm") as f:
+                name = f.read().strip()
+        except OSError:  # the thread ended
+            continue
+        if name.startswith(prefixes):
+            found[int(tid)] = name
+    return found
+
+
 def renice_threads(nice: int, names: tuple[str, ...] = (), os_prefixes: tuple[str, ...] = ()) -> list[str]:
     """Give this process's Python threads called ``names``, and its OS threads whose name starts
     with one of ``os_prefixes`` (the middleware's: 'dds.'), the CFS niceness ``nice``; warnings
@@ -100,19 +129,60 @@ def renice_threads(nice: int, names: tuple[str, ...] = (), os_prefixes: tuple[st
     if nice == 0:
         return []
     tids = {t.native_id for t in threading.enumerate() if t.name in names and t.native_id is not None}
-    if os_prefixes:
-        try:
-            for tid in os.listdir("/proc/self/task"):
-                with open(f"/proc/self/task/{tid}/comm") as f:
-                    if f.read().strip().startswith(os_prefixes):
-                        tids.add(int(tid))
-        except OSError:
-            pass
+    tids |= set(os_threads(os_prefixes))
     for tid in sorted(tids):
         try:
             os.setpriority(os.PRIO_PROCESS, tid, nice)  # Linux: a thread id sets that thread only
         except OSError as e:
             return [f"realtime.helper_nice = {nice}: refused ({e}); the helper threads keep their priority"]
+    return []
+
+
+MIDDLEWARE_THREADS = ("dds.",)  #: OS name prefix of Fast DDS's threads (listeners, event, asynchronous writer)
+
+
+def _fifo_priority(tid: int) -> int:
+    """The SCHED_FIFO priority of thread ``tid``; 0 when it runs another policy or has ended."""
+    try:
+        if os.sched_getscheduler(tid) != os.SCHED_FIFO:
+            return 0
+        return os.sched_getparam(tid).sched_priority
+    except OSError:
+        return 0
+
+
+def middleware_fifo(priority: int, loop_threads: tuple[str, ...],
+                    os_prefixes: tuple[str, ...] = MIDDLEWARE_THREADS) -> list[str]:
+    """SCHED_FIFO ``priority`` for this process's OS threads whose name starts with one of
+    ``os_prefixes`` (the middleware's), provided the running loop thread (OS name in
+    ``loop_threads``) has SCHED_FIFO above it; warnings for what was not done (the threads then
+    keep their scheduling, the node runs on).
+
+    The middleware's threads deliver the samples the loop reads and send what it publishes. At
+    the normal scheduler (even at a negative niceness) they wait for a CPU behind other load, and
+    the loop reads late samples: stale-input ticks. Just below the loop they run as soon as data
+    arrives and still never preempt the loop. They block on sockets and shared memory between
+    deliveries, so their CPU stays what the traffic needs. Not above a loop that runs at the
+    normal scheduler (realtime.priority 0, or its SCHED_FIFO refused): they would preempt it.
+    """
+    if priority <= 0:
+        return []
+    loops = [_fifo_priority(tid) for tid in os_threads(tuple(n[:15] for n in loop_threads))]
+    if not loops:
+        return [f"realtime.middleware_priority = {priority}: not applied: no loop thread runs "
+                f"({', '.join(loop_threads)}); the middleware threads keep their scheduling"]
+    if min(loops) <= priority:
+        how = f"SCHED_FIFO {min(loops)}" if min(loops) else "the normal scheduler (realtime.priority 0 or refused)"
+        return [f"realtime.middleware_priority = {priority}: not applied: the loop thread runs at {how}, "
+                f"and middleware threads at SCHED_FIFO {priority} would preempt it; they keep their scheduling"]
+    for tid in sorted(os_threads(os_prefixes)):
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+        except PermissionError as e:
+            return [f"realtime.middleware_priority = {priority}: SCHED_FIFO refused ({e}); the middleware "
+                    f"threads keep their scheduling (realtime.helper_nice)"]
+        except OSError:  # the thread ended
+            pass
     return []
 
 
