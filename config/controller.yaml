@@ -30,4 +30,9 @@
     # process, so that other load does not preempt them while the loop waits for the GIL they hold
     # or the samples they deliver (test/bench/tuning_storm.py; no benefit measurable in this
     # machine's noise).
-    realtime: {priority: 80, cpu: 1, lock_memory: true, helper_nice: -10}
+    # middleware_priority 60: Fast DDS's threads of this process (dds.*: the shared-memory listener
+    # that delivers the sensor samples) at SCHED_FIFO 60, below the loop's 80 and the plant's 70.
+    # At niceness -10 they waited behind other load: 351-742 stale-input ticks in a 20 s run under
+    # load 5-9, transport latency up to 100 ms; at SCHED_FIFO 60, 0 stale ticks, latency max 3.6-8 ms
+    # (test/bench/rig_timing.py, docs/ctick.md).
+    realtime: {priority: 80, cpu: 1, lock_memory: true, helper_nice: -10, middleware_priority: 60}

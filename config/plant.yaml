@@ -16,4 +16,6 @@
     actuator: {force_limit: 0.0, time_constant: 0.0, delay_steps: 0}
     # the simulator's loop: SCHED_FIFO 70 on CPU 0, the controller has CPU 1 (config/controller.yaml;
     # the node warns and falls back without permission); rig_timing.py: plant overruns 942 → 19
-    realtime: {priority: 70, cpu: 0, lock_memory: false, helper_nice: -10}  # as config/controller.yaml
+    # middleware_priority 60: its Fast DDS threads (the asynchronous writer that sends the sensors)
+    # below its loop's 70, as config/controller.yaml explains
+    realtime: {priority: 70, cpu: 0, lock_memory: false, helper_nice: -10, middleware_priority: 60}

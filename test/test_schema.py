@@ -212,3 +212,88 @@ def test_a_configured_node_refuses_a_set_request_out_of_range_with_the_same_mess
         ros.close()
     assert not res.successful and "control.min_box = 2: must be in [0, 0.99]" in res.reason
     assert res.reason in offline
+
+
+MIDDLEWARE_REFUSED = ("realtime.middleware_priority = {mw} must be below realtime.priority = {loop}, the loop's "
+                      "(middleware threads at or above it would preempt the loop they serve): lower it, raise "
+                      "realtime.priority, or give 0 to leave the middleware threads as they are")
+
+
+def test_a_middleware_priority_at_or_above_the_loops_is_refused():
+    """realtime.middleware_priority must stay below a SCHED_FIFO loop; with realtime.priority 0 (real-time off)
+    it is not refused (the node then leaves the threads, with a warning: test_rate_loop); out of 0..98 refused."""
+    from tmd_control.core.params import ParameterError
+    from tmd_control.core.schema import REALTIME, check_realtime
+
+    for loop, mw in ((80, 80), (70, 95), (1, 1)):
+        with pytest.raises(ParameterError) as e:
+            check_realtime({"realtime.priority": loop, "realtime.middleware_priority": mw})
+        assert str(e.value) == MIDDLEWARE_REFUSED.format(mw=mw, loop=loop)
+    for loop, mw in ((80, 79), (80, 0), (0, 60), (0, 0), (2, 1)):
+        check_realtime({"realtime.priority": loop, "realtime.middleware_priority": mw})
+    [p] = [p for p in REALTIME if p.name == "realtime.middleware_priority"]
+    for bad in (99, -1):
+        with pytest.raises(ParameterError) as e:
+            p.check(bad)
+        assert f"realtime.middleware_priority = {bad}: must be in [0, 98]" in str(e.value)
+
+
+def test_the_nodes_refuse_a_middleware_priority_at_the_loops(tmp_path):
+    """The plant node at construction and the tmd-controller executable at configure (exit 1, no traceback)."""
+    from tmd_plant_sim.node import PlantNode
+
+    ros = Ros()
+    try:
+        with pytest.raises(ValueError) as e:
+            PlantNode(context=ros.context, parameter_overrides=overrides(
+                {"realtime.priority": 70, "realtime.middleware_priority": 70}))
+    finally:
+        ros.close()
+    assert str(e.value) == MIDDLEWARE_REFUSED.format(mw=70, loop=70)
+    path = _design_file(tmp_path, "realtime.middleware_priority", 80)  # the shipped loop's priority
+    exe = os.path.dirname(sys.executable)
+    r = subprocess.run([os.path.join(exe, "tmd-controller"), "--ros-args", "--params-file", path],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1 and MIDDLEWARE_REFUSED.format(mw=80, loop=80) in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def _threads(pid: int) -> dict[int, tuple[str, int, int]]:
+    """{tid: (OS name, policy, SCHED_FIFO priority)} of process ``pid``'s threads."""
+    out = {}
+    for tid in map(int, os.listdir(f"/proc/{pid}/task")):
+        try:
+            with open(f"/proc/{pid}/task/{tid}/comm") as f:
+                out[tid] = (f.read().strip(), os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
+        except OSError:
+            pass  # the thread ended
+    return out
+
+
+def test_the_shipped_controller_runs_its_middleware_threads_at_fifo_60_below_its_loop(procs):
+    """config/controller.yaml (realtime.priority 80, middleware_priority 60): once the loop runs, every dds.*
+    thread of the process is SCHED_FIFO 60 (read back from the kernel), the loop 80, the others unchanged."""
+    from ros_helpers import wait_for
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except PermissionError as e:
+        pytest.skip(f"this process may not use SCHED_FIFO ({e}): the node would only warn")
+    p = procs("tmd-controller", "--params-file", os.path.join(ROOT, "config", "controller.yaml"))
+
+    def middleware_moved():
+        if p.p.poll() is not None:
+            return True
+        dds = [(pol, prio) for name, pol, prio in _threads(p.p.pid).values() if name.startswith("dds.")]
+        return bool(dds) and all(d == (os.SCHED_FIFO, 60) for d in dds)
+    assert wait_for(middleware_moved, 90) and p.p.poll() is None, p.text()
+    threads = _threads(p.p.pid).values()
+    assert [(pol, prio) for name, pol, prio in threads if name.startswith("tmd_")
+            and name.endswith("_loop")] == [(os.SCHED_FIFO, 80)], threads
+    others = [name for name, pol, _ in threads if pol == os.SCHED_FIFO
+              and not name.startswith("dds.") and not name.endswith("_loop")]
+    assert others == [], threads
+    assert "middleware_priority" not in p.text()  # no warning
+    p.interrupt()
+    assert p.wait(30) == 0, p.text()

@@ -36,7 +36,8 @@ from sensor_msgs.msg import JointState
 from tmd_control.recording import cdr
 from tmd_control.ros import params as rp
 from tmd_control.core.params import ParameterError
-from tmd_control.runtime.rate_loop import FixedRateLoop, Ring, renice_threads
+from tmd_control.core.schema import check_realtime
+from tmd_control.runtime.rate_loop import FixedRateLoop, Ring, middleware_fifo, renice_threads
 from tmd_control.ros.ctick import plant_step_publisher
 from tmd_control.ros.diagnostics import diagnostic_array
 from tmd_control.ros import qos as rq
@@ -53,6 +54,7 @@ NODE_NAME = "tmd_plant_sim"
 SCHEMA = PLANT_SIM
 STATE_NAMES = ("main_mass", "tmd")
 TRUTH_NAMES = ("floor", "main_mass", "tmd")
+LOOP_THREAD = "tmd_plant_loop"  #: the realtime loop's thread (its OS name too)
 #: statistics rings: two minutes at 1 kHz for the run's mode, one sample for the other's
 WINDOW = 120_000
 
@@ -188,6 +190,7 @@ class PlantNode(Node):
         values = rp.collect(self, SCHEMA)
         self.get_logger().info(f"parameters given: {', '.join(rp.used_overrides(self, SCHEMA)) or 'none: built-in'}")
         try:
+            check_realtime(values)
             self.rig = rig_from_params(values)
         except ParameterError as e:
             raise ValueError(str(e)) from None
@@ -283,7 +286,7 @@ class PlantNode(Node):
             # the step's encode and four publishes in C, without the GIL (None: in Python)
             self._c_step = self.outputs.c_step = plant_step_publisher(self, self.outputs)
             self.loop = FixedRateLoop(
-                self.rate, self.driver.tick, name="tmd_plant_loop", on_error=self._failed,
+                self.rate, self.driver.tick, name=LOOP_THREAD, on_error=self._failed,
                 priority=int(self.get_parameter("realtime.priority").value),
                 cpu=int(self.get_parameter("realtime.cpu").value),
                 lock_memory=bool(self.get_parameter("realtime.lock_memory").value))
@@ -291,6 +294,8 @@ class PlantNode(Node):
                 self.get_logger().warning(w)
             for w in renice_threads(int(self.get_parameter("realtime.helper_nice").value), ("ros_spin",), ("dds.",)):
                 self.get_logger().warning(w)  # the executor and the middleware (see the function)
+            for w in middleware_fifo(int(self.get_parameter("realtime.middleware_priority").value), (LOOP_THREAD,)):
+                self.get_logger().warning(w)
         else:
             self.rig.sim.table_steps = TABLE_STEPS  # no deadline per step: tabulate disturbances in blocks
             self.driver.start()

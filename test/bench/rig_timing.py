@@ -28,10 +28,10 @@ pure-Python busy loop every 10 ms in its executor thread, TMD_BENCH_GIL_HOG_MS);
 requests over the run, valid and invalid, from this process, as test/bench/tuning_storm.py sends them).
 The tick rows show where the C tick's time goes: take is rcl_take_serialized_message on both
 topics, publish is rcl_publish_serialized_message (rmw: Fast DDS).
-``c_ddsfifo`` / ``python_ddsfifo``: the same with the plant's and the controller's Fast DDS threads
-(dds.*: the shared-memory listener that delivers the samples, the asynchronous writer) moved by this
-benchmark to SCHED_FIFO DDS_FIFO once they exist: an experiment, no node parameter does it yet
-(the shipped config gives them niceness -10, realtime.helper_nice).
+``c_ddsnice`` / ``python_ddsnice``: the same with the plant's and the controller's Fast DDS threads
+(dds.*: the shared-memory listener that delivers the samples, the asynchronous writer) left at the
+normal scheduler, niceness -10 (``realtime.middleware_priority:=0``; the shipped config moves them to
+SCHED_FIFO 60, below the loops). Every variant reads back the policy of the nodes' dds.* threads.
 ``c_2k`` / ``python_2k``: the same with both nodes at 2 kHz.
 ``--hog`` adds one busy process (a CPU hog) for the run. ``--live`` runs each variant also with
 tmd-live beside the rig (``NAME+live``: tmd-run --live's bridge, and one Foxglove client from
@@ -57,11 +57,11 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, ROOT)
 
-PLAIN = {node: ["-p", "realtime.priority:=0", "-p", "realtime.cpu:=-1", "-p", "realtime.lock_memory:=false"]
-         for node in ("controller", "plant")}
+PLAIN = {node: ["-p", "realtime.priority:=0", "-p", "realtime.cpu:=-1", "-p", "realtime.lock_memory:=false",
+                 "-p", "realtime.middleware_priority:=0"] for node in ("controller", "plant")}
 VARIANTS = {  # (extra node arguments, environment) on top of the shipped config
     "defaults": ({}, {}),  # config/controller.yaml + plant.yaml: SCHED_FIFO 80 / 70 on CPU 1 / 0, mlockall
-    "plain": (PLAIN, {}),  # the normal scheduler, no pinning, no mlockall
+    "plain": (PLAIN, {}),  # the normal scheduler, no pinning, no mlockall, middleware left as it is
     "spin": ({}, {"TMD_LOOP_SPIN_US": "300"}),  # defaults with a 300 µs busy-wait before each tick
     "shm": ({}, {"FASTRTPS_DEFAULT_PROFILES_FILE": os.path.join(ROOT, "config", "fastdds_shm.xml")}),
     "sync": ({}, {"RMW_FASTRTPS_PUBLICATION_MODE": "SYNCHRONOUS"}),
@@ -70,13 +70,13 @@ VARIANTS = {  # (extra node arguments, environment) on top of the shipped config
 for _tick in ("c", "python"):
     _args = {node: ["-p", f"realtime.tick:={_tick}"] for node in ("controller", "plant")}
     VARIANTS[_tick] = (_args, {})
-    VARIANTS[f"{_tick}_ddsfifo"] = (_args, {})
+    VARIANTS[f"{_tick}_ddsnice"] = ({node: a + ["-p", "realtime.middleware_priority:=0"] for node, a in _args.items()},
+                                    {})
     VARIANTS[f"{_tick}_2k"] = ({"controller": _args["controller"] + ["-p", "control.rate_hz:=2000.0"],
                                 "plant": _args["plant"] + ["-p", "sim.rate_hz:=2000.0"]}, {})
     VARIANTS[f"{_tick}_gil"] = (_args, {"TMD_BENCH_GIL_HOG_MS": "5"})
     VARIANTS[f"{_tick}_storm"] = (_args, {})
 SAME_PRIORITY = [(1, 80), (0, 70)]  #: --probe: (CPU, SCHED_FIFO priority) of the controller's and the plant's loops
-DDS_FIFO = 60  #: *_ddsfifo: SCHED_FIFO priority of the nodes' Fast DDS threads (below both loops: 80, 70)
 STORM_REQUESTS = 150  #: design changes sent during a *_storm variant's run
 TICK = os.sysconf("SC_CLK_TCK")
 
@@ -240,34 +240,41 @@ def stale_while_running(bag: str) -> int | None:
     return stale
 
 
-class DdsFifo(threading.Thread):
-    """*_ddsfifo: every 0.2 s, SCHED_FIFO ``priority`` for the dds.* threads of this run's plant and
-    controller (this process's descendants only); counts the threads moved and the refusals."""
+class DdsPolicy(threading.Thread):
+    """Every 0.5 s, the scheduling of the dds.* threads of this run's plant and controller (this
+    process's descendants only), as the nodes set it (realtime.middleware_priority): the newest
+    reading of each while it runs."""
 
-    def __init__(self, priority: int):
+    def __init__(self):
         super().__init__(daemon=True)
-        self.priority, self.moved, self.refused = priority, set(), ""
+        self.seen: dict[str, str] = {}
         self.stop = threading.Event()
 
     def run(self):
-        while not self.stop.wait(0.2):
+        while not self.stop.wait(0.5):
             for pid in _descendants(os.getpid()):
-                if _role(pid) not in ("plant", "controller"):
+                role = _role(pid)
+                if role in ("plant", "controller"):
+                    self.seen[role] = self._policy(pid) or self.seen.get(role, "")
+
+    @staticmethod
+    def _policy(pid: int) -> str:
+        """'N of M at SCHED_FIFO P' (or at the normal scheduler) of process ``pid``'s dds.* threads."""
+        counts: dict[str, int] = {}
+        try:
+            tids = os.listdir(f"/proc/{pid}/task")
+        except OSError:
+            return ""
+        for tid in map(int, tids):
+            try:
+                if not open(f"/proc/{pid}/task/{tid}/comm").read().startswith("dds."):
                     continue
-                try:
-                    tids = os.listdir(f"/proc/{pid}/task")
-                except OSError:
-                    continue
-                for tid in map(int, tids):
-                    try:
-                        if tid in self.moved or not open(f"/proc/{pid}/task/{tid}/comm").read().startswith("dds."):
-                            continue
-                        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(self.priority))
-                        self.moved.add(tid)
-                    except PermissionError as e:
-                        self.refused = str(e)
-                    except OSError:
-                        pass  # the thread ended
+                fifo = os.sched_getscheduler(tid) == os.SCHED_FIFO
+                key = f"SCHED_FIFO {os.sched_getparam(tid).sched_priority}" if fifo else "normal"
+            except OSError:
+                continue  # the thread ended
+            counts[key] = counts.get(key, 0) + 1
+        return ", ".join(f"{n} {k}" for k, n in sorted(counts.items()))
 
 
 class Storm(threading.Thread):
@@ -318,11 +325,11 @@ class Storm(threading.Thread):
         return f"{ok}/{len(self.answers)} answered right" + (f" ({self.error})" if self.error else "")
 
 
-def _measure(out: str, hog: bool, run, storm: Storm | None = None, probe: bool = False, dds_fifo: int = 0) -> dict:
+def _measure(out: str, hog: bool, run, storm: Storm | None = None, probe: bool = False) -> dict:
     """Call ``run()`` (one tmd-run writing its logs and bag to ``out``) with the CPU sampler and,
     with ``hog``, one CPU hog beside it (``storm``: a parameter storm on the controller; ``probe``:
-    the machine-stall probes; ``dds_fifo``: the nodes' dds.* threads at that SCHED_FIFO priority);
-    then the CPU figures, both nodes' loop summaries and the probes' report."""
+    the machine-stall probes); then the CPU figures, both nodes' loop summaries, the scheduling of
+    their dds.* threads and the probes' report."""
     from soak import probe_report, start_probes, stop_probes
 
     hog_p = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if hog else None
@@ -330,9 +337,8 @@ def _measure(out: str, hog: bool, run, storm: Storm | None = None, probe: bool =
     # thread at a loop's own priority on its CPU (another rig starting, mlockall) holds that loop off
     # while a probe at 90 runs on time
     probes = start_probes(out, [(c, 90) for c in sorted(os.sched_getaffinity(0))] + SAME_PRIORITY) if probe else []
-    dds = DdsFifo(dds_fifo) if dds_fifo else None
-    if dds is not None:
-        dds.start()
+    dds = DdsPolicy()
+    dds.start()
     sampler = CpuSampler()
     sampler.start()
     if storm is not None:
@@ -348,13 +354,11 @@ def _measure(out: str, hog: bool, run, storm: Storm | None = None, probe: bool =
             hog_p.kill()
             hog_p.wait()
         stop_probes(probes)
-        if dds is not None:
-            dds.stop.set()
-            dds.join(2.0)
+        dds.stop.set()
+        dds.join(2.0)
     ctrl = _summary(os.path.join(out, "logs", "run_controller.log"))
     ctrl["stale_while_running"] = stale_while_running(os.path.join(out, "run"))
-    if dds is not None:
-        ctrl["dds_fifo"] = f"{len(dds.moved)} threads" + (f", refused: {dds.refused}" if dds.refused else "")
+    ctrl["dds_policy"] = " / ".join(dds.seen.get(role, "–") for role in ("plant", "controller"))
     return {"cpu": {**sampler.percent(), **sampler.thread_percent()}, "controller": ctrl,
             "plant": _summary(os.path.join(out, "logs", "run_plant.log")), "out": out,
             "probe": probe_report(probes) if probes else ""}
@@ -394,8 +398,7 @@ def run_variant(name: str, seconds: float, hog: bool, live: bool = False, probe:
     storm = Storm(seconds) if name.endswith("_storm") else None
     try:
         r = _measure(out, hog, lambda: run_once(scenario, out, "run", seconds, extra, lambda: False,
-                                                live_port=port), storm, probe,
-                     DDS_FIFO if name.endswith("_ddsfifo") else 0)
+                                                live_port=port), storm, probe)
         if storm is not None:
             r["controller"]["storm_answers"] = storm.summary()
         if client is not None:
@@ -487,7 +490,8 @@ def main() -> int:
         ("controller rate [Hz] / overruns",
          lambda r: f"{_f(r['controller'], 'rate_hz', '{:.1f}')} / {_f(r['controller'], 'overruns')}"),
         ("parameter storm: answers", lambda r: r["controller"].get("storm_answers", "–")),
-        (f"dds.* threads moved to SCHED_FIFO {DDS_FIFO} (*_ddsfifo)", lambda r: r["controller"].get("dds_fifo", "–")),
+        ("dds.* threads: plant / controller (realtime.middleware_priority)",
+         lambda r: r["controller"].get("dds_policy", "–")),
         ("stale-input ticks while the plant runs (0) / in all",
          lambda r: f"{_f(r['controller'], 'stale_while_running')} / {_f(r['controller'], 'stale_input')}"),
     ] + [(f"  tick: {p} p50 / p99 [µs]" + {"take": " (C: rcl take, both topics)",

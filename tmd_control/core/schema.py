@@ -154,7 +154,27 @@ REALTIME = [
     P("realtime.helper_nice", 0, "niceness of the process's executor, helper and middleware threads while "
       "the loop runs (negative: other load cannot hold them off while they hold the GIL or the loop's "
       "samples), 0 = leave them", (-20, 19), read_only=True, tunable=False),
+    P("realtime.middleware_priority", 0, "SCHED_FIFO priority of the process's middleware threads (Fast "
+      "DDS's dds.*, which deliver the loop's samples) from the loop's start: at the normal scheduler they "
+      "wait behind other load and the loop reads stale samples. Below realtime.priority (refused "
+      "otherwise; not applied, with a warning, while the loop runs at the normal scheduler: realtime.priority "
+      "0 or refused); 0 = leave them (realtime.helper_nice applies). Default 0 as realtime.priority's: "
+      "real-time scheduling only where the parameter file asks (config/*.yaml: 60, below the loops' 80 and "
+      "70)", (0, 98), read_only=True, tunable=False),
 ]
+
+
+def check_realtime(values: Mapping[str, Any]) -> None:
+    """Refuse a realtime.middleware_priority at or above a SCHED_FIFO realtime.priority (ParameterError):
+    middleware threads above the loop would preempt the loop they serve. With realtime.priority 0 (the
+    loop at the normal scheduler, real-time off) the middleware's is not applied
+    (:func:`tmd_control.runtime.rate_loop.middleware_fifo` says so), not refused."""
+    mw, loop = values.get("realtime.middleware_priority") or 0, values.get("realtime.priority") or 0
+    if loop > 0 and mw >= loop:
+        raise ParameterError(f"realtime.middleware_priority = {mw} must be below realtime.priority = {loop}, "
+                             f"the loop's (middleware threads at or above it would preempt the loop they "
+                             f"serve): lower it, raise realtime.priority, or give 0 to leave the middleware "
+                             f"threads as they are")
 
 
 EXCITATION = [  # law 'excitation' (identification run, tmd_control/core/excitation.py)

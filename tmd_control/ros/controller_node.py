@@ -37,9 +37,9 @@ from std_msgs.msg import String
 
 from tmd_control.ros import params as rp
 from tmd_control.core.controller import Active, ControllerCore, active_from_params, design_topic_text
-from tmd_control.core.schema import CONTROLLER
+from tmd_control.core.schema import CONTROLLER, check_realtime
 from tmd_control.core.params import ParameterError
-from tmd_control.runtime.rate_loop import FixedRateLoop, renice_threads
+from tmd_control.runtime.rate_loop import FixedRateLoop, middleware_fifo, renice_threads
 from tmd_control.ros.controller_tick import RealtimeTick, ZeroForceWarning
 from tmd_control.ros.ctick import CTickCore, CTickLoop, start_bench_gil_hog, start_c_tick
 from tmd_control.ros.diagnostics import Periodic, controller_health, controller_summary, diagnostic_array
@@ -57,6 +57,8 @@ DIAG_THREAD = "tmd_control_diag"
 #: the threads the loop waits for when they hold the GIL: the executor (tmd_control.ros.process),
 #: diagnostics, design reports (realtime.helper_nice)
 HELPER_THREADS = ("ros_spin", DIAG_THREAD, REPORT_THREAD)
+#: the realtime loop's OS thread: the Python tick's FixedRateLoop, the C tick's (ctick_src/loop.h)
+LOOP_THREADS = ("tmd_control_loop", "tmd_ctick_loop")
 
 
 def design_line(active: Active, mode: str) -> str:
@@ -107,6 +109,7 @@ class ControllerNode(LifecycleNode):
         # through interrupt()); nothing else in configure may be interrupted half way
         self._interruptible = threading.current_thread() is threading.main_thread()
         try:
+            check_realtime(values)
             active = active_from_params(values, self.get_fully_qualified_name())  # plant, design required
             design_text = design_topic_text(active.design)
         except ParameterError as e:
@@ -164,6 +167,8 @@ class ControllerNode(LifecycleNode):
             self._start_loop()
             for w in renice_threads(int(self.get_parameter("realtime.helper_nice").value), HELPER_THREADS, ("dds.",)):
                 self.get_logger().warning(w)
+            for w in middleware_fifo(int(self.get_parameter("realtime.middleware_priority").value), LOOP_THREADS):
+                self.get_logger().warning(w)
             start_bench_gil_hog(self)  # a benchmark's option (TMD_BENCH_GIL_HOG_MS), else nothing
         self.output.reopen()
         self.active_flag = True
@@ -185,7 +190,7 @@ class ControllerNode(LifecycleNode):
             rate, self.ticker.tick, priority=int(self.get_parameter("realtime.priority").value),
             cpu=int(self.get_parameter("realtime.cpu").value),
             lock_memory=bool(self.get_parameter("realtime.lock_memory").value),
-            name="tmd_control_loop", on_error=self._loop_failed)
+            name=LOOP_THREADS[0], on_error=self._loop_failed)
         for w in self.loop.start():
             self.get_logger().warning(w)
 
