@@ -31,6 +31,9 @@ pytestmark = pytest.mark.timeout(120)
 CTRL_YAML = f"{ROOT}/config/controller.yaml"
 PLANT_YAML = f"{ROOT}/config/plant.yaml"
 QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+#: a listener that loses no step while the test process is starved: 20 s at 1 kHz on both sides
+DEEP = QoSProfile(depth=20_000, reliability=ReliabilityPolicy.RELIABLE)
+DEEP_TRUTH = f"qos_overrides./ground_truth.publisher.depth:={DEEP.depth}"
 
 
 @pytest.fixture
@@ -55,8 +58,9 @@ def ros():
     r.close()
 
 
-def _listen(ros, name, topic, msg_type=JointState, times=None):
-    """Keep every message's bytes (and, given a list ``times``, its wall-clock receive time [ns])."""
+def _listen(ros, name, topic, msg_type=JointState, times=None, deep=False):
+    """Keep every message's bytes (and, given a list ``times``, its wall-clock receive time [ns]);
+    ``deep``: with DEEP's history (for a publisher given DEEP_TRUTH)."""
     from rclpy.node import Node
 
     node = ros.add(Node(name, context=ros.context))
@@ -66,7 +70,7 @@ def _listen(ros, name, topic, msg_type=JointState, times=None):
         if times is not None:
             times.append(time.time_ns())
         raw.append(b)
-    sub = node.create_subscription(msg_type, topic, on, QOS, raw=True)
+    sub = node.create_subscription(msg_type, topic, on, DEEP if deep else QOS, raw=True)
     return raw, sub
 
 
@@ -76,8 +80,11 @@ def _kill(proc):
 
 
 def test_controller_killed_the_drive_drops_the_force_within_its_watchdog_time(procs, ros, hogs, rng):
-    truth, sub = _listen(ros, "truth_listener", "ground_truth")
-    plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML)
+    truth, sub = _listen(ros, "truth_listener", "ground_truth", deep=True)
+    # the plant keeps 20 s of ground truth for this listener (the shipped 100 steps wrap while a
+    # loaded test process does not read: the steps around the trip were lost and the hold looked
+    # 216 ms long); the hold is then measured on the plant's own stamps, every step seen
+    plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", DEEP_TRUTH)
     assert wait_for(lambda: sub.get_publisher_count() > 0, 20)
     ctrl = procs("tmd-controller", "--params-file", CTRL_YAML)
     # the run is going: the drive applies the controller's (nonzero, varying) forces
@@ -98,6 +105,10 @@ def test_controller_killed_the_drive_drops_the_force_within_its_watchdog_time(pr
     first_zero = change[applied[change] == 0.0]
     first_zero = first_zero[first_zero > last_new]
     assert len(first_zero), f"the drive held {applied[-1]:g} N for {(stamps[-1] - stamps[last_new]) / 1e6:.0f} ms"
+    # every step from the last command to the trip was seen (the plant's 1 ms grid), so the
+    # first zero seen is the trip's step, not a later one after a gap
+    steps = np.diff(stamps[last_new - 1:first_zero[0] + 1])
+    assert np.all(steps == 1_000_000), f"steps lost at this listener: gaps {sorted(set(steps.tolist()))} ns"
     held_ms = (stamps[first_zero[0]] - stamps[last_new]) / 1e6
     assert held_ms <= 50.0 + 1.0 + 1e-6, held_ms  # command_timeout 50 ms, at one 1 ms step of resolution
     assert np.all(applied[first_zero[0]:] == 0.0)  # and zero from then on
