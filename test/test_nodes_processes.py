@@ -1,5 +1,4 @@
 """Both executables started as a user starts them, talking over ROS (plain pytest, no launch)."""
-import re
 import time
 
 import numpy as np
@@ -8,7 +7,7 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-from ros_helpers import ROOT, Ros, wait_for, yaml_params
+from ros_helpers import ROOT, Ros, wait_for
 
 pytestmark = pytest.mark.timeout(120)
 CTRL_YAML = f"{ROOT}/config/controller.yaml"
@@ -99,66 +98,52 @@ def test_sigint_publishes_zero_force_and_exits_quickly(procs, ros):
     assert "terminate called" not in p.text() and "Traceback" not in p.text()
 
 
-def test_lockstep_run_equals_offline_simulation(procs, tmp_path, hogs):
-    from tmd_control.core.controller import active_from_params
-    from tmd_control.recording import cdr
-    from tmd_control.recording.bag import read_bag
-    from tmd_plant_sim.rig import rig_from_params, run_lockstep
-
-    duration, rate = 3.0, 1000
-    # the ground truth as tmd-run records it: the recorder holds the lockstep plant within
-    # sim.recorder_lag steps, so no step is lost however loaded the machine (a listener of the
-    # test's own lost 14 of 3000 steps under load: the publishers' history wrapped)
-    bag = tmp_path / "lockstep"
-    rec = procs("tmd-recorder", "-p", f"out:={bag}", "-p", "time:=sim")
-    assert wait_for(lambda: "ready" in rec.text(), 15)
-    ctrl = procs("tmd-controller", "--params-file", CTRL_YAML, "-p", "control.mode:=lockstep")
-    assert wait_for(lambda: "matched publisher of /actuator_force" in rec.text(), 20)
-    plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", "sim.mode:=lockstep",
-                  "-p", f"sim.duration:={duration}", "-p", "sim.wait_for_recorder:=true")
-    assert plant.wait(60) == 0, plant.text()
-    ctrl.interrupt()
-    assert ctrl.wait(5) == 0
-    rec.interrupt()
-    assert rec.wait(10) == 0, rec.text()
-    assert re.search(r"(?<!\d)0 missed commands", plant.text()), plant.text()
-    truth = [cdr.decode_joint_state(raw) for _, _, raw in read_bag(str(bag)).messages["/ground_truth"]]
-    stamps = np.array([m.stamp_ns for m in truth])
-    assert np.array_equal(stamps, np.arange(int(duration * rate)) * 1_000_000)
-    z1 = np.array([m.position[1] for m in truth])
-    u = np.array([m.effort[1] for m in truth])
-    # offline: the same Rig and the same law, no ROS: the same floats, bit for bit
-    pv = {**yaml_params(PLANT_YAML, "tmd_plant_sim"), "sim.mode": "lockstep", "sim.duration": duration}
-    active = active_from_params(yaml_params(CTRL_YAML, "tmd_controller"))
-    off = run_lockstep(rig_from_params(pv), active.law, int(duration * rate), active.force_limit)
-    assert np.max(np.abs(off.z1)) > 1e-3  # something happened
-    assert np.array_equal(z1, off.z1)
-    assert np.array_equal(u[1:], off.u_applied[:-1])
+# the lockstep run against the offline simulation, bit for bit, is checked on the recorded run of
+# test_recording.test_lockstep_recording_loses_nothing_and_the_run_equals_offline_simulation (the
+# same three nodes, started once for both)
 
 
 def _realtime_rms(procs, ros, law, seconds=6.0):
+    """z1 RMS over t > 1 s of the first ``seconds`` of a realtime run of both nodes, from every step's
+    ground truth: the plant's own time base (each message stamped with its step's time), whatever
+    the wall-clock delay of the delivery to this test process."""
     from rclpy.node import Node
     from rclpy.serialization import deserialize_message
 
+    steps = int(seconds * 1000)
     node = ros.add(Node(f"truth_{law}", context=ros.context))
     raw = []  # serialized messages: the callback only stores them, decoding comes after the run
+    # the run's ground truth kept on both sides, twice over: the shipped publisher history (100 steps)
+    # wraps while this test process is starved on a loaded machine, and the plant runs on (it is
+    # stopped once every step came) instead of ending at sim.duration with steps still undelivered
+    # (with two CPU hogs this listener was 0.3 to 3 s behind the plant's end)
+    depth = 2 * steps
     sub = node.create_subscription(JointState, "ground_truth", raw.append,
-                                   QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE), raw=True)
-    plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", f"sim.duration:={seconds}")
+                                   QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+    plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", "sim.duration:=0.0",
+                  "-p", f"qos_overrides./ground_truth.publisher.depth:={depth}")
     assert wait_for(lambda: sub.get_publisher_count() > 0, 15)  # the plant waits for the controller
     ctrl = procs("tmd-controller", "--params-file", CTRL_YAML, "-p", f"control.law:={law}")
-    assert plant.wait(seconds + 30) == 0, plant.text()
+    assert wait_for(lambda: len(raw) >= steps, seconds + 60), (len(raw), plant.text()[-2000:])
+    plant.interrupt()
+    assert plant.wait(10) == 0, plant.text()
     ctrl.interrupt()
     assert ctrl.wait(5) == 0
-    msgs = [deserialize_message(b, JointState) for b in raw]
-    assert len(msgs) > 0.8 * seconds * 1000, len(msgs)
-    stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in msgs])
+    assert "Traceback" not in plant.text() + ctrl.text()
+    msgs = [deserialize_message(b, JointState) for b in raw[:steps]]
+    stamps_ns = np.array([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in msgs])
+    # step 0 on (the rig starts at rest) and every step after it on the plant's 1 ms grid (catch-up included)
+    assert list(msgs[0].position) == [0.0, 0.0, 0.0] and list(msgs[0].velocity) == [0.0, 0.0, 0.0], msgs[0]
+    gaps = [(int(i), int(g // 1_000_000)) for i, g in enumerate(np.diff(stamps_ns)) if g != 1_000_000]
+    assert not gaps, ("gaps (after step, ms):", gaps[:20])
+    t = (stamps_ns - stamps_ns[0]) * 1e-9
     z = np.array([m.position[1] for m in msgs])
-    z = z[stamps - stamps[0] > 1.0]  # after the first force pulse starts (t = 1 s)
+    z = z[t > 1.0]  # after the first force pulse starts (t = 1 s)
     ros.executor.remove_node(node)
     return float(np.sqrt(np.mean(z ** 2)))
 
 
+@pytest.mark.timeout(240)
 def test_realtime_run_reduces_vibration_against_passive(procs, ros):
     passive = _realtime_rms(procs, ros, "passive")
     ida = _realtime_rms(procs, ros, "ida_pbc")

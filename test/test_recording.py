@@ -20,8 +20,14 @@ CTRL_YAML = f"{ROOT}/config/controller.yaml"
 PLANT_YAML = f"{ROOT}/config/plant.yaml"
 
 
-def test_lockstep_recording_loses_nothing(procs, tmp_path, hogs):
+def test_lockstep_recording_loses_nothing_and_the_run_equals_offline_simulation(procs, tmp_path, hogs):
+    """One lockstep run of the three nodes (two CPU hogs): the bag holds every step, as an
+    independent reader sees it, and the run is the offline simulation of the same Rig and law."""
     from rosbags.highlevel import AnyReader
+
+    from ros_helpers import yaml_params
+    from tmd_control.core.controller import active_from_params
+    from tmd_plant_sim.rig import rig_from_params, run_lockstep
 
     bag = tmp_path / "lock"
     wall_start = time.time_ns()
@@ -61,6 +67,20 @@ def test_lockstep_recording_loses_nothing(procs, tmp_path, hogs):
     assert [m[0] for m in truth] == [k * 1_000_000 for k in range(2000)]
     assert all(wall_start < m[1] < wall_end for m in truth)
     assert all(a[1] <= b[1] for a, b in zip(truth, truth[1:]))  # sent in step order
+    # the run itself (the recorder holds the lockstep plant within sim.recorder_lag steps, so the bag
+    # is the whole ground truth however loaded the machine; a listener of the test's own lost steps)
+    assert re.search(r"(?<!\d)0 missed commands", plant.text()), plant.text()
+    msgs = [cdr.decode_joint_state(raw) for _, _, raw in truth]
+    assert [m.stamp_ns for m in msgs] == [k * 1_000_000 for k in range(2000)]
+    z1 = np.array([m.position[1] for m in msgs])
+    u = np.array([m.effort[1] for m in msgs])
+    # offline: the same Rig and the same law, no ROS: the same floats, bit for bit
+    pv = {**yaml_params(PLANT_YAML, "tmd_plant_sim"), "sim.mode": "lockstep", "sim.duration": 2.0}
+    active = active_from_params(yaml_params(CTRL_YAML, "tmd_controller"))
+    off = run_lockstep(rig_from_params(pv), active.law, 2000, active.force_limit)
+    assert np.max(np.abs(off.z1)) > 1e-3  # something happened (the force pulse at t = 1 s)
+    assert np.array_equal(z1, off.z1)
+    assert np.array_equal(u[1:], off.u_applied[:-1])
 
 
 def test_sigkilled_recorder_leaves_a_recoverable_bag(procs, tmp_path):

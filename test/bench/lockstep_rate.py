@@ -10,7 +10,7 @@ so start-up and connection cancel. Shipped config (config/plant.yaml, config/con
 as ``tmd-run`` does, and prints how many of the steps each bag holds (a lockstep bag must
 hold every one).
 Set ROS_DOMAIN_ID to keep other ROS processes out. The trajectory's equality with the
-offline run is test_nodes_processes.py::test_lockstep_run_equals_offline_simulation.
+offline run is test_recording.py::test_lockstep_recording_loses_nothing_and_the_run_equals_offline_simulation.
 """
 from __future__ import annotations
 
