@@ -81,7 +81,10 @@ def test_iso8608_psd_matches_class_mean():
     p = dist.make_profile({"type": "iso8608", "road_class": "C", "speed": v, "components": 1500,
                            "n_min": 0.01, "n_max": 5.0, "seed": 2, "fade_in": 0})
     dx = 0.1
-    x = np.arange(0, 5000.0, dx)
+    # 2 km of road: 8 Welch segments (50 % overlap), the median over the band's 799 bins is within
+    # 2 % of 1 for seeds 2..6 (5 km gave 1.001 for seed 2 at ten times the time); a class off by one
+    # is a factor 4, a slope off by 0.5 about 3 at the band's median bin (n ≈ 1 cycle/m): far outside 15 %
+    x = np.arange(0, 2000.0, dx)
     h = p.value(x / v)
     n, G = welch(h, fs=1 / dx, nperseg=2 ** 12)
     band = (n > 0.05) & (n < 2.0)
