@@ -1,9 +1,10 @@
 """The README's headline, from the bags: in the default scenario (lockstep), IDA-PBC attenuates
 the main mass's RMS displacement z1 against the passive TMD by at least 10 dB.
 
-tmd-run runs the scenario twice (passive TMD, then IDA-PBC, the same seeded disturbance) and
-records each run; the bags are read here with rosbags (a third-party reader, not the
-project's analysis code) and the RMS computed here.
+The default scenario is run twice with tmd-run (passive TMD and IDA-PBC, the same seeded
+disturbance), the two runs at once, each in a namespace of its own (lockstep is deterministic
+and a namespace changes no number: test_tmd_run, test_rigs), each recorded; the bags are read
+here with rosbags (a third-party reader, not the project's analysis code) and the RMS computed here.
 """
 import math
 import subprocess
@@ -18,14 +19,14 @@ pytestmark = pytest.mark.timeout(600)
 HEADLINE_DB = -10.0  #: at least 10 dB less RMS z1 than the passive TMD (README)
 
 
-def z1_from_bag(path) -> np.ndarray:
-    """Every ground_truth message's main_mass position, in bag order, read with rosbags."""
+def z1_from_bag(path, topic="/ground_truth") -> np.ndarray:
+    """Every ``topic`` message's main_mass position, in bag order, read with rosbags."""
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
     with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
-        conns = [c for c in reader.connections if c.topic == "/ground_truth"]
-        assert conns, f"no /ground_truth in {path}"
+        conns = [c for c in reader.connections if c.topic == topic]
+        assert conns, f"no {topic} in {path}"
         z1 = []
         for conn, _, raw in reader.messages(connections=conns):
             msg = reader.deserialize(raw, conn.msgtype)
@@ -34,11 +35,29 @@ def z1_from_bag(path) -> np.ndarray:
 
 
 def test_ida_pbc_attenuates_z1_rms_by_10_db_against_the_passive_tmd(tmp_path):
-    out = tmp_path / "headline"
-    r = subprocess.run([sys.executable, "-m", "tmd_control.tools.run", "--mode", "lockstep", "--out", str(out)],
-                       cwd=ROOT, capture_output=True, text=True, timeout=540)
-    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-    passive, ida = z1_from_bag(out / "passive"), z1_from_bag(out / "ida_pbc")
+    import yaml
+
+    from tmd_control.core.scenario import as_param_file, default_scenario
+
+    runs = {}
+    for law in ("passive", "ida_pbc"):  # tmd-run's own comparison, one law per run, both at once
+        doc = default_scenario()
+        doc["tmd_controller"]["ros__parameters"]["control"]["law"] = law
+        scenario = tmp_path / f"{law}.yaml"
+        scenario.write_text(yaml.safe_dump(as_param_file(doc), sort_keys=False))
+        runs[law] = subprocess.Popen([sys.executable, "-m", "tmd_control.tools.run", str(scenario), "--mode",
+                                      "lockstep", "--namespace", f"/{law}", "--out", str(tmp_path / law)],
+                                     cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        for p in runs.values():
+            text = p.communicate(timeout=540)[0]
+            assert p.returncode == 0, text[-3000:]
+    finally:
+        for p in runs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait(10)
+    passive, ida = (z1_from_bag(tmp_path / law / "run", f"/{law}/ground_truth") for law in ("passive", "ida_pbc"))
     # lockstep: every step of the scenario's 20 s at 1 kHz is in both bags, the same count
     assert len(passive) == len(ida) and len(passive) >= 19_000, (len(passive), len(ida))
     rms = {name: math.sqrt(np.mean(z ** 2)) for name, z in (("passive", passive), ("ida_pbc", ida))}
