@@ -8,6 +8,7 @@ expected force after a parameter change is (28) written out by hand (test_contro
 import json
 import math
 import os
+import re
 import shutil
 import signal
 import socket
@@ -113,9 +114,6 @@ def key(topic, m):
     return stamp["sec"] * 10**9 + stamp["nanosec"], m["status"][0]["name"] if topic == "/diagnostics" else ""
 
 
-@pytest.mark.xfail(reason="open (issue 21): on the merged tree the watching client did not see the Error status "
-                   "of the undeclared-parameter set (the controller refuses it: checked by hand), seen once idle; "
-                   "the rest of the test passed up to that line", strict=False)
 def test_client_sees_the_bags_values_and_the_bag_is_the_same_without_the_bridge(node_client, tmp_path):
     port = free_port()
     tmd_run("config/reference.yaml", "--out", str(tmp_path / "plain"))
@@ -213,37 +211,40 @@ def test_parameters_from_the_app(node_client, tmp_path):
     assert got >= 0.8 * len(data["/ground_truth"]), (got, len(data["/ground_truth"]))  # best effort, loaded machine
 
 
-@pytest.mark.xfail(reason="open (issue 21): with --backlog 16 the watching client's outbox, not the frozen "
-                   "client's, was reported full once on an idle machine (the frozen socket's kernel buffer "
-                   "absorbs the stream first)", strict=False)
 def test_a_frozen_client_loses_only_its_own_messages(node_client, tmp_path):
     """A client that subscribes and stops reading fills the kernel's socket buffers, then its SDK
-    backlog, whose oldest messages are dropped; a watching client receives them all meanwhile."""
+    backlog, whose oldest messages are dropped; a watching client receives them meanwhile. Read
+    again, the frozen client gets the earliest messages (from its socket buffers) and the newest
+    (its backlog), and lost those in between. The SDK's "outbox ... full" log line is throttled
+    for all clients together (once per 30 s), so it does not tell whose outbox it was."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-    port = free_port()
-    log_path = tmp_path / "live.log"
+    port, backlog = free_port(), 64
+    log_path, resume = tmp_path / "live.log", tmp_path / "resume"
     with open(log_path, "w") as log:
         bridge = subprocess.Popen([sys.executable, "-u", "-m", "tmd_control.ros.live_bridge", "--port", str(port),
-                                   "--backlog", "16", "--topics", "/diagnostics"], stdout=log,
+                                   "--backlog", str(backlog), "--topics", "/diagnostics"], stdout=log,
                                   stderr=subprocess.STDOUT, start_new_session=True)
     client, out_path = start_client(node_client, tmp_path, "frozen", {
-        "url": f"ws://127.0.0.1:{port}", "connect_timeout_ms": 60000, "duration_ms": 0, "frozen": True})
+        "url": f"ws://127.0.0.1:{port}", "connect_timeout_ms": 60000, "duration_ms": 0, "frozen": True,
+        "resume_file": str(resume)})
     rclpy.init()
     node = rclpy.create_node("tmd_test_big_diagnostics")
     try:
         pub = node.create_publisher(DiagnosticArray, "/diagnostics", 100)
-        assert wait_for(lambda: pub.get_subscription_count() > 0 and "Registered client" in open(log_path).read()
+        assert wait_for(lambda: pub.get_subscription_count() > 0
                         and open(log_path).read().count("Registered client") >= 2, 60)
         time.sleep(1.0)
-        big = "x" * 16000  # 16 kB a message, 300 a second: 4.8 MB/s, more than the sockets hold
+        big = "x" * 16000  # 16 kB a message, 300 a second: 4.8 MB/s, 24 MB, more than the sockets and backlog hold
         n = 1500
         for i in range(n):
             msg = DiagnosticArray(status=[DiagnosticStatus(name=f"big {i}", values=[KeyValue(key="k", value=big)])])
             msg.header.stamp.nanosec = i
             pub.publish(msg)
             time.sleep(1 / 300)
+        time.sleep(1.0)
+        resume.write_text("")  # the frozen client reads again
         time.sleep(2.0)
     finally:
         node.destroy_node()
@@ -253,6 +254,16 @@ def test_a_frozen_client_loses_only_its_own_messages(node_client, tmp_path):
     out = client_result(client, out_path)
     log = open(log_path).read()
     assert bridge.returncode == 0, log[-2000:]
-    assert f"outbox for client 127.0.0.1:{out['frozen_port']} full" in log, log[-2000:]
-    got = [m["status"][0]["name"] for m in out["messages"]["/diagnostics"] if m["status"][0]["name"].startswith("big")]
-    assert len(got) >= 0.9 * n and got == sorted(got, key=lambda s: int(s.split()[1]))
+    assert "outbox for client 127.0.0.1:" in log, log[-2000:]
+    index = lambda msgs: [int(m["status"][0]["name"].split()[1]) for m in msgs  # noqa: E731
+                          if m["status"][0]["name"].startswith("big")]
+    got, frozen = index(out["messages"]["/diagnostics"]), index(out["frozen_messages"]["/diagnostics"])
+    # the bridge's subscription is best effort: what it forwarded is the reference, not what was published
+    forwarded = int(re.search(r"forwarded (\d+) messages", log).group(1))
+    assert forwarded >= 0.5 * n, (forwarded, n)  # 12 MB at least: more than the frozen client's buffers hold
+    assert len(got) >= 0.9 * forwarded and got == sorted(got), (len(got), forwarded)  # the watcher: nearly all
+    assert frozen == sorted(frozen) and frozen[0] == got[0] and frozen[-1] == got[-1], (frozen[:3], frozen[-3:])
+    gaps = [b - a for a, b in zip(frozen, frozen[1:])]
+    after = gaps.index(max(gaps)) + 1  # the first message of its backlog
+    assert len(frozen) < len(got) - backlog and max(gaps) > backlog, (len(frozen), max(gaps))  # the middle lost
+    assert len(frozen) - after <= backlog, (len(frozen), after)  # after the gap: what its backlog held, the newest

@@ -1,5 +1,6 @@
 """tmd-live's parts: who may set parameters, the rate cap, the options, the value conversions,
-the client addresses; and a read-only bridge and a TLS one answering a real client (test_live has the rig)."""
+the client addresses, the parameter calls' resends; and a read-only bridge and a TLS one answering
+a real client (test_live has the rig)."""
 import json
 import logging
 import math
@@ -15,7 +16,9 @@ from rcl_interfaces.msg import ParameterType
 from ros_helpers import ROOT
 from test_live import free_port, node_client, start_client  # noqa: F401 (node_client: a fixture)
 from tmd_control.ros.live_bridge import RateCap, arguments, is_loopback, setting_allowed
-from tmd_control.ros.live_params import ClientAddresses, to_foxglove, to_ros
+from tmd_control.ros import live_params
+from tmd_control.ros.live_params import (ClientAddresses, ControllerParameters, ParameterCallError, to_foxglove,
+                                         to_ros)
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -91,6 +94,90 @@ def test_client_addresses_in_connection_order():
         log.info(line)
     assert a.address(1) == "127.0.0.1:50001" and a.address(2) == "10.0.0.7:41000"
     assert "unknown" in a.address(3)
+
+
+class LossyService:
+    """A parameter service client that gets no answer to the requests ``lose(request, k)`` picks (the
+    k-th sent, from 0: as a request or its answer lost right after discovery); the others are
+    answered at once by ``answer(request)``."""
+
+    def __init__(self, name, answer, lose):
+        self.srv_name, self.answer, self.lose = name, answer, lose
+        self.requests, self.removed = [], 0
+
+    def wait_for_service(self, timeout_sec):
+        return True
+
+    def call_async(self, request):
+        from rclpy.task import Future
+
+        future = Future()
+        if not self.lose(request, len(self.requests)):
+            future.set_result(self.answer(request))
+        self.requests.append(request)
+        return future
+
+    def remove_pending_request(self, future):
+        self.removed += 1
+
+
+def controller_services(monkeypatch, lose: dict):
+    """ControllerParameters on LossyServices: the controller declares design.c1a (a double) only and
+    refuses every set with the reason 'checked'; ``lose`` {service: its lose(request, k)}."""
+    from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+    from rcl_interfaces.srv import DescribeParameters, ListParameters, SetParameters
+
+    monkeypatch.setattr(live_params, "RESEND_S", 0.05)
+    monkeypatch.setattr(live_params, "CALL_TIMEOUT_S", 0.5)
+
+    def list_(_):
+        r = ListParameters.Response()
+        r.result.names = ["design.c1a"]
+        return r
+
+    answers = {"list_parameters": list_,
+               "describe_parameters": lambda q: DescribeParameters.Response(
+                   descriptors=[ParameterDescriptor(name=n, type=ParameterType.PARAMETER_DOUBLE) for n in q.names]),
+               "set_parameters": lambda q: SetParameters.Response(
+                   results=[SetParametersResult(successful=False, reason="checked") for _ in q.parameters])}
+    services = {}
+
+    class Node:
+        def get_logger(self):
+            return logging.getLogger("test_live_bridge.params")
+
+        def create_client(self, srv_type, name):
+            short = name.split("/")[-1]
+            services[short] = LossyService(name, answers.get(short, lambda q: None),
+                                           lose.get(short, lambda q, k: False))
+            return services[short]
+
+    return ControllerParameters(Node(), "tmd_controller"), services
+
+
+def test_an_unanswered_read_is_sent_again_and_a_set_once_after_an_answered_empty_probe(monkeypatch):
+    params, services = controller_services(monkeypatch, {"list_parameters": lambda q, k: k < 3,
+                                                         "set_parameters": lambda q, k: k < 2})
+    assert params.set([("design.c1a", 60)]) == [("design.c1a", False, "checked")]
+    lst, st = services["list_parameters"], services["set_parameters"]
+    assert len(lst.requests) == 4 and lst.removed == 3  # three lost, the fourth answered
+    sizes = [len(q.parameters) for q in st.requests]
+    assert sizes == [0, 0, 0, 1], sizes  # the empty probe until answered, then the set once
+    assert st.requests[-1].parameters[0].value.double_value == 60.0  # JSON's 60 for the declared double
+
+
+def test_a_set_service_that_never_answers_gets_no_set(monkeypatch):
+    params, services = controller_services(monkeypatch, {"set_parameters": lambda q, k: True})
+    with pytest.raises(ParameterCallError, match=r"set_parameters did not answer within 0.5 s \(sent (9|10|11) times"):
+        params.set([("design.c1a", 60)])
+    assert all(len(q.parameters) == 0 for q in services["set_parameters"].requests)  # only probes were sent
+
+
+def test_a_set_whose_own_answer_is_lost_is_not_resent(monkeypatch):
+    params, services = controller_services(monkeypatch, {"set_parameters": lambda q, k: len(q.parameters) > 0})
+    with pytest.raises(ParameterCallError, match=r"set_parameters did not answer within 0.5 s \(sent once\)"):
+        params.set([("design.c1a", 60)])
+    assert [len(q.parameters) for q in services["set_parameters"].requests] == [0, 1]
 
 
 def bridge(tmp_path, name, *options):

@@ -7,8 +7,10 @@
 //        count the messages of each topic in OUT's counts, as a display that keeps up, at little CPU),
 //        sets: [{after_ms (from the first /ground_truth, or from connecting with sets_from "connect"), name, value}],
 //        ca (a PEM file: the server's certificate for wss://),
-//        bad: ["garbage", "badsub", "undeclared", "churn"], frozen: bool}
-// OUT:  {channels, messages: {topic: [decoded...]}, params, statuses, received_after_bad, frozen_port, errors}
+//        bad: ["garbage", "badsub", "undeclared", "churn"] (after the first message), frozen: bool,
+//        resume_file (with frozen: the frozen client reads again once this file exists)}
+// OUT:  {channels, messages: {topic: [decoded...]}, params, statuses, received_after_bad, frozen_port,
+//        frozen_messages: {topic: [decoded...]} (what the frozen client got after resume_file), errors}
 import fs from "node:fs";
 import wsProtocol from "@foxglove/ws-protocol";
 import { parse } from "@foxglove/rosmsg";
@@ -28,7 +30,10 @@ const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 const plain = (v) => (typeof v === "bigint" ? Number(v) : v instanceof Float64Array || ArrayBuffer.isView(v) ? Array.from(v) : v);
 const toJson = (msg) => JSON.parse(JSON.stringify(msg, (_, v) => plain(v)));
 
-function finish(code = 0) {
+let frozenClosed = null; // with plan.resume_file: the frozen client's close, awaited before the end
+
+async function finish(code = 0) {
+  if (frozenClosed) await Promise.race([frozenClosed, sleep(10000)]);
   fs.writeFileSync(outPath, JSON.stringify(out));
   process.exit(code);
 }
@@ -122,31 +127,51 @@ async function bad(url, kinds) {
   }
 }
 
-// connects, subscribes to every channel, then never reads again (a frozen app)
+// connects, subscribes to every channel, then stops reading its socket (a frozen app): for good, or
+// until plan.resume_file exists, then decodes all it gets into out.frozen_messages
 async function frozen(url) {
   const ws = new WebSocket(url, [SUBPROTOCOL]);
-  let id = 0;
-  ws.on("message", (data, isBinary) => {
-    if (isBinary) return;
-    const msg = JSON.parse(data.toString());
-    if (msg.op !== "advertise") return;
-    ws.send(JSON.stringify({ op: "subscribe", subscriptions: msg.channels.map((c) => ({ id: id++, channelId: c.id })) }));
+  const client = new FoxgloveClient({ ws });
+  const readers = new Map();
+  out.frozen_messages = {};
+  client.on("advertise", (channels) => {
+    for (const ch of channels) {
+      readers.set(client.subscribe(ch.id), [ch.topic, new MessageReader(parse(ch.schema, { ros2: true }))]);
+      out.frozen_messages[ch.topic] = [];
+    }
     setTimeout(() => ws._socket.pause(), 50);
   });
+  client.on("message", ({ subscriptionId, data }) => {
+    const [topic, reader] = readers.get(subscriptionId);
+    out.frozen_messages[topic].push(toJson(reader.readMessage(data)));
+  });
+  // the server may drop a frozen client (its queue of control messages full): no error of this client
+  client.on("error", (e) => { out.frozen_errors = [...(out.frozen_errors ?? []), `${e}`]; });
+  const closed = new Promise((resolve) => ws.once("close", resolve));
   await new Promise((resolve, reject) => {
     ws.once("open", resolve);
     ws.once("error", reject);
   });
-  return ws;
+  if (plan.resume_file) {
+    (async () => {
+      while (!fs.existsSync(plan.resume_file)) await sleep(50);
+      ws._socket.resume();
+    })();
+  }
+  return { ws, closed };
 }
 
 async function main() {
   const { client, markBadDone } = await connect(plan.url, plan.connect_timeout_ms ?? 60000);
   if (plan.frozen) {
     const f = await frozen(plan.url);
-    out.frozen_port = f._socket.localPort;
+    out.frozen_port = f.ws._socket.localPort;
+    if (plan.resume_file) frozenClosed = f.closed;
   }
   if (plan.bad?.length) {
+    // after the first message: the rig runs, so the bridge has found the controller (tmd-run starts the
+    // plant once the bridge is ready), and a set of an undeclared parameter gets the controller's answer
+    while (!Object.keys(out.counts).length) await sleep(20);
     await bad(plan.url, plan.bad);
     markBadDone();
   }

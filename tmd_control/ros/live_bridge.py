@@ -31,7 +31,8 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 
 from tmd_control.recording.bag import BagError, message_definition  # noqa: E402
-from tmd_control.ros.live_params import ClientAddresses, ControllerParameters, ParameterCallError  # noqa: E402
+from tmd_control.ros.live_params import (ClientAddresses, ControllerParameters, ParameterCallError,  # noqa: E402
+                                         ServiceMissing)
 from tmd_control.ros.polling import LATCHED_QOS, PolledSubscription, io_node  # noqa: E402
 from tmd_control.ros.process import exit_process, run_node  # noqa: E402
 from tmd_control.ros.recorder_node import KNOWN, LATCHED, SEQUENCED  # noqa: E402 (the rig's topics: one table)
@@ -141,13 +142,32 @@ class Listener:
     def on_set_parameters(self, client, parameters, request_id=None):
         changes = [(p.name, p.get_value()) for p in parameters]
         who = f"client {client.id} ({self.node.addresses.address(client.id)})"
+        unanswered = ""
         if not self.node.allow_set:
             results = [(n, False, self.node.why_read_only) for n, _ in changes]
         else:
             try:
                 results = self.node.params.set(changes)
-            except ParameterCallError as e:
+            except ServiceMissing as e:  # the controller is not there: nothing was sent
                 results = [(n, False, str(e)) for n, _ in changes]
+            except ParameterCallError as e:  # sent, not answered: whether it was applied is unknown
+                unanswered = str(e)
+            except Exception as e:  # noqa: BLE001 (anything else: the client is told, never left in silence)
+                unanswered = f"the bridge failed: {type(e).__name__}: {e}"
+        held = []
+        try:  # the values the controller holds now: the client's panel shows them, whatever happened
+            if self.node.params.available():
+                held = self.node.params.get([n for n, _ in changes])
+        except ParameterCallError:
+            pass
+        if unanswered:
+            now = {p.name: p.get_value() for p in held}
+            for name, value in changes:
+                holds = f"it holds {name} = {now[name]!r}" if name in now else f"its value of {name} is unknown"
+                text = f"{name} = {value!r} not confirmed: {unanswered}; {holds}"
+                self.node.get_logger().error(f"parameter set by {who}: {text}")
+                self.node.status(text, warn=False, status_id=f"set:{name}")
+            return held
         for (name, value), (_, ok, reason) in zip(changes, results):
             if ok:
                 self.node.get_logger().info(f"parameter set by {who}: {name} = {value!r} accepted")
@@ -155,10 +175,7 @@ class Listener:
             else:
                 self.node.get_logger().warning(f"parameter set by {who}: {name} = {value!r} refused: {reason}")
                 self.node.status(f"{name} = {value!r} refused: {reason}", warn=False, status_id=f"set:{name}")
-        try:  # the values the controller holds now: the client's panel shows them, whatever happened
-            return self.node.params.get([n for n, _ in changes])
-        except ParameterCallError:
-            return []
+        return held
 
     def on_subscribe(self, client, channel):
         for f in self.node.forwarders:

@@ -6,8 +6,19 @@ controller validates and applies it exactly as for ``ros2 param set`` (its desig
 read-only safety limits, its rate limit) and its answer is the answer. The Foxglove Python
 SDK reports a set only by the values it returns (the client sees the value it holds again)
 and by status messages, which it sends to every client: a refusal is both, the status
-carrying the controller's reason. Every set, accepted or refused, is logged with the
-client's address.
+carrying the controller's reason, and so is a set the controller did not answer (the status
+says so and what the controller holds). Every set, accepted, refused or unanswered, is
+logged with the client's address.
+
+Right after discovery a request or its answer can be lost: ``service_is_ready()`` reports
+this side's match, while the controller's side may not have matched this client's request
+writer or response reader yet, and a volatile writer delivers nothing sent before the match.
+So the reads (list, describe, get), which are idempotent, are sent again every ``RESEND_S``
+until answered; a set is preceded by an empty ``set_parameters`` request (it changes nothing
+and is answered at once), sent again the same way, whose answer proves both directions of
+the set service matched; the set itself is then sent once: a resent set would derive and
+swap the design a second time while the first may still be deriving (seconds on a loaded
+machine).
 """
 from __future__ import annotations
 
@@ -23,11 +34,17 @@ from rclpy.parameter import Parameter as RosParameter
 from rclpy.parameter import parameter_value_to_python
 
 CALL_TIMEOUT_S = 5.0  #: longer than the controller's slowest answer (a derivation on a loaded machine)
+SERVICE_WAIT_S = 2.0  #: for a service not discovered yet (the bridge waited for them at its start already)
+RESEND_S = 0.5  #: an idempotent request unanswered this long is sent again (answers take ms; a loaded machine, 100s)
 SDK_SERVER_LOGGER = "foxglove.websocket.server"  #: where the SDK logs "Registered client <address>"
 
 
 class ParameterCallError(RuntimeError):
     """A parameter service of the controller that did not answer; the message says which and why."""
+
+
+class ServiceMissing(ParameterCallError):
+    """The controller's parameter service is not there at all (not running, another namespace or domain)."""
 
 
 class ClientAddresses(logging.Handler):
@@ -102,23 +119,41 @@ class ControllerParameters:
     def wait(self, timeout: float, stop: threading.Event) -> bool:
         """Wait up to ``timeout`` seconds (or until ``stop``) for the controller's parameter services
         (discovery takes seconds on a loaded machine); True when they are there."""
-        clients = (self._list, self._describe, self._get, self._set)
         end = time.monotonic() + timeout
-        while not all(c.service_is_ready() for c in clients):
+        while not self.available():
             if time.monotonic() > end or stop.wait(0.1):
                 return False
         return True
 
-    def _call(self, client, request):
-        if not client.wait_for_service(timeout_sec=2.0):
-            raise ParameterCallError(f"{client.srv_name} is not available: is the controller running "
+    def available(self) -> bool:
+        """True when every parameter service of the controller has been discovered."""
+        return all(c.service_is_ready() for c in (self._list, self._describe, self._get, self._set))
+
+    def _call(self, client, request, resend: bool = True):
+        """The controller's answer to ``request`` within CALL_TIMEOUT_S, the request sent again every
+        RESEND_S meanwhile (``resend``: only for an idempotent one); ParameterCallError when the
+        service is not there or nothing answered."""
+        if not client.wait_for_service(timeout_sec=SERVICE_WAIT_S):
+            raise ServiceMissing(f"{client.srv_name} is not available: is the controller running "
                                      f"(node {self.controller!r} in this namespace and ROS_DOMAIN_ID)?")
-        done = threading.Event()
-        future = client.call_async(request)
-        future.add_done_callback(lambda _: done.set())
-        if not done.wait(CALL_TIMEOUT_S):
-            future.cancel()
-            raise ParameterCallError(f"{client.srv_name} did not answer within {CALL_TIMEOUT_S:g} s")
+        end = time.monotonic() + CALL_TIMEOUT_S
+        sent = 0
+        while True:
+            done = threading.Event()
+            future = client.call_async(request)
+            sent += 1
+            future.add_done_callback(lambda _, done=done: done.set())
+            left = max(0.0, end - time.monotonic())
+            if done.wait(min(RESEND_S, left) if resend else left):
+                break
+            client.remove_pending_request(future)  # a late answer to it is ignored
+            if time.monotonic() >= end:
+                times = "once" if sent == 1 else f"{sent} times, every {RESEND_S:g} s"
+                raise ParameterCallError(f"{client.srv_name} did not answer within {CALL_TIMEOUT_S:g} s (sent "
+                                         f"{times}): is the controller busy or stuck, or the machine overloaded?")
+        if sent > 1:  # a lost request or answer (seen right after discovery): worth knowing
+            self.node.get_logger().info(f"{client.srv_name} answered the request sent {sent} times, every "
+                                        f"{RESEND_S:g} s (an earlier one or its answer was lost)")
         if future.exception() is not None:
             raise ParameterCallError(f"{client.srv_name} failed: {future.exception()}")
         return future.result()
@@ -146,7 +181,8 @@ class ControllerParameters:
         """One set_parameters request; (name, accepted, reason) for each change, as the controller answered."""
         declared = self.names()  # and their types, for the conversion of JSON numbers
         request = SetParameters.Request(parameters=[to_ros(n, v, self.types.get(n)) for n, v in changes])
-        results = self._call(self._set, request).results
+        self._call(self._set, SetParameters.Request())  # the empty probe: both directions matched
+        results = self._call(self._set, request, resend=False).results
         return [(n, r.successful, r.reason if n in declared else f"{n} is not a parameter of {self.controller} "
                  f"({r.reason})") for (n, _), r in zip(changes, results)]
 
