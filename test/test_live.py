@@ -106,6 +106,18 @@ def decoded_bag(data: dict, schemas: dict) -> dict:
     return {t: [plain(store.deserialize_cdr(raw, schemas[t][0])) for raw in msgs] for t, msgs in data.items()}
 
 
+def same_but_edges(a: list, b: list) -> bool:
+    """a and b are the same messages, bytes and order, but that either may lack the other's first
+    and its last message. Two lockstep runs of one scenario give the same bytes, but the rig's bag
+    at its edges is a race, with or without the bridge: step 0 is published once the plant's sensor
+    writers have matched the readers, but the /clock and the controller's force writers may match
+    the recorder's readers later (a volatile writer keeps nothing for a reader it has not matched
+    yet), and the last force answers the last step while tmd-run stops the recorder. A message
+    changed, added or reordered anywhere is still a difference (each has its own stamp)."""
+    edges = ((0, 0), (1, 0), (0, 1))  # (dropped from a, dropped from b): never both, that would hide a change
+    return any(a[sa:len(a) - ea] == b[sb:len(b) - eb] for sa, sb in edges for ea, eb in edges)
+
+
 def key(topic, m):
     """What identifies a message of the run: its stamp (its text for design, which has none)."""
     if topic == "/design":
@@ -126,11 +138,13 @@ def test_client_sees_the_bags_values_and_the_bag_is_the_same_without_the_bridge(
     assert leftovers(tmp_path) == []
 
     # the rig is unaffected: bridge, client and bad clients or not, the lockstep bag is the same
+    # (but for a topic's first or last message, which a rig's bag may lack either way: same_but_edges)
     plain_data, _ = read_bag(tmp_path / "plain" / "run")
     live_data, schemas = read_bag(tmp_path / "live" / "run")
     assert set(live_data) == TOPICS
     for topic in TOPICS - {"/diagnostics"}:  # diagnostics hold wall-clock timings
-        assert live_data[topic] == plain_data[topic], topic
+        assert same_but_edges(live_data[topic], plain_data[topic]), (topic, len(live_data[topic]),
+                                                                     len(plain_data[topic]))
     assert len(live_data["/diagnostics"]) > 0
 
     # every channel advertised with the bag's own schema, as Foxglove needs for ROS 2 CDR
@@ -148,7 +162,12 @@ def test_client_sees_the_bags_values_and_the_bag_is_the_same_without_the_bridge(
         got = out["messages"][topic]
         want = {key(topic, m): m for m in bag[topic]}
         assert got, topic
-        assert all(want[key(topic, m)] == m for m in got), topic
+        assert all(want[key(topic, m)] == m for m in got if key(topic, m) in want), topic
+        in_bag = [key(topic, m) in want for m in got]
+        if topic == "/diagnostics":  # published with depth 10, no flow control: at load 16 the bag once
+            assert sum(in_bag) >= 0.9 * len(got), (sum(in_bag), len(got))  # lacked one the bridge forwarded
+        else:  # a message the bag lacks only at the first or the last (same_but_edges)
+            assert all(in_bag[1:-1]), (topic, in_bag.count(False))
         if topic not in ("/diagnostics", "/design"):  # one message per step: nearly all of them arrive
             assert len(got) >= 0.5 * len(bag[topic]), (topic, len(got), len(bag[topic]))
     # the bad clients were answered or dropped, and the bridge kept serving afterwards
