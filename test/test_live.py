@@ -21,6 +21,7 @@ import pytest
 from ros_helpers import ROOT, wait_for
 from test_controller_node import hand_force
 from test_tmd_run import leftovers
+from tmd_plant_sim.rig import sim_default
 
 pytestmark = pytest.mark.timeout(420)
 CLIENT_DIR = os.path.join(ROOT, "test", "live_client")
@@ -106,16 +107,22 @@ def decoded_bag(data: dict, schemas: dict) -> dict:
     return {t: [plain(store.deserialize_cdr(raw, schemas[t][0])) for raw in msgs] for t, msgs in data.items()}
 
 
-def same_but_edges(a: list, b: list) -> bool:
+def same_but_edges(a: list, b: list, tail: int) -> bool:
     """a and b are the same messages, bytes and order, but that either may lack the other's first
-    and its last message. Two lockstep runs of one scenario give the same bytes, but the rig's bag
-    at its edges is a race, with or without the bridge: step 0 is published once the plant's sensor
-    writers have matched the readers, but the /clock and the controller's force writers may match
-    the recorder's readers later (a volatile writer keeps nothing for a reader it has not matched
-    yet), and the last force answers the last step while tmd-run stops the recorder. A message
-    changed, added or reordered anywhere is still a difference (each has its own stamp)."""
-    edges = ((0, 0), (1, 0), (0, 1))  # (dropped from a, dropped from b): never both, that would hide a change
-    return any(a[sa:len(a) - ea] == b[sb:len(b) - eb] for sa, sb in edges for ea, eb in edges)
+    message and up to ``tail`` of its last ones. Two lockstep runs of one scenario give the same
+    bytes, but the rig's bag at its edges is a race, with or without the bridge: step 0 is
+    published once the plant's sensor writers have matched the readers, but the /clock and the
+    controller's force writers may match the recorder's readers later (a volatile writer keeps
+    nothing for a reader it has not matched yet); at the end the recorder may be up to
+    sim.recorder_lag steps behind the plant when tmd-run stops it (seen: the last 3 steps missing
+    from a bag without the bridge, at load 12), and the last force races the recorder's stop. A
+    message changed, added or reordered anywhere else is still a difference (each has its own stamp)."""
+    for sa, sb in ((0, 0), (1, 0), (0, 1)):  # never both: that would hide a changed first message
+        x, y = a[sa:], b[sb:]
+        n = min(len(x), len(y))
+        if abs(len(x) - len(y)) <= tail and x[:n] == y[:n]:
+            return True
+    return False
 
 
 def key(topic, m):
@@ -139,12 +146,13 @@ def test_client_sees_the_bags_values_and_the_bag_is_the_same_without_the_bridge(
 
     # the rig is unaffected: bridge, client and bad clients or not, the lockstep bag is the same
     # (but for a topic's first or last message, which a rig's bag may lack either way: same_but_edges)
+    tail = sim_default("sim.recorder_lag") + 1  # reference.yaml keeps the default (50 steps) and the stop's force
     plain_data, _ = read_bag(tmp_path / "plain" / "run")
     live_data, schemas = read_bag(tmp_path / "live" / "run")
     assert set(live_data) == TOPICS
     for topic in TOPICS - {"/diagnostics"}:  # diagnostics hold wall-clock timings
-        assert same_but_edges(live_data[topic], plain_data[topic]), (topic, len(live_data[topic]),
-                                                                     len(plain_data[topic]))
+        assert same_but_edges(live_data[topic], plain_data[topic], tail), (topic, len(live_data[topic]),
+                                                                           len(plain_data[topic]))
     assert len(live_data["/diagnostics"]) > 0
 
     # every channel advertised with the bag's own schema, as Foxglove needs for ROS 2 CDR
