@@ -34,6 +34,7 @@ QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 #: a listener that loses no step while the test process is starved: 20 s at 1 kHz on both sides
 DEEP = QoSProfile(depth=20_000, reliability=ReliabilityPolicy.RELIABLE)
 DEEP_TRUTH = f"qos_overrides./ground_truth.publisher.depth:={DEEP.depth}"
+DEEP_FORCE = f"qos_overrides./actuator_force.publisher.depth:={DEEP.depth}"
 
 
 @pytest.fixture
@@ -86,7 +87,9 @@ def test_controller_killed_the_drive_drops_the_force_within_its_watchdog_time(pr
     # 216 ms long); the hold is then measured on the plant's own stamps, every step seen
     plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", DEEP_TRUTH)
     assert wait_for(lambda: sub.get_publisher_count() > 0, 20)
-    ctrl = procs("tmd-controller", "--params-file", CTRL_YAML)
+    forces, _ = _listen(ros, "force_listener", "actuator_force",
+                        __import__("geometry_msgs.msg", fromlist=["WrenchStamped"]).WrenchStamped, deep=True)
+    ctrl = procs("tmd-controller", "--params-file", CTRL_YAML, "-p", DEEP_FORCE)
     # the run is going: the drive applies the controller's (nonzero, varying) forces
     assert wait_for(lambda: len(truth) > 500 and cdr.decode_joint_state(truth[-1]).effort[1] != 0.0, 30)
     time.sleep(_moment(rng, 0.0, 1.0))
@@ -110,7 +113,12 @@ def test_controller_killed_the_drive_drops_the_force_within_its_watchdog_time(pr
     steps = np.diff(stamps[last_new - 1:first_zero[0] + 1])
     assert np.all(steps == 1_000_000), f"steps lost at this listener: gaps {sorted(set(steps.tolist()))} ns"
     held_ms = (stamps[first_zero[0]] - stamps[last_new]) / 1e6
-    assert held_ms <= 50.0 + 1.0 + 1e-6, held_ms  # command_timeout 50 ms, at one 1 ms step of resolution
+    # the watchdog counts from the last command; a controller that had no new sample for some
+    # ticks sent the same force again, which changes no applied value: the last change is then
+    # the first of those repeats, sent (and, delivered in order, received) that many ticks earlier
+    sent = [force_of(b)[1] for b in forces]
+    repeats = next((i for i, u in enumerate(reversed(sent)) if u != sent[-1]), len(sent)) - 1
+    assert 50.0 - 1e-6 <= held_ms <= 50.0 + repeats + 1.0 + 1e-6, (held_ms, repeats)  # 1 ms step resolution
     assert np.all(applied[first_zero[0]:] == 0.0)  # and zero from then on
     assert plant.p.poll() is None and "Traceback" not in plant.text()
     assert "command watchdog" in plant.text()
