@@ -21,7 +21,6 @@ import pytest
 from ros_helpers import ROOT, wait_for
 from test_controller_node import hand_force
 from test_tmd_run import leftovers
-from tmd_plant_sim.rig import sim_default
 
 pytestmark = pytest.mark.timeout(420)
 CLIENT_DIR = os.path.join(ROOT, "test", "live_client")
@@ -113,10 +112,9 @@ def same_but_edges(a: list, b: list, tail: int) -> bool:
     bytes, but the rig's bag at its edges is a race, with or without the bridge: step 0 is
     published once the plant's sensor writers have matched the readers, but the /clock and the
     controller's force writers may match the recorder's readers later (a volatile writer keeps
-    nothing for a reader it has not matched yet); at the end the recorder may be up to
-    sim.recorder_lag steps behind the plant when tmd-run stops it (seen: the last 3 steps missing
-    from a bag without the bridge, at load 12), and the last force races the recorder's stop. A
-    message changed, added or reordered anywhere else is still a difference (each has its own stamp)."""
+    nothing for a reader it has not matched yet); at the end the plant waits until the recorder
+    has written its last step (RecorderFlow.drain), but the last force races the recorder's stop.
+    A message changed, added or reordered anywhere else is still a difference (each has its own stamp)."""
     for sa, sb in ((0, 0), (1, 0), (0, 1)):  # never both: that would hide a changed first message
         x, y = a[sa:], b[sb:]
         n = min(len(x), len(y))
@@ -146,7 +144,7 @@ def test_client_sees_the_bags_values_and_the_bag_is_the_same_without_the_bridge(
 
     # the rig is unaffected: bridge, client and bad clients or not, the lockstep bag is the same
     # (but for a topic's first or last message, which a rig's bag may lack either way: same_but_edges)
-    tail = sim_default("sim.recorder_lag") + 1  # reference.yaml keeps the default (50 steps) and the stop's force
+    tail = 1  # the stop's force
     plain_data, _ = read_bag(tmp_path / "plain" / "run")
     live_data, schemas = read_bag(tmp_path / "live" / "run")
     assert set(live_data) == TOPICS
