@@ -187,11 +187,6 @@ def _arguments(argv: list[str] | None) -> argparse.Namespace:
     return args
 
 
-def match_any_namespace(doc: dict) -> dict:
-    """The scenario with each node's section keyed ``/**/<node>``: it matches the node in any namespace."""
-    return {k if k.startswith("/") else f"/**/{k}": v for k, v in doc.items()}
-
-
 def read_scenario(path: str | None, controller: str | None = None) -> tuple[str, dict]:
     """(text, document) of the scenario file, or of the default built from the shipped YAML;
     with ``controller``, the controller's plant, design and control come from that file.
@@ -247,7 +242,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     if args.namespace:  # a plain 'tmd_controller:' key would not match /NS/tmd_controller
         text = f"# keyed for any namespace (--namespace {args.namespace})\n" + yaml.safe_dump(
-            match_any_namespace(doc), sort_keys=False)
+            as_param_file(doc), sort_keys=False)
     with open(scenario, "w", encoding="utf-8") as f:
         f.write(text)  # kept beside the bags: what ran
     sim = doc["tmd_plant_sim"]["ros__parameters"].get("sim", {})
