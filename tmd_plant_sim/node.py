@@ -37,7 +37,7 @@ from tmd_control.recording import cdr
 from tmd_control.ros import params as rp
 from tmd_control.core.params import ParameterError
 from tmd_control.core.schema import check_realtime
-from tmd_control.runtime.rate_loop import FixedRateLoop, Ring, middleware_fifo, renice_threads
+from tmd_control.runtime.rate_loop import FixedRateLoop, Ring, schedule_helpers
 from tmd_control.ros.ctick import plant_step_publisher
 from tmd_control.ros.diagnostics import diagnostic_array
 from tmd_control.ros import qos as rq
@@ -181,8 +181,6 @@ class PlantNode(Node):
     (the stepping), a RecorderFlow (lockstep with a recorder).
     """
 
-    _c_step = None  #: realtime: the step's encode and publishes in C (tmd_control.ros.ctick), or None
-
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         rp.declare(self, SCHEMA)
@@ -284,7 +282,7 @@ class PlantNode(Node):
         self.get_logger().info("stepping from t = 0")
         if self.mode == "realtime":
             # the step's encode and four publishes in C, without the GIL (None: in Python)
-            self._c_step = self.outputs.c_step = plant_step_publisher(self, self.outputs)
+            self.outputs.c_step = plant_step_publisher(self, self.outputs)
             self.loop = FixedRateLoop(
                 self.rate, self.driver.tick, name=LOOP_THREAD, on_error=self._failed,
                 priority=int(self.get_parameter("realtime.priority").value),
@@ -292,10 +290,9 @@ class PlantNode(Node):
                 lock_memory=bool(self.get_parameter("realtime.lock_memory").value))
             for w in self.loop.start():
                 self.get_logger().warning(w)
-            for w in renice_threads(int(self.get_parameter("realtime.helper_nice").value), ("ros_spin",), ("dds.",)):
+            for w in schedule_helpers(int(self.get_parameter("realtime.helper_nice").value), ("ros_spin",),
+                                      int(self.get_parameter("realtime.middleware_priority").value), (LOOP_THREAD,)):
                 self.get_logger().warning(w)  # the executor and the middleware (see the function)
-            for w in middleware_fifo(int(self.get_parameter("realtime.middleware_priority").value), (LOOP_THREAD,)):
-                self.get_logger().warning(w)
         else:
             self.rig.sim.table_steps = TABLE_STEPS  # no deadline per step: tabulate disturbances in blocks
             self.driver.start()
@@ -312,10 +309,10 @@ class PlantNode(Node):
                 self.get_logger().error("plant loop thread did not stop within 1 s; waiting for it")
                 self.loop.stop(5.0)
             self.get_logger().info("loop summary: " + json.dumps(self._loop_summary()))
-            if self._c_step is not None and not self.loop.running:
+            step = self.outputs.c_step
+            if step is not None and not self.loop.running:
                 self.outputs.c_step = None
-                self._c_step.close()
-                self._c_step = None
+                step.close()
         if self.mode == "lockstep" and not self.driver.join(1.5):
             self.get_logger().error("lockstep thread did not stop within 1.5 s; waiting for it")
             self.driver.join(5.0)

@@ -25,7 +25,7 @@ import rclpy  # noqa: F401 - loads librcl and its middleware before the extensio
 
 from tmd_control.core.controller import JOINTS, Active, Counters
 from tmd_control.runtime.rate_loop import LoopStats, PhaseTimes, Ring
-from tmd_control.ros.controller_tick import zero_force_text
+from tmd_control.ros.controller_tick import PHASES, zero_force_text  # the Python tick's phases, the same names
 
 try:
     from tmd_control.ros import _ctick
@@ -36,7 +36,6 @@ except ImportError as e:  # not compiled (no compiler or no rcl headers at insta
 
 TICKS = ("c", "python")  #: values of realtime.tick
 LAW_CODES = {"passive": 0, "ida_pbc": 1, "pd": 2}  #: laws the C tick evaluates (core.h ct_law)
-PHASES = ("take", "decode", "law", "encode", "publish")  #: as the Python tick's (controller_node.phases)
 
 
 def gains_block(active: Active) -> tuple:
