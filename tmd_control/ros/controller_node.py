@@ -39,7 +39,7 @@ from tmd_control.ros import params as rp
 from tmd_control.core.controller import Active, ControllerCore, active_from_params, design_topic_text
 from tmd_control.core.schema import CONTROLLER, check_realtime
 from tmd_control.core.params import ParameterError
-from tmd_control.runtime.rate_loop import FixedRateLoop, middleware_fifo, renice_threads
+from tmd_control.runtime.rate_loop import FixedRateLoop, schedule_helpers
 from tmd_control.ros.controller_tick import RealtimeTick, ZeroForceWarning
 from tmd_control.ros.ctick import CTickCore, CTickLoop, start_bench_gil_hog, start_c_tick
 from tmd_control.ros.diagnostics import Periodic, controller_health, controller_summary, diagnostic_array
@@ -165,9 +165,8 @@ class ControllerNode(LifecycleNode):
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         if self.mode == "realtime":
             self._start_loop()
-            for w in renice_threads(int(self.get_parameter("realtime.helper_nice").value), HELPER_THREADS, ("dds.",)):
-                self.get_logger().warning(w)
-            for w in middleware_fifo(int(self.get_parameter("realtime.middleware_priority").value), LOOP_THREADS):
+            for w in schedule_helpers(int(self.get_parameter("realtime.helper_nice").value), HELPER_THREADS,
+                                      int(self.get_parameter("realtime.middleware_priority").value), LOOP_THREADS):
                 self.get_logger().warning(w)
             start_bench_gil_hog(self)  # a benchmark's option (TMD_BENCH_GIL_HOG_MS), else nothing
         self.output.reopen()

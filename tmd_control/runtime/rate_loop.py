@@ -186,6 +186,16 @@ def middleware_fifo(priority: int, loop_threads: tuple[str, ...],
     return []
 
 
+def schedule_helpers(nice: int, helpers: tuple[str, ...], middleware_priority: int,
+                     loop_threads: tuple[str, ...]) -> list[str]:
+    """The threads beside a running loop (OS name in ``loop_threads``): the Python threads
+    ``helpers`` and the middleware's at niceness ``nice`` (:func:`renice_threads`), then the
+    middleware's at SCHED_FIFO ``middleware_priority`` below the loop (:func:`middleware_fifo`);
+    warnings for what was refused."""
+    return (renice_threads(nice, helpers, MIDDLEWARE_THREADS)
+            + middleware_fifo(middleware_priority, loop_threads))
+
+
 class Ring:
     """A fixed-size float ring buffer: O(1) append from the loop, snapshots for statistics."""
 
