@@ -120,18 +120,12 @@ def wait_for(pred, timeout: float = 5.0, step: float = 0.005) -> bool:
 
 def call_service(client, request, timeout: float = 30.0, resend_after: float = 5.0):
     """The response to ``request`` (None if none came within ``timeout`` s), sent again every
-    ``resend_after`` s until one comes: only for requests that are idempotent (a set of the same
-    values). A request is lost when the client matched a server that is not the one it will meet:
-    a killed node's service stays in the graph until its lease ends, and a new server's reader
-    that is not matched yet gets nothing of what was sent before (volatile)."""
-    end = time.monotonic() + timeout
-    while True:
-        fut = client.call_async(request)
-        if wait_for(fut.done, min(resend_after, max(end - time.monotonic(), 0.0))):
-            return fut.result()
-        client.remove_pending_request(fut)
-        if time.monotonic() >= end:
-            return None
+    ``resend_after`` s until one comes (tmd_control.ros.live_params.call_resending: a request sent
+    right after discovery can be lost): only for requests that are idempotent (a set of the same values)."""
+    from tmd_control.ros.live_params import call_resending
+
+    future, _ = call_resending(client, request, timeout, resend_after)
+    return future.result() if future is not None else None
 
 
 def executable(name: str) -> str:

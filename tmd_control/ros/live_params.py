@@ -47,6 +47,27 @@ class ServiceMissing(ParameterCallError):
     """The controller's parameter service is not there at all (not running, another namespace or domain)."""
 
 
+def call_resending(client, request, timeout: float, resend_after: float | None):
+    """Send ``request`` on ``client`` and wait up to ``timeout`` s for the answer, sending it again
+    every ``resend_after`` s meanwhile (None: sent once; resend only an idempotent request): a
+    request or its answer can be lost right after discovery (see above). Returns (the answered
+    future, or None, and how many times it was sent); a request given up on is forgotten, so a
+    late answer to it is ignored. The client's node must be spun by an executor."""
+    end = time.monotonic() + timeout
+    sent = 0
+    while True:
+        done = threading.Event()
+        future = client.call_async(request)
+        sent += 1
+        future.add_done_callback(lambda _, done=done: done.set())
+        left = max(0.0, end - time.monotonic())
+        if done.wait(min(resend_after, left) if resend_after else left):
+            return future, sent
+        client.remove_pending_request(future)
+        if time.monotonic() >= end:
+            return None, sent
+
+
 class ClientAddresses(logging.Handler):
     """Client id → address, from the SDK's "Registered client <address>" log lines.
 
@@ -136,21 +157,11 @@ class ControllerParameters:
         if not client.wait_for_service(timeout_sec=SERVICE_WAIT_S):
             raise ServiceMissing(f"{client.srv_name} is not available: is the controller running "
                                      f"(node {self.controller!r} in this namespace and ROS_DOMAIN_ID)?")
-        end = time.monotonic() + CALL_TIMEOUT_S
-        sent = 0
-        while True:
-            done = threading.Event()
-            future = client.call_async(request)
-            sent += 1
-            future.add_done_callback(lambda _, done=done: done.set())
-            left = max(0.0, end - time.monotonic())
-            if done.wait(min(RESEND_S, left) if resend else left):
-                break
-            client.remove_pending_request(future)  # a late answer to it is ignored
-            if time.monotonic() >= end:
-                times = "once" if sent == 1 else f"{sent} times, every {RESEND_S:g} s"
-                raise ParameterCallError(f"{client.srv_name} did not answer within {CALL_TIMEOUT_S:g} s (sent "
-                                         f"{times}): is the controller busy or stuck, or the machine overloaded?")
+        future, sent = call_resending(client, request, CALL_TIMEOUT_S, RESEND_S if resend else None)
+        if future is None:
+            times = "once" if sent == 1 else f"{sent} times, every {RESEND_S:g} s"
+            raise ParameterCallError(f"{client.srv_name} did not answer within {CALL_TIMEOUT_S:g} s (sent "
+                                     f"{times}): is the controller busy or stuck, or the machine overloaded?")
         if sent > 1:  # a lost request or answer (seen right after discovery): worth knowing
             self.node.get_logger().info(f"{client.srv_name} answered the request sent {sent} times, every "
                                         f"{RESEND_S:g} s (an earlier one or its answer was lost)")
