@@ -48,6 +48,16 @@ def procs(tmp_path):
 
 
 @pytest.fixture
+def ros():
+    """An isolated rclpy context whose executor spins in a thread (ros_helpers.Ros), closed at the end."""
+    from ros_helpers import Ros
+
+    r = Ros()
+    yield r
+    r.close()
+
+
+@pytest.fixture
 def hogs():
     """Two CPU hogs for the duration of the test (timing-sensitive tests run against them)."""
     from ros_helpers import CpuHogs

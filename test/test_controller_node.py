@@ -9,18 +9,11 @@ from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from ros_helpers import ROOT, Ros, overrides, wait_for, yaml_params
+from ros_helpers import ROOT, overrides, wait_for, yaml_params
 
 pytestmark = pytest.mark.timeout(60)
 
 CONFIG = yaml_params(f"{ROOT}/config/controller.yaml", "tmd_controller")
-
-
-@pytest.fixture
-def ros():
-    r = Ros()
-    yield r
-    r.close()
 
 
 def make_controller(ros, **extra):

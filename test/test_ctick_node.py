@@ -6,7 +6,7 @@ import time
 import pytest
 
 from ros_helpers import wait_for
-from test_controller_node import Rig, activate, hand_force, make_controller, ros  # noqa: F401 (fixture)
+from test_controller_node import Rig, activate, hand_force, make_controller
 
 from tmd_control.ros import ctick
 
@@ -14,7 +14,7 @@ pytestmark = [pytest.mark.timeout(90), pytest.mark.ros,
               pytest.mark.skipif(ctick._ctick is None, reason=str(ctick.BUILD_PROBLEM))]
 
 
-def test_the_c_tick_is_the_default_and_python_is_a_parameter(ros):  # noqa: F811
+def test_the_c_tick_is_the_default_and_python_is_a_parameter(ros):
     from tmd_control.runtime.rate_loop import FixedRateLoop
 
     c = make_controller(ros)
@@ -27,7 +27,7 @@ def test_the_c_tick_is_the_default_and_python_is_a_parameter(ros):  # noqa: F811
     p.stop_and_zero()
 
 
-def test_a_law_that_needs_python_runs_on_the_python_tick(ros):  # noqa: F811
+def test_a_law_that_needs_python_runs_on_the_python_tick(ros):
     from tmd_control.runtime.rate_loop import FixedRateLoop
 
     from ros_helpers import paper_values
@@ -42,7 +42,7 @@ def test_a_law_that_needs_python_runs_on_the_python_tick(ros):  # noqa: F811
     node.stop_and_zero()
 
 
-def test_c_tick_forces_over_rcl_equal_the_law_and_follow_live_tuning(ros):  # noqa: F811
+def test_c_tick_forces_over_rcl_equal_the_law_and_follow_live_tuning(ros):
     node = make_controller(ros)
     rig = Rig(ros)
     activate(node)
@@ -83,7 +83,7 @@ def _ticks_while_the_gil_is_held(node, seconds: float) -> int:
         sys.setswitchinterval(old)
 
 
-def test_the_c_loop_ticks_while_python_holds_the_gil_and_the_python_loop_does_not(ros):  # noqa: F811
+def test_the_c_loop_ticks_while_python_holds_the_gil_and_the_python_loop_does_not(ros):
     c = make_controller(ros)
     activate(c)
     assert wait_for(lambda: c.loop.stats.ticks > 100, 10)
@@ -113,7 +113,7 @@ class _FakeRig:
         return self.g
 
 
-def test_the_plants_c_step_publishes_the_bytes_of_its_python_encoders(ros):  # noqa: F811
+def test_the_plants_c_step_publishes_the_bytes_of_its_python_encoders(ros):
     import numpy as np
     from geometry_msgs.msg import WrenchStamped
     from rclpy.node import Node

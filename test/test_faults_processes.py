@@ -24,7 +24,7 @@ import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-from ros_helpers import ROOT, Ros, executable, force_of, wait_for
+from ros_helpers import ROOT, executable, force_of, wait_for
 from tmd_control.recording import cdr
 
 pytestmark = pytest.mark.timeout(120)
@@ -50,13 +50,6 @@ def _moment(rng, lo, hi):
     delay = rng.uniform(lo, hi)
     print(f"  kill {delay:.4f} s after the run was going")
     return delay
-
-
-@pytest.fixture
-def ros():
-    r = Ros()
-    yield r
-    r.close()
 
 
 def _listen(ros, name, topic, msg_type=JointState, times=None, deep=False):

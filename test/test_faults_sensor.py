@@ -14,7 +14,7 @@ import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-from ros_helpers import ROOT, Ros, force_of, wait_for
+from ros_helpers import ROOT, force_of, wait_for
 from tmd_control.recording import cdr
 
 pytestmark = pytest.mark.timeout(120)
@@ -117,13 +117,6 @@ class Feeder:
 
     def mark(self):
         self.mark_at = len(self.forces)
-
-
-@pytest.fixture
-def ros():
-    r = Ros()
-    yield r
-    r.close()
 
 
 def test_every_bad_input_gives_zero_and_good_input_brings_the_force_back(procs, ros):

@@ -14,20 +14,13 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 
-from ros_helpers import ROOT, Ros, flatten, wait_for
+from ros_helpers import ROOT, flatten, wait_for
 
 pytestmark = pytest.mark.timeout(120)
 CTRL_YAML = f"{ROOT}/config/controller.yaml"
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 NOT_REALTIME = ["-p", "realtime.priority:=0", "-p", "realtime.cpu:=-1", "-p", "realtime.lock_memory:=false",
                 "-p", "realtime.helper_nice:=0"]
-
-
-@pytest.fixture
-def ros():
-    r = Ros()
-    yield r
-    r.close()
 
 
 def design_args() -> list[str]:

@@ -7,18 +7,11 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-from ros_helpers import ROOT, Ros, wait_for
+from ros_helpers import ROOT, wait_for
 
 pytestmark = pytest.mark.timeout(120)
 CTRL_YAML = f"{ROOT}/config/controller.yaml"
 PLANT_YAML = f"{ROOT}/config/plant.yaml"
-
-
-@pytest.fixture
-def ros():
-    r = Ros()
-    yield r
-    r.close()
 
 
 @pytest.mark.parametrize("override, condition", [

@@ -7,19 +7,12 @@ import yaml
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
-from ros_helpers import ROOT, Ros, wait_for
+from ros_helpers import ROOT, wait_for
 
 pytestmark = pytest.mark.timeout(120)
 CTRL_YAML = f"{ROOT}/config/controller.yaml"
 PLANT_YAML = f"{ROOT}/config/plant.yaml"
 MISSING = "no value for plant.m1, plant.m2, plant.k1, plant.k2, plant.c1, plant.c2, design.r1, design.r2, design.c1a"
-
-
-@pytest.fixture
-def ros():
-    r = Ros()
-    yield r
-    r.close()
 
 
 def test_a_namespaced_controller_runs_the_files_design(procs, ros):
