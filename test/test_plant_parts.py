@@ -206,21 +206,34 @@ def test_recorder_flow_drain_waits_until_the_last_step_is_recorded():
     assert f.recorded_k == 99 and rec.takes == 4 and clock[0] == 0.75 and log.lines == []  # three waits
 
 
+class LateRecorder:
+    """A recorder that has written each published step 3 steps late, and one step more at each wait."""
+
+    def __init__(self):
+        self.written, self._new = -1, False
+
+    def published(self, k):
+        self.written, self._new = k - 3, True
+
+    def wait(self, timeout):
+        self.written, self._new = self.written + 1, True
+
+    def take(self):
+        new, self._new = self._new, False
+        return self.written if new else None
+
+
 def test_lockstep_run_ends_only_when_the_recorder_has_the_last_step():
     rig = rig_from_params({})
-    forces, stop = [], threading.Event()
-    progress = []  # recorder_progress: 3 steps behind each step published, one more at each wait (lag 5)
+    forces, stop, rec = [], threading.Event(), LateRecorder()
 
     def publish_step(stamp):
-        k = stamp // PERIOD_NS
         forces.append((stamp, 0.0))
-        progress.append(k - 3)
+        rec.published(stamp // PERIOD_NS)
 
-    f = RecorderFlow(5, lambda: progress.pop(0) if progress else None, lambda: 1,
-                     lambda t: progress.append((progress[-1] if progress else -1) + 1), stop, Log(),
-                     clock=time.monotonic, stall_s=3.0)
+    f = RecorderFlow(5, rec.take, lambda: 1, rec.wait, stop, Log(), clock=time.monotonic, stall_s=3.0)
     drv = LockstepDriver(rig, publish_step, lambda: [forces.pop(0) for _ in range(len(forces))],
                          lambda t: None, rig.advance, period_ns=PERIOD_NS, steps=10,
                          timeout=0.05, stop=stop, logger=Log(), on_error=pytest.fail, flow=f)
     drv.run()
-    assert drv.finished and rig.k == 10 and f.recorded_k == 9
+    assert drv.finished and rig.k == 10 and f.recorded_k == 9 and rec.written == 9  # 3 behind at the last step
