@@ -91,9 +91,10 @@ def rk4_step(f: Callable, t: float, x: tuple, h: float) -> tuple:
     return tuple(x[i] + h / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) for i in range(4))
 
 
-TABLE_STEPS = 256  #: steps tabulated at once offline (about 12 ms of cosines per block for 400-cosine noise)
-#: in real time, tabulated by :meth:`PlantIntegrator.prepare` after a tick has published:
-#: 360 µs once every 64 steps, 5.6 µs/step (8 steps: 200 µs, 25 µs/step; 1 step: 270 µs/step)
+TABLE_STEPS = 256  #: steps tabulated at once offline and in lockstep (no deadline: fewer, larger blocks)
+#: in real time, tabulated by :meth:`PlantIntegrator.prepare` after a tick has published: a block costs
+#: a fixed part (numpy calls, the Chebyshev recurrence) and a small part per step, so 64 steps keep both
+#: the burst in that tick and the cost per step small (test/bench/plant_table.py measures them)
 REALTIME_TABLE_STEPS = 64
 
 
@@ -119,9 +120,8 @@ class _StepTable:
         F, z0, v0 = F[where], z0[where], v0[where]
         self.F, self.z0, self.v0 = F[:steps].tolist(), z0[:steps].tolist(), v0[:steps].tolist()
         F, v0 = F[steps:].reshape(3, steps, n), v0[steps:].reshape(3, steps, n)
-        #: per step, per sub-step: (F, ż0) at t_i, t_i + h/2, t_i + h
-        self.stages = [list(zip(*(a.tolist() for a in (F[0, k], v0[0, k], F[1, k], v0[1, k], F[2, k], v0[2, k]))))
-                       for k in range(steps)]
+        #: per step, per sub-step: (F, ż0) at t_i, t_i + h/2, t_i + h (one conversion to floats for the block)
+        self.stages = np.stack([F[0], v0[0], F[1], v0[1], F[2], v0[2]], axis=-1).tolist()
 
 
 def _rk4_substeps(p: PlantParams, x: tuple, u: float, h: float, stages) -> tuple:

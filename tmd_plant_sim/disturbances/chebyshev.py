@@ -79,7 +79,7 @@ class CosineSumBlocks:
         theta = np.multiply.outer(self.L * self.x_nodes, self.w)  # (n+1, N)
         self._C, self._S = np.cos(theta), np.sin(theta)
         self._aw = self.a * self.w
-        self._blocks: dict[int, tuple[list[float], list[float]]] = {}
+        self._blocks: dict[int, tuple[tuple[list[float], list[float]], np.ndarray]] = {}
 
     def node_sums(self, centre: float) -> tuple[np.ndarray, np.ndarray]:
         """(s, ṡ) at the points centre + L x_j: Σ a_i (cos ψ_i cos θ_ij - sin ψ_i sin θ_ij) and its rate."""
@@ -92,11 +92,16 @@ class CosineSumBlocks:
 
     def coefficients(self, m: int) -> tuple[list[float], list[float]]:
         """Block m's Chebyshev coefficients c_0..c_n of s and of ṡ (Python floats), computed once per block."""
+        return self._block(m)[0]
+
+    def _block(self, m: int) -> tuple[tuple[list[float], list[float]], np.ndarray]:
+        """Block m's coefficients as Python floats and as one (2, n+1) array (rows: s, ṡ), the same values."""
         hit = self._blocks.get(m)
         if hit is not None:
             return hit
         f, g = self.node_sums((m + 0.5) * self.T)
-        out = ((self._M * f).sum(axis=1).tolist(), (self._M * g).sum(axis=1).tolist())
+        cf, cg = (self._M * f).sum(axis=1), (self._M * g).sum(axis=1)
+        out = ((cf.tolist(), cg.tolist()), np.stack([cf, cg])[:, :, None])
         if len(self._blocks) >= CACHE_BLOCKS:
             self._blocks.clear()
         self._blocks[m] = out
@@ -121,15 +126,14 @@ class CosineSumBlocks:
         q = np.floor(tau / self.T).ravel()
         x = ((tau - (q.reshape(tau.shape) + 0.5) * self.T) / self.L).ravel()
         v, r = np.empty(len(x)), np.empty(len(x))
-        for m in np.unique(q).tolist():  # the times of each block, its coefficients as Python floats
+        for m in np.unique(q).tolist():  # the times of each block
             sel = q == m
             xm = x[sel]
-            cf, cg = self.coefficients(int(m))
+            c = self._block(int(m))[1]  # s and ṡ side by side: one recurrence on (2, len) rows
             x2 = xm + xm
-            b1 = b2 = d1 = d2 = 0.0
-            for k in range(self.n, 0, -1):
-                b1, b2 = cf[k] + x2 * b1 - b2, b1
-                d1, d2 = cg[k] + x2 * d1 - d2, d1
-            v[sel] = cf[0] + xm * b1 - b2
-            r[sel] = cg[0] + xm * d1 - d2
+            b1 = b2 = np.zeros((2, len(xm)))
+            for k in range(self.n, 0, -1):  # b_k = c_k + 2x b_{k+1} - b_{k+2}: the scalar's operations and order
+                b1, b2 = c[:, k] + x2 * b1 - b2, b1
+            out = c[:, 0] + xm * b1 - b2
+            v[sel], r[sel] = out[0], out[1]
         return v.reshape(tau.shape), r.reshape(tau.shape)
