@@ -35,7 +35,7 @@ FAULT_KEYS = ("stale_input", "bad_input", "missing_input", "stamp_skew", "future
 
 
 #: one CPU's stall probe (argv: CPU, SCHED_FIFO priority): prints every gap between 1 ms sleeps longer than
-#: 8 ms [ms] and when it ended (no ROS, no GIL sharing)
+#: 2 ms (a wake-up over 1 ms late: what an overrun is to a 1 kHz loop) [ms] and when it ended (no ROS, no GIL)
 MACHINE_PROBE = """
 import os, sys, time
 os.sched_setaffinity(0, {int(sys.argv[1])})
@@ -47,7 +47,7 @@ prev = time.perf_counter()
 while True:
     time.sleep(0.001)
     now = time.perf_counter()
-    if now - prev > 0.008:
+    if now - prev > 0.002:
         print(f"{(now - prev) * 1e3:.1f} {time.time():.3f}", flush=True)  # the gap [ms], when it ended [s]
     prev = now
 """
@@ -73,13 +73,15 @@ def stop_probes(probes: list[tuple[subprocess.Popen, str]]) -> None:
 
 
 def probe_report(probes: list[tuple[subprocess.Popen, str]]) -> str:
-    """Stop the probes; one line per CPU: stalls over 8 / 20 (sensor timeout) / 50 ms (watchdog), worst."""
+    """Stop the probes; one line per CPU: stalls over 2 (a 1 kHz overrun) / 8 / 20 (sensor timeout) / 50 ms
+    (watchdog), worst."""
     stop_probes(probes)
     lines = []
     for (_, path), stalls in zip(probes, probe_gaps([path for _, path in probes])):
         gaps = [(end - start) * 1e3 for start, end in stalls]
         how = " (normal scheduler: not permitted)" if "normal-scheduler" in open(path).read().split() else ""
-        lines.append(f"  {os.path.basename(path)[14:-4]}: {len(gaps)} over 8 ms, {sum(g > 20 for g in gaps)} over 20, "
+        lines.append(f"  {os.path.basename(path)[14:-4]}: {len(gaps)} over 2 ms, {sum(g > 8 for g in gaps)} over 8, "
+                     f"{sum(g > 20 for g in gaps)} over 20, "
                      f"{sum(g > 50 for g in gaps)} over 50, worst {max(gaps, default=0.0):.1f} ms{how}")
     return "\n".join(lines)
 
@@ -109,7 +111,7 @@ def machine_lost(stalls: list[list[tuple[float, float]]], a: float, b: float) ->
 def fault_episodes(logs: list[str], stalls: list[list[tuple[float, float]]], t_from: float, t_to: float) -> str:
     """Each warning or error the nodes logged in [t_from, t_to] (wall time [s]), beside what the
     machine-stall probes lost from 250 ms before it to 5 ms after: the time the busiest CPU's
-    probe did not run (its gaps over 8 ms, summed) and the longest gap on any CPU.
+    probe did not run (its gaps over 2 ms, summed) and the longest gap on any CPU.
 
     The controller logs a zero-force cause at most once a second, so an episode may stand for
     several; the plant logs each watchdog trip.
