@@ -77,6 +77,7 @@ for _tick in ("c", "python"):
     VARIANTS[f"{_tick}_gil"] = (_args, {"TMD_BENCH_GIL_HOG_MS": "5"})
     VARIANTS[f"{_tick}_storm"] = (_args, {})
 SAME_PRIORITY = [(1, 80), (0, 70)]  #: --probe: (CPU, SCHED_FIFO priority) of the controller's and the plant's loops
+PLANT_CPU = SAME_PRIORITY[1][0]
 STORM_REQUESTS = 150  #: design changes sent during a *_storm variant's run
 TICK = os.sysconf("SC_CLK_TCK")
 
@@ -240,6 +241,32 @@ def stale_while_running(bag: str) -> int | None:
     return stale
 
 
+def plant_late_ticks(bag: str, probe_path: str) -> tuple[int, int] | None:
+    """The realtime plant's late ticks read from the bag, and how many fell in a gap of the machine
+    probe at ``probe_path`` (soak.py's: SCHED_FIFO 90 on the plant's CPU, above every loop).
+
+    The plant stamps step k's sensors with its wall-clock time and publishes only the newest step
+    after a late tick, so a missing stamp in /relative_displacement is a late tick: it ran between
+    the last stamp before the gap and the first after it (plus 2 ms for that one's publish). A late
+    tick during a probe gap is the machine's; one without is the rig's own.
+    """
+    import numpy as np
+    from soak import probe_gaps
+
+    from tmd_control.recording.bag import read_bag
+    from tmd_control.recording.cdr import decode_stamp
+
+    msgs = read_bag(bag).messages.get("/relative_displacement")
+    if not msgs or not os.path.exists(probe_path):
+        return None
+    stamps = np.array([decode_stamp(raw) for _, _, raw in msgs], dtype=np.int64) / 1e9
+    period = float(np.median(np.diff(stamps)))
+    late = [(a, b + 0.002) for a, b in zip(stamps[:-1], stamps[1:]) if b - a > 1.5 * period]
+    gaps = probe_gaps([probe_path])[0]
+    seen = sum(any(s < b and e > a for s, e in gaps) for a, b in late)
+    return len(late), seen
+
+
 class DdsPolicy(threading.Thread):
     """Every 0.5 s, the scheduling of the dds.* threads of this run's plant and controller (this
     process's descendants only), as the nodes set it (realtime.middleware_priority): the newest
@@ -359,9 +386,12 @@ def _measure(out: str, hog: bool, run, storm: Storm | None = None, probe: bool =
     ctrl = _summary(os.path.join(out, "logs", "run_controller.log"))
     ctrl["stale_while_running"] = stale_while_running(os.path.join(out, "run"))
     ctrl["dds_policy"] = " / ".join(dds.seen.get(role, "–") for role in ("plant", "controller"))
-    return {"cpu": {**sampler.percent(), **sampler.thread_percent()}, "controller": ctrl,
-            "plant": _summary(os.path.join(out, "logs", "run_plant.log")), "out": out,
-            "probe": probe_report(probes) if probes else ""}
+    plant = _summary(os.path.join(out, "logs", "run_plant.log"))
+    if probes:
+        plant["late_ticks_probe"] = plant_late_ticks(os.path.join(out, "run"),
+                                                     os.path.join(out, f"machine_probe_cpu{PLANT_CPU}.txt"))
+    return {"cpu": {**sampler.percent(), **sampler.thread_percent()}, "controller": ctrl, "plant": plant,
+            "out": out, "probe": probe_report(probes) if probes else ""}
 
 
 def _live_client(out: str) -> tuple[int, subprocess.Popen, str]:
@@ -505,6 +535,9 @@ def main() -> int:
          lambda r: f"{_f(r['plant'], 'period_err_p99_us')} / {_f(r['plant'], 'period_err_max_us')}"),
         ("plant rate [Hz] / overruns",
          lambda r: f"{_f(r['plant'], 'rate_hz', '{:.1f}')} / {_f(r['plant'], 'overruns')}"),
+        ("plant late ticks (bag) / of them in a machine stall (--probe: CPU-0 probe at SCHED_FIFO 90)",
+         lambda r: "{} / {}".format(*r["plant"]["late_ticks_probe"]) if r["plant"].get("late_ticks_probe")
+         else "–"),
     ] + [(f"  plant tick: {p} p50 / p99 [µs]",
           (lambda p: lambda r: f"{_f(r['plant'], p + '_p50_us', '{:.1f}')} / "
                                f"{_f(r['plant'], p + '_p99_us', '{:.1f}')}")(p))
