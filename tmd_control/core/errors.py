@@ -10,7 +10,7 @@ from typing import Any, Mapping
 
 
 class ParameterError(ValueError):
-    """A parameter is missing, of the wrong type, non-finite or out of range."""
+    """A parameter is missing, of the wrong type, non-finite, out of range or not one of its choices."""
 
 
 def number(name: str, value: Any, *, minimum: float | None = None, strict: bool = False,
@@ -50,6 +50,14 @@ def in_range(name: str, value: float, low: float, high: float, above: bool = Fal
     if not ((low < value) if above else (low <= value)) or not value <= high:
         raise ParameterError(f"{name} = {value:g}: must be in {'(' if above else '['}{low:g}, {high:g}]; "
                              f"give a value in that range")
+
+
+def one_of(name: str, value: Any, choices) -> Any:
+    """``value`` if it is one of ``choices``, else ParameterError listing them: the schema's choices of a
+    string parameter, one message offline and on the node."""
+    if value not in choices:
+        raise ParameterError(f"{name} = {value!r}: expected one of {', '.join(choices)}")
+    return value
 
 
 def check_keys(section: str, data: Mapping[str, Any], allowed, required=()) -> None:

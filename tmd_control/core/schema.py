@@ -1,14 +1,16 @@
 """The controller's and plant's parameter schema without ROS: the one definition of every parameter.
 
 In the spirit of generate_parameter_library (ros2_controllers' ``pid_controller.yaml``): each
-:class:`P` holds a parameter's name, type, default (or :data:`REQUIRED`), inclusive range,
-read-only flag and one-line description, and everything else is derived from it:
+:class:`P` holds a parameter's name, type, default (or :data:`REQUIRED`), inclusive range
+(a number) or choices (a string), read-only flag and one-line description, and everything else
+is derived from it:
 
 - the ROS declarations and their descriptors (:func:`tmd_control.ros.params.declare`);
 - the offline dataclasses' defaults (:func:`default`, used by :mod:`tmd_control.core.params`,
   :mod:`tmd_control.core.excitation` and the loop's :class:`~tmd_control.core.controller.InputPolicy`);
 - the validation of every value (:func:`validate`, :func:`require`), called by the offline loaders
-  and by the nodes alike, so a value out of range gets the same message in ``tmd-design`` as on the node;
+  and by the nodes alike, so a value out of range or not among the choices gets the same message in
+  ``tmd-design`` as on the node;
 - the table of docs/parameters.md (:func:`markdown_table`; test_schema checks the file matches).
 
 Names follow the core's YAML: ``plant.*``, ``design.*``, ``control.*``, ...
@@ -19,7 +21,7 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any, Iterable, Mapping
 
-from tmd_control.core.errors import ParameterError, in_range, number
+from tmd_control.core.errors import ParameterError, in_range, number, one_of
 from tmd_control.core.law import LAWS, law_params
 
 
@@ -35,7 +37,7 @@ REQUIRED = _Required()
 
 @dataclass(frozen=True)
 class P:
-    """One parameter: name, default, description, inclusive range, read-only at run time, live."""
+    """One parameter: name, default, description, inclusive range or choices, read-only at run time, live."""
 
     name: str
     default: Any
@@ -46,6 +48,7 @@ class P:
     safety: bool = False  #: a safety limit: read-only at run time unless safety.allow_runtime is true
     kind: type | None = None  #: the value's type; None: the default's
     above: bool = False  #: the lower end of the range is excluded (value > low: a mass, a stiffness)
+    choices: tuple[str, ...] | None = None  #: a string parameter's allowed values; None: any string
 
     @property
     def type(self) -> type:
@@ -62,13 +65,15 @@ class P:
         return isinstance(self.default, float) and math.isnan(self.default)
 
     def rule(self) -> str:
-        """The range as text, for the descriptor's additional_constraints and the docs."""
+        """The range or the choices as text, for the descriptor's additional_constraints and the docs."""
+        if self.choices is not None:
+            return f"one of {', '.join(self.choices)}"
         if self.range is None:
             return ""
         return f"{self.range[0]:g} {'<' if self.above else '<='} value <= {self.range[1]:g}"
 
     def check(self, value: Any) -> Any:
-        """``value`` validated against this entry (type, finiteness, range); raises ParameterError."""
+        """``value`` validated against this entry (type, finiteness, range, choices); raises ParameterError."""
         t = self.type
         if t is float or t is int:
             if t is float and self.nan_unset and isinstance(value, float) and math.isnan(value):
@@ -83,6 +88,8 @@ class P:
             raise ParameterError(f"{self.name} = {value!r}: expected true or false")
         if t is str and not isinstance(value, str):
             raise ParameterError(f"{self.name} = {value!r}: expected a string")
+        if self.choices is not None:
+            one_of(self.name, value, self.choices)
         if t is list and (isinstance(value, (str, bytes)) or not hasattr(value, "__len__")):
             raise ParameterError(f"{self.name} = {value!r}: expected a list")
         return value
@@ -229,7 +236,7 @@ def defaults(schema: list[P]) -> dict[str, Any]:
 
 
 def validate(schema: Iterable[P], values: Mapping[str, Any]) -> None:
-    """Check every value of ``values`` that ``schema`` defines (type, range); raises ParameterError
+    """Check every value of ``values`` that ``schema`` defines (type, range, choices); raises ParameterError
     naming each failure. Unset values (None) are :func:`require`'s business."""
     problems = []
     for p in schema:
@@ -277,7 +284,7 @@ def yaml_text(value: Any) -> str:
 
 def markdown_table(schema: Iterable[P]) -> str:
     """The parameters of ``schema`` as a Markdown table (docs/parameters.md); defaults as in YAML."""
-    rows = ["| name | type | default | range | read-only | description |", "|---|---|---|---|---|---|"]
+    rows = ["| name | type | default | allowed | read-only | description |", "|---|---|---|---|---|---|"]
     for p in schema:
         d = "**required**" if p.required else f"`{yaml_text(p.default)}`"
         rows.append(f"| `{p.name}` | {p.type.__name__} | {d} | {p.rule() or '-'} | "

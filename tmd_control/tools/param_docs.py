@@ -2,8 +2,8 @@
 
     python -m tmd_control.tools.param_docs docs/parameters.md
 
-test/test_schema.py checks the file matches what this writes, so the documented defaults and
-ranges are the schema's (the ones the nodes declare and the offline tools take).
+test/test_schema.py checks the file matches what this writes, so the documented defaults,
+ranges and choices are the schema's (the ones the nodes declare and the offline tools take).
 """
 from __future__ import annotations
 
@@ -18,9 +18,10 @@ Generated from the schema (`tmd_control/core/schema.py`, `tmd_plant_sim/rig.py` 
 `python -m tmd_control.tools.param_docs docs/parameters.md`; test/test_schema.py checks that this
 file, the nodes' declarations and the offline defaults agree. Do not edit the tables by hand.
 
-- **Ranges** are inclusive and checked by one function, offline (`tmd-design`, `tmd-replay`, the
-  YAML loaders) and on the node (at start and on every set request), with the same message. They
-  are in each parameter's descriptor as `additional_constraints`.
+- **allowed**: a number's range (inclusive) or a string's choices (any other string is refused, a
+  typo too), checked by one function, offline (`tmd-design`, `tmd-replay`, the YAML loaders) and on
+  the node (at start and on every set request), with the same message. They are in each
+  parameter's descriptor as `additional_constraints`.
 - **read-only**: yes = fixed at start; safety = a safety limit, read-only unless
   `safety.allow_runtime: true`; no = may change at run time (the controller derives and validates
   the whole new design first; `tuning.allow_runtime: false` freezes design and limit parameters).
