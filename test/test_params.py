@@ -65,6 +65,15 @@ def test_misspelt_key_is_refused_with_the_known_keys():
     assert c.control.force_limit == 5.0
 
 
+def test_the_nodes_own_sections_are_accepted_offline():
+    """A controller file's node settings are the node's, not the design: tmd-design accepts each section the
+    node declares (it refused input.*, which the node takes) and the design is the one without them."""
+    node = {"realtime": {"priority": 80}, "tuning": {"allow_runtime": False}, "safety": {"allow_runtime": True},
+            "input": {"form": "joint_states", "joints": ["m", "t"]}, "autostart": False}
+    assert config_from_dict({"plant": PLANT, "design": DESIGN, **node}) == config_from_dict(
+        {"plant": PLANT, "design": DESIGN})
+
+
 def test_one_numeric_rule():
     from tmd_control.core.params import number
 
