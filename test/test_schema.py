@@ -191,6 +191,16 @@ def test_the_processes_refuse_the_issues_values_alike(name, value, tmp_path):
         active_from_params(controller_params(**{name: value}))
 
 
+def test_the_offline_rebuild_refuses_a_realtime_value_as_the_node_does():
+    """active_from_params (offline rebuilds of a run, the node's configure) checks realtime.* too: it took
+    realtime.priority 200, which the node refuses at start."""
+    from tmd_control.core.controller import active_from_params
+    from tmd_control.core.params import ParameterError
+
+    with pytest.raises(ParameterError, match=re.escape("realtime.priority = 200: must be in [0, 99]")):
+        active_from_params(controller_params(**{"realtime.priority": 200}))
+
+
 def test_a_configured_node_refuses_a_set_request_out_of_range_with_the_same_message(tmp_path, capsys):
     """set_parameters on a configured controller (control.min_box may change at run time: live tuning
     derives it in its worker) and tmd-design."""

@@ -128,8 +128,9 @@ def active_from_params(values: Mapping[str, Any], node: str | None = None) -> Ac
     require(CONTROLLER, merged, node)
     n = nest(merged)
     control = n["control"]
+    # realtime.* is not the design: given here only to be validated with the rest (realtime.tick: 'cc' refused)
     cfg = config_from_dict({"plant": n["plant"], "design": n["design"], "control": control,
-                            "excitation": n.get("excitation", {})})
+                            "excitation": n.get("excitation", {}), "realtime": n.get("realtime", {})})
     design = make_design(cfg)
     if not design.valid:
         raise ParameterError("design refused: " + "; ".join(f"{c.name}: {c.detail}" for c in design.failures))
