@@ -136,7 +136,8 @@ def test_gains_match_the_law_registry():
     assert block[:7] == (1, g.beta_delta, g.beta_x1, g.k_delta, g.k_x1, g.c_delta, g.c_x1)
     assert block[9] == a.force_limit and block[10:] == (0.02, 0.0015, 0.005, 1.0, 10.0)
     assert ctick.unavailable("c", design("excitation", **{"excitation.amplitude": 1.0})) is not None
-    assert ctick.unavailable("c", a) is None and "expected one of" in ctick.unavailable("cee", a)
+    # any other realtime.tick is refused at start by the schema (test_schema), not run as the Python tick
+    assert ctick.unavailable("c", a) is None and ctick.unavailable("python", a) == "realtime.tick = 'python'"
 
 
 # ---- fuzzed: every input class, bad inputs included ---------------------------------------------

@@ -60,7 +60,7 @@ def test_excitation_repeats_with_the_period_and_follows_the_sample_time():
 
 @pytest.mark.parametrize("data, words", [
     ({"amplitude": 0.0}, "amplitude"),
-    ({"amplitude": 1.0, "type": "square"}, "excitation.type"),
+    ({"amplitude": 1.0, "type": "square"}, "^excitation.type = 'square': expected one of multisine, chirp$"),
     ({"amplitude": 1.0, "f_min": 2.0, "f_max": 1.0}, "f_max"),
     ({"amplitude": 1.0, "f_min": -1.0}, "f_min"),
     ({"amplitude": 1.0, "seed": 1.5}, "seed"),

@@ -170,3 +170,16 @@ def test_every_law_parameter_is_a_control_parameter():
     names = {f.name for f in fields(ControlParams)}
     assert {p.key for p in law_params()} == {"kp", "kd", "c_sky"} <= names
     assert {f"control.{k}" for k in ("kp", "kd", "c_sky", "law")} <= {p.name for p in CONTROL}  # declared by the node
+
+
+def test_an_unknown_law_is_refused_by_the_lookup_as_by_the_schema():
+    """law_spec (code that names a law itself) and the schema's check of control.law: one message."""
+    from tmd_control.core.law import law_spec
+    from tmd_control.core.params import ParameterError
+    from tmd_control.core.schema import CONTROL
+
+    [p] = [p for p in CONTROL if p.name == "control.law"]
+    for refuse in (law_spec, p.check):
+        with pytest.raises(ParameterError) as e:
+            refuse("ida-pbc")
+        assert str(e.value) == "control.law = 'ida-pbc': expected one of ida_pbc, passive, pd, skyhook, excitation"

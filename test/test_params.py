@@ -25,7 +25,8 @@ def test_bad_design_and_control():
         config_from_dict({"plant": PLANT, "design": {**DESIGN, "use_recommended": False}})
     with pytest.raises(ParameterError, match=r"control.delay_steps = -1"):
         config_from_dict({"plant": PLANT, "design": DESIGN, "control": {"delay_steps": -1}})
-    with pytest.raises(ParameterError, match=r"control.law = 'lqr'"):
+    with pytest.raises(ParameterError, match=r"control.law = 'lqr': expected one of ida_pbc, passive, pd, "
+                                             r"skyhook, excitation$"):
         config_from_dict({"plant": PLANT, "design": DESIGN, "control": {"law": "lqr"}})
     # NaN for c4a/k1a means unset (the ROS default), so recommended values apply
     c = config_from_dict({"plant": PLANT, "design": {**DESIGN, "c4a": float("nan")}})

@@ -120,3 +120,18 @@ def test_chebyshev_floor_trajectory_equals_the_direct_sums_to_rounding():
     z1, z1_direct = runs[0].z1, runs[1].z1
     assert np.max(np.abs(z1_direct)) > 1e-3  # the floor and the pulses move it
     assert 0 < np.max(np.abs(z1 - z1_direct)) <= 1e-12 * np.max(np.abs(z1_direct))  # not the same code, same motion
+
+
+def test_the_schemas_integrators_are_the_ones_the_plant_runs():
+    """sim.integrator's choices (rig.INTEGRATORS; plant.py has its own check) are PlantIntegrator's: each of them
+    runs, and the next string is refused there too."""
+    from tmd_control.core.params import PAPER_PLANT
+    from tmd_plant_sim.rig import INTEGRATORS
+
+    assert INTEGRATORS == ("rk4", "exact")
+    for name in INTEGRATORS:
+        sim = PlantIntegrator(PAPER_PLANT, 1e-3, integrator=name)
+        sim.advance(1.0)
+        assert sim.integrator == name and sim.k == 1 and sim.state[2] > 0.0  # the force pushed p1 up
+    with pytest.raises(ValueError, match="integrator = 'euler'"):
+        PlantIntegrator(PAPER_PLANT, 1e-3, integrator="euler")

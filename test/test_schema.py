@@ -1,6 +1,6 @@
-"""One schema, one default and one range per parameter: what the nodes declare, what the offline code
-takes and what docs/parameters.md says are the same, and a value out of range is refused by
-``tmd-design`` and by the node with the same message."""
+"""One schema, one default and one range (or list of choices) per parameter: what the nodes declare, what
+the offline code takes and what docs/parameters.md says are the same, and a value out of range, or a string
+not among the choices, is refused by ``tmd-design`` and by the node with the same message."""
 import math
 import os
 import re
@@ -112,6 +112,8 @@ def test_every_entry_has_one_default_declared_offline_and_documented(declared, n
         if p.range is not None:
             lo, hi = (f"{v:g}" for v in p.range)
             assert desc.additional_constraints == f"{lo} {'<' if p.above else '<='} value <= {hi}", p.name
+        if p.choices is not None:
+            assert desc.additional_constraints == "one of " + ", ".join(CHOICES[p.name]), p.name
         if p.name in offline:
             cls, name = offline[p.name]
             off = field_default(cls, name)
@@ -128,6 +130,43 @@ def test_the_limits_the_issue_found_are_one_value_each(declared):
     assert declared["tmd_controller"]["control.force_limit"][0] == 200.0 == ControlParams().force_limit
     assert declared["tmd_controller"]["control.sensor_timeout"][0] == 0.02 == InputPolicy().sensor_timeout
     assert declared["tmd_controller"]["control.max_stamp_skew"][0] == 0.0015 == InputPolicy().max_stamp_skew
+
+
+# every enumerated string parameter → its allowed values, written out here (the schema must give these)
+CHOICES = {
+    "input.form": ("two_topics", "joint_states"),
+    "control.law": ("ida_pbc", "passive", "pd", "skyhook", "excitation"),
+    "control.mode": ("realtime", "lockstep"),
+    "excitation.type": ("multisine", "chirp"),
+    "realtime.tick": ("c", "python"),
+    "sim.mode": ("realtime", "lockstep"),
+    "sim.sensor_form": ("two_topics", "joint_states"),
+    "sim.integrator": ("rk4", "exact"),
+}
+FREE_TEXT = {"disturbance.floor", "disturbance.force"}  #: string parameters of any value (YAML of the library)
+
+
+@pytest.mark.parametrize("schema", [CONTROLLER_ALL, PLANT_SIM], ids=["tmd_controller", "tmd_plant_sim"])
+def test_every_string_parameter_has_its_choices_and_its_default_among_them(schema):
+    """A new enumerated string parameter without choices would run a typo as some default: each string entry
+    is either free text or has exactly the choices above, its default one of them."""
+    strings = [p for p in schema if p.type is str]
+    assert {p.name for p in strings if p.choices is None} <= FREE_TEXT
+    for p in strings:
+        if p.choices is not None:
+            assert p.choices == CHOICES[p.name] and p.default in p.choices, p.name
+            assert p.rule() == "one of " + ", ".join(CHOICES[p.name])
+
+
+def _typo(p):
+    """A string outside ``p``'s choices: its default with the last letter doubled (realtime.tick: 'cc')."""
+    value = p.default + p.default[-1]
+    assert value not in CHOICES[p.name]
+    return value
+
+
+def _not_one_of(p, value) -> str:
+    return f"{p.name} = {value!r}: expected one of {', '.join(CHOICES[p.name])}"
 
 
 def _above(p):
@@ -171,7 +210,52 @@ def test_out_of_range_is_refused_offline_and_by_the_node_with_one_message(p, tmp
     assert expected in str(e.value) and str(e.value) in offline
 
 
-@pytest.mark.parametrize("name, value", [("control.force_limit", 5000.0), ("control.sensor_timeout", 0.5)])
+CHOSEN = [p for p in CONTROLLER_ALL if p.choices is not None]
+PLANT_CHOSEN = [p for p in PLANT_SIM if p.choices is not None]
+
+
+@pytest.mark.parametrize("p", CHOSEN, ids=lambda p: p.name)
+def test_a_string_outside_the_choices_is_refused_offline_and_by_the_node_with_one_message(p, tmp_path, capsys):
+    """tmd-design and a ControllerNode given the same typo (realtime.tick: 'cc', control.mode: 'realtimee', ...)
+    both refuse it at start with the same words: name, value, the allowed values."""
+    from tmd_control.ros.controller_node import ControllerNode
+    from tmd_control.tools import design
+
+    value = _typo(p)
+    assert design.main([_design_file(tmp_path, p.name, value)]) == 1
+    offline = capsys.readouterr().err
+    expected = _not_one_of(p, value)
+    assert expected in offline
+    ros = Ros()
+    try:
+        with pytest.raises(ValueError) as e:
+            ControllerNode(context=ros.context, parameter_overrides=overrides({**controller_params(), p.name: value}))
+    finally:
+        ros.close()
+    assert str(e.value) == expected and str(e.value) in offline
+
+
+@pytest.mark.parametrize("p", PLANT_CHOSEN, ids=lambda p: p.name)
+def test_the_plant_refuses_a_string_outside_the_choices_offline_and_on_the_node_with_one_message(p):
+    """rig_from_params (the plant's parameters offline) and a PlantNode given the same typo."""
+    from tmd_control.core.params import ParameterError
+    from tmd_plant_sim.node import PlantNode
+    from tmd_plant_sim.rig import rig_from_params
+
+    value = _typo(p)
+    with pytest.raises(ParameterError) as offline:
+        rig_from_params({p.name: value})
+    ros = Ros()
+    try:
+        with pytest.raises(ValueError) as e:
+            PlantNode(context=ros.context, parameter_overrides=overrides({p.name: value}))
+    finally:
+        ros.close()
+    assert str(e.value) == str(offline.value) == _not_one_of(p, value)
+
+
+@pytest.mark.parametrize("name, value", [("control.force_limit", 5000.0), ("control.sensor_timeout", 0.5),
+                                         ("realtime.tick", "cc")])
 def test_the_processes_refuse_the_issues_values_alike(name, value, tmp_path):
     """The CLI tmd-design and the tmd-controller executable on one parameter file: exit 1, one message, no
     traceback; offline active_from_params refuses it too."""
@@ -184,7 +268,8 @@ def test_the_processes_refuse_the_issues_values_alike(name, value, tmp_path):
     r_node = subprocess.run([os.path.join(exe, "tmd-controller"), "--ros-args", "--params-file", path],
                             capture_output=True, text=True, timeout=120)
     expected = {"control.force_limit": "control.force_limit = 5000: must be in (0, 1000]",  # > 0: a limit
-                "control.sensor_timeout": "control.sensor_timeout = 0.5: must be in [0.001, 0.1]"}[name]
+                "control.sensor_timeout": "control.sensor_timeout = 0.5: must be in [0.001, 0.1]",
+                "realtime.tick": "realtime.tick = 'cc': expected one of c, python"}[name]  # not the Python tick
     for r in (r_design, r_node):
         assert r.returncode == 1 and expected in r.stderr and "Traceback" not in r.stderr, r.stderr
     with pytest.raises(ParameterError, match=re.escape(expected)):
@@ -202,26 +287,47 @@ def test_the_offline_rebuild_refuses_a_realtime_value_as_the_node_does():
 
 
 def test_a_configured_node_refuses_a_set_request_out_of_range_with_the_same_message(tmp_path, capsys):
-    """set_parameters on a configured controller (control.min_box may change at run time: live tuning
-    derives it in its worker) and tmd-design."""
+    """set_parameters on a configured controller (control.min_box and control.law may change at run time:
+    live tuning derives them in its worker) and tmd-design."""
     from rclpy.lifecycle import TransitionCallbackReturn
     from rclpy.parameter import Parameter
 
     from tmd_control.ros.controller_node import ControllerNode
     from tmd_control.tools import design
 
-    assert design.main([_design_file(tmp_path, "control.min_box", 2.0)]) == 1
-    offline = capsys.readouterr().err
+    offline = {}
+    for name, value in (("control.min_box", 2.0), ("control.law", "ida_pbcc")):
+        assert design.main([_design_file(tmp_path, name, value)]) == 1
+        offline[name] = capsys.readouterr().err
     ros = Ros()
     try:
         node = ros.add(ControllerNode(context=ros.context, parameter_overrides=overrides(
             {**controller_params(), "control.mode": "lockstep", "autostart": False})))
         assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
         res = node.set_parameters([Parameter("control.min_box", value=2.0)])[0]
+        law = node.set_parameters([Parameter("control.law", value="ida_pbcc")])[0]
+        kept = node.get_parameter("control.law").value
     finally:
         ros.close()
     assert not res.successful and "control.min_box = 2: must be in [0, 0.99]" in res.reason
-    assert res.reason in offline
+    assert res.reason in offline["control.min_box"]
+    assert not law.successful and kept == "ida_pbc"
+    assert law.reason == "control.law = 'ida_pbcc': expected one of ida_pbc, passive, pd, skyhook, excitation"
+    assert law.reason in offline["control.law"]
+
+
+def test_the_executables_refuse_a_mistyped_tick_on_the_command_line():
+    """-p realtime.tick:=cc (a typo of c) on tmd-controller and tmd-plant-sim: exit 1 at start with the schema's
+    message, no traceback; the controller never runs the Python tick in its place."""
+    exe = os.path.dirname(sys.executable)
+    cmds = {"tmd-controller": ["--params-file", os.path.join(ROOT, "config", "controller.yaml")],
+            "tmd-plant-sim": []}
+    for name, args in cmds.items():
+        r = subprocess.run([os.path.join(exe, name), "--ros-args", *args, "-p", "realtime.tick:=cc"],
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 1, (name, r.stderr)
+        assert "error: realtime.tick = 'cc': expected one of c, python" in r.stderr, (name, r.stderr)
+        assert "Traceback" not in r.stderr and "Python tick" not in r.stdout + r.stderr, (name, r.stderr)
 
 
 MIDDLEWARE_REFUSED = ("realtime.middleware_priority = {mw} must be below realtime.priority = {loop}, the loop's "

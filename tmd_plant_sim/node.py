@@ -220,11 +220,9 @@ class PlantNode(Node):
         form = self.get_parameter("sim.sensor_form").value
         if form == "joint_states":  # one JointState with both (the controller's input.form joint_states)
             self.pub_disp = self.pub_vel = rq.publisher(self, JointState, "joint_states", SENSOR_QOS)
-        elif form == "two_topics":
+        else:  # two_topics (the schema refused any other value)
             self.pub_disp = rq.publisher(self, JointState, "relative_displacement", SENSOR_QOS)
             self.pub_vel = rq.publisher(self, JointState, "relative_velocity", SENSOR_QOS)
-        else:
-            raise ValueError(f"sim.sensor_form = {form!r}: expected two_topics or joint_states")
         self.pub_truth = rq.publisher(self, JointState, "ground_truth", SENSOR_QOS)
         self.pub_dist = rq.publisher(self, WrenchStamped, "disturbance_force", SENSOR_QOS)
         # as deep as the others: a recorder sim.recorder_lag steps behind must not lose /clock either

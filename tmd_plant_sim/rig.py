@@ -26,15 +26,17 @@ import yaml
 from tmd_control.core.law import Law, saturate
 from tmd_control.core.errors import ParameterError, check_keys, no_limit_if_zero, number
 from tmd_control.core.params import PlantParams, nest
-from tmd_control.core.schema import PLANT, REALTIME, P, defaults, validate
+from tmd_control.core.schema import INPUT_FORMS, MODES, PLANT, REALTIME, P, defaults, validate
 
 from tmd_plant_sim.disturbances import Profile, make_floor, make_profile
 from tmd_plant_sim.plant import TABLE_STEPS, PlantIntegrator, StepSizeError
 
+INTEGRATORS = ("rk4", "exact")  #: values of sim.integrator: PlantIntegrator's integrators
+
 
 SIM = [
     P("sim.mode", "realtime", "realtime (wall clock) | lockstep (simulated time, waits for each force)",
-      read_only=True),
+      read_only=True, choices=MODES),
     P("sim.rate_hz", 1000.0, "integration and sensor rate [Hz]", (1.0, 100000.0), read_only=True),
     P("sim.duration", 0.0, "stop after this simulated time [s]; 0 = run until stopped", (0.0, 1e9),
       read_only=True),
@@ -50,8 +52,8 @@ SIM = [
       read_only=True),
     P("sim.sensor_form", "two_topics", "two_topics: relative_displacement and relative_velocity | joint_states: "
       "one sensor_msgs/JointState on joint_states with position and velocity (the controller's input.form)",
-      read_only=True),
-    P("sim.integrator", "rk4", "rk4 | exact (linear plant only)", read_only=True),
+      read_only=True, choices=INPUT_FORMS),
+    P("sim.integrator", "rk4", "rk4 | exact (linear plant only)", read_only=True, choices=INTEGRATORS),
     P("sim.substeps", 0, "integration sub-steps per period, 0 = automatic from the stiffness", (0, 100000),
       read_only=True),
     P("sim.initial_state", [0.0, 0.0, 0.0, 0.0], "initial (x1 [m], x2 [m], p1 [kg m/s], p2 [kg m/s])",
@@ -319,8 +321,6 @@ def rig_from_params(values: Mapping[str, Any]) -> Rig:
     n = nest(values)
     plant = PlantParams.from_dict(n["plant"])
     sim = n["sim"]
-    if sim["mode"] not in ("realtime", "lockstep"):
-        raise ParameterError(f"sim.mode = {sim['mode']!r}: expected realtime or lockstep")
     x0 = list(sim["initial_state"])
     if len(x0) != 4 or not all(math.isfinite(v) for v in x0):
         raise ParameterError(f"sim.initial_state = {x0}: expected 4 finite numbers (x1, x2, p1, p2)")

@@ -21,14 +21,12 @@ import numpy as np
 from tmd_control.core.errors import ParameterError, check_keys, number, positive
 from tmd_control.core.schema import EXCITATION, default, validate
 
-TYPES = ("multisine", "chirp")
-
 
 @dataclass(frozen=True)
 class ExcitationParams:
     """excitation.*: the open-loop identification signal."""
 
-    type: str = default("excitation.type")  #: one of TYPES
+    type: str = default("excitation.type")  #: one of the schema's EXCITATION_TYPES
     amplitude: float = default("excitation.amplitude")  #: peak force [N]; 0 = not set (the law refuses)
     f_min: float = default("excitation.f_min")  #: lowest line and line spacing [Hz]; the period is 1/f_min
     f_max: float = default("excitation.f_max")  #: highest line [Hz]
@@ -41,12 +39,10 @@ class ExcitationParams:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "ExcitationParams":
-        """Validate excitation.* (types, f_min < f_max, amplitude > 0)."""
+        """Validate excitation.* (the schema's types, ranges and choices; f_min < f_max, amplitude > 0)."""
         check_keys("excitation", data, [f.name for f in fields(cls)])
         validate(EXCITATION, {f"excitation.{k}": v for k, v in data.items()})
-        typ = data.get("type", cls.type)
-        if typ not in TYPES:
-            raise ParameterError(f"excitation.type = {typ!r}: expected one of {list(TYPES)}")
+        typ = data.get("type", cls.type)  # one of the schema's EXCITATION_TYPES (validated above)
         amplitude = number("excitation.amplitude", data.get("amplitude", cls.amplitude))
         if amplitude <= 0.0:
             raise ParameterError(f"excitation.amplitude = {amplitude:g}: the excitation law needs a peak "

@@ -18,7 +18,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any, Callable
 
-from tmd_control.core.errors import ParameterError
+from tmd_control.core.errors import ParameterError, one_of
 
 Control = Any
 """A :class:`tmd_control.core.params.ControlParams` (params builds on this module, so it is not imported)."""
@@ -148,10 +148,7 @@ mirror of the IDA-PBC force (vectorised over lanes), kept equal to it by test_ba
 
 def law_spec(name: str) -> LawSpec:
     """The registry entry of law ``name``; raises ParameterError listing the known laws."""
-    spec = LAWS.get(name)
-    if spec is None:
-        raise ParameterError(f"control.law = {name!r}: expected one of {list(LAWS)}")
-    return spec
+    return LAWS[one_of("control.law", name, LAWS)]  # the schema's message for control.law's choices
 
 
 def law_params() -> tuple[LawParam, ...]:

@@ -34,6 +34,11 @@ class _Required:
 
 REQUIRED = _Required()
 
+MODES = ("realtime", "lockstep")  #: values of control.mode and sim.mode
+TICKS = ("c", "python")  #: values of realtime.tick (run by tmd_control.ros.ctick and controller_tick)
+INPUT_FORMS = ("two_topics", "joint_states")  #: values of input.form and sim.sensor_form (topics: ros.sensor_input)
+EXCITATION_TYPES = ("multisine", "chirp")  #: values of excitation.type (signals: core.excitation)
+
 
 @dataclass(frozen=True)
 class P:
@@ -131,12 +136,12 @@ CONTROL = [
       read_only=True, tunable=False),
     P("control.force_limit", 200.0, "actuator saturation |u| <= force_limit [N], > 0 (safety limit: read-only "
       "unless safety.allow_runtime)", (0.0, 1000.0), safety=True, above=True),
-    P("control.law", "ida_pbc", "; ".join(f"{s.name}: {s.summary}" for s in LAWS.values())),
+    P("control.law", "ida_pbc", "; ".join(f"{s.name}: {s.summary}" for s in LAWS.values()), choices=tuple(LAWS)),
     *(P(f"control.{p.key}", p.default, p.description, (p.minimum, 1e12)) for p in law_params()),
     P("control.min_box", 0.0, "sampled loop must stay stable for ±min_box on m1..c2 at once "
       "(fraction, 0 = off)", (0.0, 0.99)),
     P("control.mode", "realtime", "realtime (own fixed-rate loop) | lockstep (one force per sensor pair)",
-      read_only=True, tunable=False),
+      read_only=True, tunable=False, choices=MODES),
     P("control.sensor_timeout", 0.02, "realtime: a sample older than this [s] (now - stamp) gives zero force "
       "(safety limit: read-only unless safety.allow_runtime)", (0.001, 0.1), safety=True),
     P("control.max_stamp_skew", 0.0015, "displacement/velocity stamps must agree within this [s] (safety limit)",
@@ -152,7 +157,7 @@ CONTROL = [
 REALTIME = [
     P("realtime.tick", "c", "c: the realtime tick in C, never waiting for the GIL (tmd_control.ros.ctick; the "
       "Python tick where it is not built or the law needs Python) | python: the Python tick", read_only=True,
-      tunable=False),
+      tunable=False, choices=TICKS),
     P("realtime.priority", 0, "SCHED_FIFO priority of the loop thread, 0 = normal scheduler", (0, 99),
       read_only=True, tunable=False),
     P("realtime.cpu", -1, "pin the loop thread to this CPU, -1 = any", (-1, 1023), read_only=True,
@@ -185,7 +190,8 @@ def check_realtime(values: Mapping[str, Any]) -> None:
 
 
 EXCITATION = [  # law 'excitation' (identification run, tmd_control/core/excitation.py)
-    P("excitation.type", "multisine", "multisine (random phases) | chirp (log sweep), period 1/f_min"),
+    P("excitation.type", "multisine", "multisine (random phases) | chirp (log sweep), period 1/f_min",
+      choices=EXCITATION_TYPES),
     P("excitation.amplitude", 0.0, "peak force [N]; 0 = unset: law excitation is refused", (0.0, 1e9)),
     P("excitation.f_min", 0.05, "lowest line and line spacing [Hz]; the period is 1/f_min", (0.0, 1e6),
       above=True),
@@ -197,7 +203,7 @@ EXCITATION = [  # law 'excitation' (identification run, tmd_control/core/excitat
 INPUT = [  # how the sensors arrive (tmd_control/ros/sensor_input.py); docs/connecting.md
     P("input.form", "two_topics", "two_topics: relative_displacement (position) and relative_velocity "
       "(velocity), two sensor_msgs/JointState | joint_states: one JointState on joint_states with position "
-      "and velocity (as joint_state_broadcaster publishes)", read_only=True, tunable=False),
+      "and velocity (as joint_state_broadcaster publishes)", read_only=True, tunable=False, choices=INPUT_FORMS),
     P("input.joints", ["main_mass", "tmd"], "joint names of the main mass and the TMD (relative to the floor) "
       "in the sensor messages; other joints are ignored", read_only=True, tunable=False),
 ]

@@ -100,9 +100,6 @@ class ControllerNode(LifecycleNode):
     _interruptible = False  #: deriving in the main thread: interrupt() may raise Interrupted
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        if self.mode not in ("realtime", "lockstep"):
-            self.get_logger().error(f"control.mode = {self.mode!r}: expected realtime or lockstep")
-            return TransitionCallbackReturn.FAILURE
         values = rp.collect(self, SCHEMA)
         # pure computation (derivation and certificates, seconds on a loaded machine): in the
         # main thread a SIGINT abandons it at once (run_node's handler raises Interrupted here

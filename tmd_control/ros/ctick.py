@@ -34,7 +34,6 @@ except ImportError as e:  # not compiled (no compiler or no rcl headers at insta
     _ctick = None
     BUILD_PROBLEM = f"the C tick is not built ({e})"
 
-TICKS = ("c", "python")  #: values of realtime.tick
 LAW_CODES = {"passive": 0, "ida_pbc": 1, "pd": 2}  #: laws the C tick evaluates (core.h ct_law)
 
 
@@ -49,9 +48,8 @@ def gains_block(active: Active) -> tuple:
 
 
 def unavailable(tick: str, active: Active) -> str | None:
-    """Why the realtime loop runs the Python tick for ``realtime.tick`` = ``tick`` and this design; None: the C tick."""
-    if tick not in TICKS:
-        return f"realtime.tick = {tick!r}: expected one of {list(TICKS)}; running the Python tick"
+    """Why the realtime loop runs the Python tick for ``realtime.tick`` = ``tick`` (one of the schema's
+    TICKS: it refused any other value at start) and this design; None: the C tick."""
     if tick == "python":
         return "realtime.tick = 'python'"
     if _ctick is None:

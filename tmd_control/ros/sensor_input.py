@@ -18,14 +18,16 @@ from typing import Sequence
 from sensor_msgs.msg import JointState
 
 from tmd_control.core.controller import MAX_JOINTS, MAX_MESSAGE_BYTES, ControllerCore, Sample, parse_joints
+from tmd_control.core.schema import INPUT_FORMS
 from tmd_control.recording import cdr
 from tmd_control.ros import qos as rq
 from tmd_control.ros.polling import PolledSubscription
 
-#: input.form → (topic, fields it carries) of each subscription
+TWO_TOPICS, JOINT_STATES = INPUT_FORMS
+#: input.form (the schema's INPUT_FORMS) → (topic, fields it carries) of each subscription
 FORMS = {
-    "two_topics": (("relative_displacement", ("position",)), ("relative_velocity", ("velocity",))),
-    "joint_states": (("joint_states", ("position", "velocity")),),
+    TWO_TOPICS: (("relative_displacement", ("position",)), ("relative_velocity", ("velocity",))),
+    JOINT_STATES: (("joint_states", ("position", "velocity")),),
 }
 _U32 = struct.Struct("<I")
 
@@ -79,17 +81,15 @@ class _Stream:
             (core.put_disp if field == "position" else core.put_vel)(s, now_ns)
 
 
-def check_form(form: str, joints: Sequence[str]) -> None:
-    """input.form is one of FORMS and input.joints two different names, or ValueError saying which."""
-    if form not in FORMS:
-        raise ValueError(f"input.form = {form!r}: expected one of {sorted(FORMS)}")
+def check_joints(joints: Sequence[str]) -> None:
+    """input.joints two different names, or ValueError saying so (input.form's choices are the schema's)."""
     if len(joints) != 2 or len(set(joints)) != 2:
         raise ValueError(f"input.joints = {list(joints)}: expected two different names (main mass, TMD)")
 
 
 def subscribe(io, mode: str, form: str, joints: Sequence[str]) -> "SensorInput":
     """The polled subscriptions of ``form`` on the io node (QoS of ``mode``: tmd_control.ros.qos) as a SensorInput."""
-    check_form(form, joints)  # before any subscription exists
+    check_joints(joints)  # before any subscription exists
     qos = rq.sensor_subscription(mode)
     subs = [PolledSubscription(io, JointState, topic, qos) for topic, _ in FORMS[form]]
     return SensorInput(subs, form, joints, [s.sub.topic_name for s in subs])
@@ -102,7 +102,7 @@ class SensorInput:
     def __init__(self, subs: Sequence, form: str, joints: Sequence[str], topics: Sequence[str] | None = None):
         """``subs``: one polled subscription per topic of ``form``, in :data:`FORMS` order (:func:`subscribe`
         makes them); ``topics``: their resolved names (default: the relative ones)."""
-        check_form(form, joints)
+        check_joints(joints)
         self.joints = tuple(joints)
         names = topics or [topic for topic, _ in FORMS[form]]
         self.streams = [_Stream(sub, name, fields) for sub, name, (_, fields) in zip(subs, names, FORMS[form])]

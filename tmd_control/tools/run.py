@@ -25,6 +25,7 @@ import time
 import yaml
 
 from tmd_control.core.scenario import as_param_file, by_node_name, default_scenario
+from tmd_control.core.schema import MODES
 from tmd_control.tools import cli
 
 NODES = (("recorder", "tmd_control.ros.recorder_node"), ("controller", "tmd_control.ros.controller_node"),
@@ -170,7 +171,7 @@ def _arguments(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("scenario", nargs="?", help="ROS parameter file with the three nodes' sections")
     ap.add_argument("--out", help="output folder (default bags/run_YYYYmmdd_HHMMSS)")
     ap.add_argument("--duration", type=float, help="simulated seconds per run (default: the scenario's)")
-    ap.add_argument("--mode", choices=("realtime", "lockstep"), help="override the scenario's mode")
+    ap.add_argument("--mode", choices=MODES, help="override the scenario's mode")
     ap.add_argument("--controller", metavar="PARAMS.yaml",
                     help="take the controller's plant, design and control from this parameter file "
                          "(e.g. tmd-identify's --out); the simulated rig keeps the scenario's plant")
