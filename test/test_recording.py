@@ -238,3 +238,23 @@ def test_a_stalled_recorder_in_realtime_counts_what_it_lost_and_the_plant_never_
     print(f"lost (reported by the recorder): {reported}")
     assert f"lost messages: {sum(reported.values())}" in rec.text()
     assert "held for the recorder" not in plant.text()
+
+
+@pytest.mark.parametrize("name, value, expected", [
+    ("time", "simm", "time = 'simm': expected one of wall, sim"),
+    ("sensor_reliability", "best-effort",
+     "sensor_reliability = 'best-effort': expected one of auto, reliable, best_effort"),
+])
+def test_a_string_outside_the_choices_is_refused_at_start(name, value, expected, tmp_path):
+    """The recorder's schema refuses a typo before any bag exists, with the schema's message."""
+    from ros_helpers import Ros, overrides
+    from tmd_control.ros.recorder_node import RecorderNode
+
+    ros = Ros()
+    try:
+        with pytest.raises(ValueError) as e:
+            RecorderNode(context=ros.context, parameter_overrides=overrides({"out": str(tmp_path / "bag"),
+                                                                             name: value}))
+    finally:
+        ros.close()
+    assert str(e.value) == expected and not (tmp_path / "bag").exists()

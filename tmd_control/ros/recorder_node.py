@@ -80,14 +80,17 @@ PLANT_STEP = ("relative_displacement", "relative_velocity", "joint_states", "gro
               "clock")
 #: topics with one publisher each, whose sequence numbers are counted for gaps (lost messages)
 SEQUENCED = set(PLANT_STEP) | {"actuator_force"}
+TIMES = ("wall", "sim")  #: values of time
+RELIABILITIES = ("auto", "reliable", "best_effort")  #: values of sensor_reliability
 SCHEMA = [
     rp.P("topics", list(KNOWN), "topics to record (of: " + ", ".join(KNOWN) + ")", read_only=True),
     rp.P("out", "", "bag directory; empty = bags/run_YYYYmmdd_HHMMSS", read_only=True),
     rp.P("time", "wall", "log_time source: wall (receive time) | sim (simulated time, lockstep)",
-         read_only=True),
+         read_only=True, choices=TIMES),
     rp.P("sensor_reliability", "auto", "the sensor topics' subscriptions: auto (best_effort with time wall: a "
          "realtime rig, any driver matches; reliable with time sim: lockstep, every step) | reliable | "
-         "best_effort; per topic: the qos_overrides.<topic>.subscription.* parameters", read_only=True),
+         "best_effort; per topic: the qos_overrides.<topic>.subscription.* parameters", read_only=True,
+         choices=RELIABILITIES),
     rp.P("poll_rate_hz", 500.0, "how often the queues are emptied into the bag [Hz]", (1.0, 10000.0),
          read_only=True),
     rp.P("flush_period", 0.25, "finish a chunk at least this often [s] (what a crash can lose)",
@@ -121,12 +124,8 @@ class RecorderNode(Node):
         rp.refuse_undeclared(self)
         values = rp.collect(self, SCHEMA)
         self.sim_time = values["time"] == "sim"
-        if values["time"] not in ("wall", "sim"):
-            raise ValueError(f"time = {values['time']!r}: expected wall or sim")
         given = values["sensor_reliability"]
         reliability = {"auto": "reliable" if self.sim_time else "best_effort"}.get(given, given)
-        if reliability not in ("reliable", "best_effort"):
-            raise ValueError(f"sensor_reliability = {given!r}: expected auto, reliable or best_effort")
         unknown = [t for t in values["topics"] if t not in KNOWN]
         if unknown:
             raise ValueError(f"topics {unknown} unknown; this recorder knows {list(KNOWN)}")
