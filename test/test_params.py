@@ -25,7 +25,8 @@ def test_bad_design_and_control():
         config_from_dict({"plant": PLANT, "design": {**DESIGN, "use_recommended": False}})
     with pytest.raises(ParameterError, match=r"control.delay_steps = -1"):
         config_from_dict({"plant": PLANT, "design": DESIGN, "control": {"delay_steps": -1}})
-    with pytest.raises(ParameterError, match=r"control.law = 'lqr'"):
+    with pytest.raises(ParameterError, match=r"control.law = 'lqr': expected one of ida_pbc, passive, pd, "
+                                             r"skyhook, excitation$"):
         config_from_dict({"plant": PLANT, "design": DESIGN, "control": {"law": "lqr"}})
     # NaN for c4a/k1a means unset (the ROS default), so recommended values apply
     c = config_from_dict({"plant": PLANT, "design": {**DESIGN, "c4a": float("nan")}})
@@ -63,6 +64,15 @@ def test_misspelt_key_is_refused_with_the_known_keys():
     c = config_from_dict({"plant": PLANT, "design": DESIGN,
                           "control": {"mode": "lockstep", "sensor_timeout": 0.1, "force_limit": 5}})
     assert c.control.force_limit == 5.0
+
+
+def test_the_nodes_own_sections_are_accepted_offline():
+    """A controller file's node settings are the node's, not the design: tmd-design accepts each section the
+    node declares (it refused input.*, which the node takes) and the design is the one without them."""
+    node = {"realtime": {"priority": 80}, "tuning": {"allow_runtime": False}, "safety": {"allow_runtime": True},
+            "input": {"form": "joint_states", "joints": ["m", "t"]}, "autostart": False}
+    assert config_from_dict({"plant": PLANT, "design": DESIGN, **node}) == config_from_dict(
+        {"plant": PLANT, "design": DESIGN})
 
 
 def test_one_numeric_rule():

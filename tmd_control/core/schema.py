@@ -1,14 +1,16 @@
 """The controller's and plant's parameter schema without ROS: the one definition of every parameter.
 
 In the spirit of generate_parameter_library (ros2_controllers' ``pid_controller.yaml``): each
-:class:`P` holds a parameter's name, type, default (or :data:`REQUIRED`), inclusive range,
-read-only flag and one-line description, and everything else is derived from it:
+:class:`P` holds a parameter's name, type, default (or :data:`REQUIRED`), inclusive range
+(a number) or choices (a string), read-only flag and one-line description, and everything else
+is derived from it:
 
 - the ROS declarations and their descriptors (:func:`tmd_control.ros.params.declare`);
 - the offline dataclasses' defaults (:func:`default`, used by :mod:`tmd_control.core.params`,
   :mod:`tmd_control.core.excitation` and the loop's :class:`~tmd_control.core.controller.InputPolicy`);
 - the validation of every value (:func:`validate`, :func:`require`), called by the offline loaders
-  and by the nodes alike, so a value out of range gets the same message in ``tmd-design`` as on the node;
+  and by the nodes alike, so a value out of range or not among the choices gets the same message in
+  ``tmd-design`` as on the node;
 - the table of docs/parameters.md (:func:`markdown_table`; test_schema checks the file matches).
 
 Names follow the core's YAML: ``plant.*``, ``design.*``, ``control.*``, ...
@@ -19,7 +21,7 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any, Iterable, Mapping
 
-from tmd_control.core.errors import ParameterError, in_range, number
+from tmd_control.core.errors import ParameterError, in_range, number, one_of
 from tmd_control.core.law import LAWS, law_params
 
 
@@ -32,10 +34,15 @@ class _Required:
 
 REQUIRED = _Required()
 
+MODES = ("realtime", "lockstep")  #: values of control.mode and sim.mode
+TICKS = ("c", "python")  #: values of realtime.tick (run by tmd_control.ros.ctick and controller_tick)
+INPUT_FORMS = ("two_topics", "joint_states")  #: values of input.form and sim.sensor_form (topics: ros.sensor_input)
+EXCITATION_TYPES = ("multisine", "chirp")  #: values of excitation.type (signals: core.excitation)
+
 
 @dataclass(frozen=True)
 class P:
-    """One parameter: name, default, description, inclusive range, read-only at run time, live."""
+    """One parameter: name, default, description, inclusive range or choices, read-only at run time, live."""
 
     name: str
     default: Any
@@ -46,6 +53,7 @@ class P:
     safety: bool = False  #: a safety limit: read-only at run time unless safety.allow_runtime is true
     kind: type | None = None  #: the value's type; None: the default's
     above: bool = False  #: the lower end of the range is excluded (value > low: a mass, a stiffness)
+    choices: tuple[str, ...] | None = None  #: a string parameter's allowed values; None: any string
 
     @property
     def type(self) -> type:
@@ -62,13 +70,15 @@ class P:
         return isinstance(self.default, float) and math.isnan(self.default)
 
     def rule(self) -> str:
-        """The range as text, for the descriptor's additional_constraints and the docs."""
+        """The range or the choices as text, for the descriptor's additional_constraints and the docs."""
+        if self.choices is not None:
+            return f"one of {', '.join(self.choices)}"
         if self.range is None:
             return ""
         return f"{self.range[0]:g} {'<' if self.above else '<='} value <= {self.range[1]:g}"
 
     def check(self, value: Any) -> Any:
-        """``value`` validated against this entry (type, finiteness, range); raises ParameterError."""
+        """``value`` validated against this entry (type, finiteness, range, choices); raises ParameterError."""
         t = self.type
         if t is float or t is int:
             if t is float and self.nan_unset and isinstance(value, float) and math.isnan(value):
@@ -83,6 +93,8 @@ class P:
             raise ParameterError(f"{self.name} = {value!r}: expected true or false")
         if t is str and not isinstance(value, str):
             raise ParameterError(f"{self.name} = {value!r}: expected a string")
+        if self.choices is not None:
+            one_of(self.name, value, self.choices)
         if t is list and (isinstance(value, (str, bytes)) or not hasattr(value, "__len__")):
             raise ParameterError(f"{self.name} = {value!r}: expected a list")
         return value
@@ -124,12 +136,12 @@ CONTROL = [
       read_only=True, tunable=False),
     P("control.force_limit", 200.0, "actuator saturation |u| <= force_limit [N], > 0 (safety limit: read-only "
       "unless safety.allow_runtime)", (0.0, 1000.0), safety=True, above=True),
-    P("control.law", "ida_pbc", "; ".join(f"{s.name}: {s.summary}" for s in LAWS.values())),
+    P("control.law", "ida_pbc", "; ".join(f"{s.name}: {s.summary}" for s in LAWS.values()), choices=tuple(LAWS)),
     *(P(f"control.{p.key}", p.default, p.description, (p.minimum, 1e12)) for p in law_params()),
     P("control.min_box", 0.0, "sampled loop must stay stable for ±min_box on m1..c2 at once "
       "(fraction, 0 = off)", (0.0, 0.99)),
     P("control.mode", "realtime", "realtime (own fixed-rate loop) | lockstep (one force per sensor pair)",
-      read_only=True, tunable=False),
+      read_only=True, tunable=False, choices=MODES),
     P("control.sensor_timeout", 0.02, "realtime: a sample older than this [s] (now - stamp) gives zero force "
       "(safety limit: read-only unless safety.allow_runtime)", (0.001, 0.1), safety=True),
     P("control.max_stamp_skew", 0.0015, "displacement/velocity stamps must agree within this [s] (safety limit)",
@@ -145,7 +157,7 @@ CONTROL = [
 REALTIME = [
     P("realtime.tick", "c", "c: the realtime tick in C, never waiting for the GIL (tmd_control.ros.ctick; the "
       "Python tick where it is not built or the law needs Python) | python: the Python tick", read_only=True,
-      tunable=False),
+      tunable=False, choices=TICKS),
     P("realtime.priority", 0, "SCHED_FIFO priority of the loop thread, 0 = normal scheduler", (0, 99),
       read_only=True, tunable=False),
     P("realtime.cpu", -1, "pin the loop thread to this CPU, -1 = any", (-1, 1023), read_only=True,
@@ -178,7 +190,8 @@ def check_realtime(values: Mapping[str, Any]) -> None:
 
 
 EXCITATION = [  # law 'excitation' (identification run, tmd_control/core/excitation.py)
-    P("excitation.type", "multisine", "multisine (random phases) | chirp (log sweep), period 1/f_min"),
+    P("excitation.type", "multisine", "multisine (random phases) | chirp (log sweep), period 1/f_min",
+      choices=EXCITATION_TYPES),
     P("excitation.amplitude", 0.0, "peak force [N]; 0 = unset: law excitation is refused", (0.0, 1e9)),
     P("excitation.f_min", 0.05, "lowest line and line spacing [Hz]; the period is 1/f_min", (0.0, 1e6),
       above=True),
@@ -190,7 +203,7 @@ EXCITATION = [  # law 'excitation' (identification run, tmd_control/core/excitat
 INPUT = [  # how the sensors arrive (tmd_control/ros/sensor_input.py); docs/connecting.md
     P("input.form", "two_topics", "two_topics: relative_displacement (position) and relative_velocity "
       "(velocity), two sensor_msgs/JointState | joint_states: one JointState on joint_states with position "
-      "and velocity (as joint_state_broadcaster publishes)", read_only=True, tunable=False),
+      "and velocity (as joint_state_broadcaster publishes)", read_only=True, tunable=False, choices=INPUT_FORMS),
     P("input.joints", ["main_mass", "tmd"], "joint names of the main mass and the TMD (relative to the floor) "
       "in the sensor messages; other joints are ignored", read_only=True, tunable=False),
 ]
@@ -229,7 +242,7 @@ def defaults(schema: list[P]) -> dict[str, Any]:
 
 
 def validate(schema: Iterable[P], values: Mapping[str, Any]) -> None:
-    """Check every value of ``values`` that ``schema`` defines (type, range); raises ParameterError
+    """Check every value of ``values`` that ``schema`` defines (type, range, choices); raises ParameterError
     naming each failure. Unset values (None) are :func:`require`'s business."""
     problems = []
     for p in schema:
@@ -277,7 +290,7 @@ def yaml_text(value: Any) -> str:
 
 def markdown_table(schema: Iterable[P]) -> str:
     """The parameters of ``schema`` as a Markdown table (docs/parameters.md); defaults as in YAML."""
-    rows = ["| name | type | default | range | read-only | description |", "|---|---|---|---|---|---|"]
+    rows = ["| name | type | default | allowed | read-only | description |", "|---|---|---|---|---|---|"]
     for p in schema:
         d = "**required**" if p.required else f"`{yaml_text(p.default)}`"
         rows.append(f"| `{p.name}` | {p.type.__name__} | {d} | {p.rule() or '-'} | "
