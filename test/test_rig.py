@@ -123,8 +123,8 @@ def test_chebyshev_floor_trajectory_equals_the_direct_sums_to_rounding():
 
 
 def test_the_schemas_integrators_are_the_ones_the_plant_runs():
-    """sim.integrator's choices (rig.INTEGRATORS; plant.py has its own check) are PlantIntegrator's: each of them
-    runs, and the next string is refused there too."""
+    """sim.integrator's choices (plant.INTEGRATORS, the schema's list) are the two integrators: each of them
+    runs, and another string is refused by PlantIntegrator too."""
     from tmd_control.core.params import PAPER_PLANT
     from tmd_plant_sim.rig import INTEGRATORS
 

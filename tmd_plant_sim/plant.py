@@ -181,6 +181,9 @@ def _local_norm_bound(p: PlantParams, x1: float, x2: float) -> float:
     return max(rows) * (1 + 1e-9)
 
 
+INTEGRATORS = ("rk4", "exact")  #: PlantIntegrator's integrators (the values of sim.integrator)
+
+
 class PlantIntegrator:
     """The plant advanced one control period at a time with the force held (ZOH).
 
@@ -193,8 +196,8 @@ class PlantIntegrator:
     def __init__(self, plant: PlantParams, period: float, floor: Profile | None = None,
                  force: Profile | None = None, x0=(0.0, 0.0, 0.0, 0.0), substeps: int | None = None,
                  integrator: str = "rk4", t0: float = 0.0):
-        if integrator not in ("rk4", "exact"):
-            raise ValueError(f"integrator = {integrator!r}: expected rk4 or exact")
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator = {integrator!r}: expected one of {', '.join(INTEGRATORS)}")
         if integrator == "exact" and plant.cubic:
             raise ValueError("integrator 'exact' is for the linear plant; use rk4 with cubic springs")
         self.plant, self.period, self.integrator = plant, period, integrator

@@ -29,9 +29,7 @@ from tmd_control.core.params import PlantParams, nest
 from tmd_control.core.schema import INPUT_FORMS, MODES, PLANT, REALTIME, P, defaults, validate
 
 from tmd_plant_sim.disturbances import Profile, make_floor, make_profile
-from tmd_plant_sim.plant import TABLE_STEPS, PlantIntegrator, StepSizeError
-
-INTEGRATORS = ("rk4", "exact")  #: values of sim.integrator: PlantIntegrator's integrators
+from tmd_plant_sim.plant import INTEGRATORS, TABLE_STEPS, PlantIntegrator, StepSizeError
 
 
 SIM = [
