@@ -57,6 +57,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, ROOT)
 
+from soak import major_faults  # noqa: E402 - this folder is on sys.path when run as a script
+
 PLAIN = {node: ["-p", "realtime.priority:=0", "-p", "realtime.cpu:=-1", "-p", "realtime.lock_memory:=false",
                  "-p", "realtime.middleware_priority:=0"] for node in ("controller", "plant")}
 VARIANTS = {  # (extra node arguments, environment) on top of the shipped config
@@ -76,6 +78,7 @@ for _tick in ("c", "python"):
                                 "plant": _args["plant"] + ["-p", "sim.rate_hz:=2000.0"]}, {})
     VARIANTS[f"{_tick}_gil"] = (_args, {"TMD_BENCH_GIL_HOG_MS": "5"})
     VARIANTS[f"{_tick}_storm"] = (_args, {})
+    VARIANTS[f"{_tick}_plantlock"] = ({**_args, "plant": _args["plant"] + ["-p", "realtime.lock_memory:=true"]}, {})
 SAME_PRIORITY = [(1, 80), (0, 70)]  #: --probe: (CPU, SCHED_FIFO priority) of the controller's and the plant's loops
 PLANT_CPU = SAME_PRIORITY[1][0]
 STORM_REQUESTS = 150  #: design changes sent during a *_storm variant's run
@@ -167,6 +170,7 @@ class CpuSampler(threading.Thread):
         #: role -> tid -> (group, CPU s at its first sample, at its last): a thread that ended
         #: (a loop joined at stop) keeps what it used
         self.threads: dict[str, dict[int, list]] = {}
+        self.faults: dict[str, list[int]] = {}  #: role -> [major faults at its first sample, at its last]
         self.stop = threading.Event()
 
     def run(self):
@@ -178,7 +182,9 @@ class CpuSampler(threading.Thread):
             for role, pid in pids.items():
                 if role is None:
                     continue
-                c = _cpu_s(pid)
+                c, mf = _cpu_s(pid), major_faults(pid)
+                if mf is not None:
+                    self.faults.setdefault(role, [mf, mf])[1] = mf
                 if c is not None:
                     self.first.setdefault(role, (now, c))
                     self.last[role] = (now, c)
@@ -197,6 +203,10 @@ class CpuSampler(threading.Thread):
             if t1 - t0 > 1.0:
                 out[role] = 100.0 * (c1 - c0) / (t1 - t0)
         return out
+
+    def major_faults(self) -> dict[str, int]:
+        """role -> major page faults over the plant's run."""
+        return {role: b - a for role, (a, b) in self.faults.items()}
 
     def thread_percent(self) -> dict[str, float]:
         """'<role> <group>' -> CPU of one core [%] over the run (where each process's CPU goes)."""
@@ -390,7 +400,8 @@ def _measure(out: str, hog: bool, run, storm: Storm | None = None, probe: bool =
     if probes:
         plant["late_ticks_probe"] = plant_late_ticks(os.path.join(out, "run"),
                                                      os.path.join(out, f"machine_probe_cpu{PLANT_CPU}.txt"))
-    return {"cpu": {**sampler.percent(), **sampler.thread_percent()}, "controller": ctrl, "plant": plant,
+    return {"cpu": {**sampler.percent(), **sampler.thread_percent()}, "faults": sampler.major_faults(),
+            "controller": ctrl, "plant": plant,
             "out": out, "probe": probe_report(probes) if probes else ""}
 
 
@@ -497,12 +508,14 @@ def main() -> int:
                       else run_variant(n.removesuffix("+live"), a.seconds, a.hog, n.endswith("+live"), a.probe))
         except (subprocess.CalledProcessError, OSError, RuntimeError) as e:  # its column shows "–"
             print(f"  {n}: failed: {e}", flush=True)
-            res[n] = {"cpu": {}, "controller": {}, "plant": {}, "out": "-"}
+            res[n] = {"cpu": {}, "faults": {}, "controller": {}, "plant": {}, "out": "-"}
         print(f"  {n}: {time.monotonic() - t:.0f} s, logs in {res[n]['out']} (load {load()})", flush=True)
     rows = [
         ("plant CPU of one core [%] (target ≤ 20)", lambda r: _f(r["cpu"], "plant", "{:.0f}")),
         ("controller CPU [%] (≤ 10)", lambda r: _f(r["cpu"], "controller", "{:.0f}")),
         ("recorder CPU [%] (≤ 10)", lambda r: _f(r["cpu"], "recorder", "{:.0f}")),
+        ("major page faults during the run: plant / controller / recorder (0: nothing paged back in)",
+         lambda r: " / ".join(_f(r.get("faults", {}), role) for role in ("plant", "controller", "recorder"))),
         ("tmd-live CPU [%] (its own process, normal priority)", lambda r: _f(r["cpu"], "live", "{:.0f}")),
         ("  tmd-live CPU by thread: poll loop / spin / dds / other (the SDK's) [%]",
          lambda r: " / ".join(_f(r["cpu"], f"live {g}", "{:.1f}") for g in ("loop", "spin", "dds", "other"))),

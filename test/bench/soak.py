@@ -108,10 +108,20 @@ def machine_lost(stalls: list[list[tuple[float, float]]], a: float, b: float) ->
     return lost, longest
 
 
+#: how far before a log line its cause can lie [s]: the controller's zero-force warning comes from a
+#: 1 Hz summary (the C tick's warning thread), up to a second after the ticks it counts; others at once
+ZERO_FORCE_LOOKBACK_S, LOOKBACK_S = 1.05, 0.25
+
+
+def lookback(text: str) -> float:
+    return ZERO_FORCE_LOOKBACK_S if text.startswith("zero force") else LOOKBACK_S
+
+
 def fault_episodes(logs: list[str], stalls: list[list[tuple[float, float]]], t_from: float, t_to: float) -> str:
     """Each warning or error the nodes logged in [t_from, t_to] (wall time [s]), beside what the
-    machine-stall probes lost from 250 ms before it to 5 ms after: the time the busiest CPU's
-    probe did not run (its gaps over 2 ms, summed) and the longest gap on any CPU.
+    machine-stall probes lost before it (:func:`lookback`: a second for a zero-force warning, 250 ms
+    for others) to 5 ms after: the time the busiest CPU's probe did not run (its gaps over 2 ms,
+    summed) and the longest gap on any CPU.
 
     The controller logs a zero-force cause at most once a second, so an episode may stand for
     several; the plant logs each watchdog trip.
@@ -125,7 +135,7 @@ def fault_episodes(logs: list[str], stalls: list[list[tuple[float, float]]], t_f
             if not m or not t_from <= float(m[2]) <= t_to:
                 continue
             t = float(m[2])
-            lost, longest = machine_lost(stalls, t - 0.25, t + 0.005)
+            lost, longest = machine_lost(stalls, t - lookback(m[4]), t + 0.005)
             unexplained += longest == 0.0
             stall = f"machine lost {lost * 1e3:5.1f} ms, longest {longest * 1e3:5.1f}" if longest else \
                 "no machine stall              "
@@ -150,6 +160,16 @@ def rss_kb(pid: int) -> int:
     except OSError:
         pass
     return total
+
+
+def major_faults(pid: int) -> int | None:
+    """The process's major page faults so far (pages read back from disk: a code or data page the
+    kernel had reclaimed, which stalls the thread that touches it)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return int(f.read().rsplit(")", 1)[1].split()[9])
+    except (OSError, IndexError, ValueError):
+        return None
 
 
 class Diagnostics:
@@ -262,6 +282,7 @@ def main(argv=None) -> int:
         time.sleep(2.0)  # warmed up: memory and counters measured from here
         wall0 = time.time()
         rss0 = {n: rss_kb(p.pid) for n, (p, _) in procs.items()}
+        majflt0 = {n: major_faults(p.pid) for n, (p, _) in procs.items()}
         faults0 = {(n, k): diag.value(n, k) for n in ("tmd_plant_sim", "tmd_controller") for k in FAULT_KEYS}
         print(f"soak: {a.minutes:g} min, full rig realtime, logs in {out}")
         print(f"{'min':>4} {'plant steps':>12} {'commands':>9} {'ctrl ticks':>11} {'law ticks':>10} "
@@ -273,6 +294,7 @@ def main(argv=None) -> int:
                 "bag": 0}
         minute = 0
         rss1 = dict(rss0)
+        majflt1 = dict(majflt0)
         faults1 = dict(faults0)
         while procs["plant"][0].poll() is None:
             time.sleep(0.5)
@@ -280,6 +302,7 @@ def main(argv=None) -> int:
             # controller's ticks after the plant stopped are stale by design and do not count
             faults1 = {(n, k): diag.value(n, k) for n in ("tmd_plant_sim", "tmd_controller") for k in FAULT_KEYS}
             rss1.update({n: r for n, (p, _) in procs.items() if (r := rss_kb(p.pid))})  # newest while alive
+            majflt1.update({n: f for n, (p, _) in procs.items() if (f := major_faults(p.pid)) is not None})
             if any(p.poll() is not None for n, (p, _) in procs.items() if n != "plant"):
                 status = 1
                 print("a node stopped during the soak", file=sys.stderr)
@@ -327,6 +350,9 @@ def main(argv=None) -> int:
         if n in rss0:
             end = rss1.get(n, 0)
             print(f"  {n:10s} {rss0[n] / 1024:7.1f} -> {end / 1024:7.1f}  ({(end - rss0[n]) / 1024:+.1f})")
+    print("major page faults after warm-up (pages read back from disk; realtime.lock_memory prevents them): "
+          + ", ".join(f"{n} {majflt1[n] - majflt0[n]}" for n in ("plant", "controller", "recorder")
+                      if majflt0.get(n) is not None and majflt1.get(n) is not None))
     if "recorder" in rss0:
         print(chunk_index_line(bag, (rss1.get("recorder", 0) - rss0["recorder"]) / 1024))
     print("loop summaries:")
