@@ -117,6 +117,11 @@ def lookback(text: str) -> float:
     return ZERO_FORCE_LOOKBACK_S if text.startswith("zero force") else LOOKBACK_S
 
 
+#: the timeout a fault's log line stands for [s], by its text: the machine explains the fault only when
+#: the probes saw it stop for longer than that at that moment (the shipped config's values)
+TIMEOUTS = (("stale input", 0.02, "control.sensor_timeout"), ("watchdog", 0.05, "actuator.command_timeout"))
+
+
 def fault_episodes(logs: list[str], stalls: list[list[tuple[float, float]]], t_from: float, t_to: float) -> str:
     """Each warning or error the nodes logged in [t_from, t_to] (wall time [s]), beside what the
     machine-stall probes lost before it (:func:`lookback`: a second for a zero-force warning, 250 ms
@@ -125,10 +130,11 @@ def fault_episodes(logs: list[str], stalls: list[list[tuple[float, float]]], t_f
 
     The controller logs a zero-force cause at most once a second, so an episode may stand for
     several; the plant logs each watchdog trip.
-    ``stalls``: the probes' gaps (``probe_gaps``). The last line counts the episodes with no
-    probe gap at all before them: the rig's own faults.
+    ``stalls``: the probes' gaps (``probe_gaps``). A fault with a timeout (:data:`TIMEOUTS`) is the
+    machine's when a probe gap in its window was longer than the timeout, else the rig's own; the
+    last line counts both.
     """
-    rows, unexplained = [], 0
+    rows, machine, own = [], 0, 0
     for log in logs:
         for line in open(log, errors="replace").read().splitlines():
             m = LOG_LINE.match(line)
@@ -136,12 +142,20 @@ def fault_episodes(logs: list[str], stalls: list[list[tuple[float, float]]], t_f
                 continue
             t = float(m[2])
             lost, longest = machine_lost(stalls, t - lookback(m[4]), t + 0.005)
-            unexplained += longest == 0.0
+            timeout = next((tmo for key, tmo, _ in TIMEOUTS if key in m[4]), None)
+            verdict = ""
+            if timeout is not None:
+                is_machine = longest > timeout
+                machine, own = machine + is_machine, own + (not is_machine)
+                verdict = (f"machine's: stopped > {timeout * 1e3:.0f} ms  " if is_machine else
+                           f"rig's own: machine < {timeout * 1e3:.0f} ms  ")
             stall = f"machine lost {lost * 1e3:5.1f} ms, longest {longest * 1e3:5.1f}" if longest else \
-                "no machine stall              "
-            rows.append((t, f"  {t - t_from:8.3f} s  {stall}  {m[3]}: {m[4][:100]}"))
+                "no machine stall                       "
+            rows.append((t, f"  {t - t_from:8.3f} s  {stall}  {verdict}{m[3]}: {m[4][:100]}"))
     rows.sort()
-    total = f"  {len(rows)} episodes, {len(rows) - unexplained} after a machine stall, {unexplained} without one"
+    rule = "; ".join(f"{key}: {name} {tmo * 1e3:.0f} ms" for key, tmo, name in TIMEOUTS)
+    total = (f"  {len(rows)} episodes; of the {machine + own} with a timeout ({rule}), {machine} while the probes "
+             f"saw the machine stop longer than it, {own} the rig's own")
     return "\n".join([r for _, r in rows] + [total])
 
 
