@@ -144,7 +144,10 @@ def test_tabulated_step_equals_the_reference_rk4_bit_for_bit(case):
         ref.state = x
         ref.k += 1
         assert fast.advance(u) == x
-        fast.prepare()  # the real-time plant's: the next step's block is ready before it is used
-        assert fast._table.k0 <= fast.k < fast._table.k0 + fast._table.steps
+        if not 224 <= k < 266:  # the real-time plant's, after each tick; none while "late" (catch-up)
+            fast.prepare()  # this step's block ready, one part of the next one computed
+            assert fast._table.k0 <= fast.k < fast._table.k0 + fast._table.steps
+        if k == 250:  # the block from step 259, begun by the prepare() calls at steps 222-224, finished when used
+            assert fast._next.k0 == 259 and not fast._next.ready
         ns.add(n)
     assert len(ns) > 1 if case == "cubic_stiff" else ns == {3 if case == "substeps" else 1}

@@ -92,9 +92,9 @@ def rk4_step(f: Callable, t: float, x: tuple, h: float) -> tuple:
 
 
 TABLE_STEPS = 256  #: steps tabulated at once offline and in lockstep (no deadline: fewer, larger blocks)
-#: in real time, tabulated by :meth:`PlantIntegrator.prepare` after a tick has published: a block costs
-#: a fixed part (numpy calls, the Chebyshev recurrence) and a small part per step, so 64 steps keep both
-#: the burst in that tick and the cost per step small (test/bench/plant_table.py measures them)
+#: in real time, tabulated ahead, a part a tick, by :meth:`PlantIntegrator.prepare` after the tick has
+#: published: a block costs a fixed part (numpy calls, the Chebyshev recurrence) and a small part per
+#: step, so 64 steps keep the cost per step small (test/bench/plant_table.py measures a block)
 REALTIME_TABLE_STEPS = 64
 
 
@@ -107,21 +107,47 @@ class _StepTable:
     the profiles (test_plant tests both).
     """
 
-    def __init__(self, sim: "PlantIntegrator", k0: int, steps: int):
+    def __init__(self, sim: "PlantIntegrator", k0: int, steps: int, at_once: bool = True):
+        """Steps k0 .. k0 + steps - 1; ``at_once`` False: computed part by part by :meth:`advance`."""
         self.k0, self.steps = k0, steps
-        n = sim.substeps
+        self._parts = self._fill(sim)
+        if at_once:
+            self.finish()
+
+    @property
+    def ready(self) -> bool:
+        return self._parts is None
+
+    def advance(self) -> None:
+        """Compute the next part of the table (a few numpy calls); nothing once it is ready."""
+        if self._parts is not None and next(self._parts, True):
+            self._parts = None
+
+    def finish(self) -> None:
+        """Compute what is left of the table."""
+        while self._parts is not None:
+            self.advance()
+
+    def _fill(self, sim: "PlantIntegrator"):
+        """The table in parts (the times; the floor's table; the force's; the floats of each step),
+        yielding False between them and True after the last."""
+        steps, n = self.steps, sim.substeps
         h = sim.period / n
-        t = sim.t0 + np.arange(k0, k0 + steps) * sim.period
+        t = sim.t0 + np.arange(self.k0, self.k0 + steps) * sim.period
         ti = t[:, None] + np.arange(n) * h
         times = np.concatenate([t, ti.ravel(), (ti + 0.5 * h).ravel(), (ti + h).ravel()])
         unique, where = np.unique(times, return_inverse=True)
+        yield False
         z0, v0 = sim.floor.table(unique)
+        yield False
         F = sim.force.table(unique)[0]
         F, z0, v0 = F[where], z0[where], v0[where]
+        yield False
         self.F, self.z0, self.v0 = F[:steps].tolist(), z0[:steps].tolist(), v0[:steps].tolist()
         F, v0 = F[steps:].reshape(3, steps, n), v0[steps:].reshape(3, steps, n)
         #: per step, per sub-step: (F, ż0) at t_i, t_i + h/2, t_i + h (one conversion to floats for the block)
         self.stages = np.stack([F[0], v0[0], F[1], v0[1], F[2], v0[2]], axis=-1).tolist()
+        yield True
 
 
 def _rk4_substeps(p: PlantParams, x: tuple, u: float, h: float, stages) -> tuple:
@@ -214,6 +240,7 @@ class PlantIntegrator:
             self._Ad, Bd = zoh_discretise(A, np.column_stack([b, d]), period / self.substeps)
             self._Bu, self._Bv = Bd[:, 0], Bd[:, 1]
         self._table: _StepTable | None = None
+        self._next: _StepTable | None = None  #: the block after _table, begun by prepare()
         #: steps of disturbance tabulated at once: :data:`REALTIME_TABLE_STEPS` in real time (a short
         #: burst in one tick), :data:`TABLE_STEPS` offline and in lockstep (the values are the same)
         self.table_steps = REALTIME_TABLE_STEPS
@@ -224,16 +251,26 @@ class PlantIntegrator:
         return self.t0 + self.k * self.period
 
     def _row(self, k: int) -> tuple["_StepTable", int]:
-        """The tabulated disturbances holding step k, and k's row in them."""
+        """The tabulated disturbances holding step k, and k's row in them (the next block that
+        :meth:`prepare` began, finished now if it is not ready, or a new one)."""
         tab = self._table
         if tab is None or not tab.k0 <= k < tab.k0 + tab.steps:
-            tab = self._table = _StepTable(self, k, self.table_steps)
+            nxt, self._next = self._next, None
+            if nxt is not None and nxt.k0 == k:
+                nxt.finish()
+                tab = self._table = nxt
+            else:
+                tab = self._table = _StepTable(self, k, self.table_steps)
         return tab, k - tab.k0
 
     def prepare(self) -> None:
-        """Tabulate the disturbances of the current step now if its block is not ready (a real-time
-        tick calls this after it published, so the next tick does not pay for a new block)."""
-        self._row(self.k)
+        """A real-time tick's work off its deadline, called after it published: one part of the
+        next block of disturbances (:class:`_StepTable`), so that no tick pays for a whole block."""
+        tab, _ = self._row(self.k)
+        end = tab.k0 + tab.steps
+        if self._next is None or self._next.k0 != end:
+            self._next = _StepTable(self, end, self.table_steps, at_once=False)
+        self._next.advance()
 
     def measure(self) -> tuple[float, float, float, float]:
         """Relative (x1, x2, ẋ1, ẋ2) now, as the sensors see them."""
