@@ -22,6 +22,7 @@ exit_on_help(__name__, "plant_sim")  # --help: usage, exit 0, before rclpy is im
 
 import json
 import math
+import os
 import sys
 import threading
 import time
@@ -307,6 +308,10 @@ class PlantNode(Node):
                 self.get_logger().error("plant loop thread did not stop within 1 s; waiting for it")
                 self.loop.stop(5.0)
             self.get_logger().info("loop summary: " + json.dumps(self._loop_summary()))
+            if os.environ.get("TMD_BENCH_TICKS_FILE"):  # a benchmark's option: every tick's times, to read
+                np.savez(os.environ["TMD_BENCH_TICKS_FILE"], starts=self.loop.stats.starts.last(),
+                         compute=self.loop.stats.compute.last(),
+                         **{p: r.last() for p, r in self.driver.phases.rings.items()})
             step = self.outputs.c_step
             if step is not None and not self.loop.running:
                 self.outputs.c_step = None

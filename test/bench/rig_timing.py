@@ -251,6 +251,24 @@ def stale_while_running(bag: str) -> int | None:
     return stale
 
 
+def plant_long_ticks(path: str) -> str:
+    """The plant's ticks that took over a period (TMD_BENCH_TICKS_FILE: every tick's phases), and
+    the phase that took the most of each, counted: where the plant's worst ticks go."""
+    import numpy as np
+
+    from tmd_plant_sim.realtime_driver import PHASES
+
+    if not os.path.exists(path):
+        return "–"
+    d = np.load(path)
+    n = min(len(d["compute"]), *(len(d[p]) for p in PHASES))
+    phases = np.stack([d[p][-n:] for p in PHASES])
+    long = d["compute"][-n:] > float(np.median(np.diff(d["starts"])))
+    worst = np.argmax(phases[:, long], axis=0)
+    counts = {PHASES[i]: int((worst == i).sum()) for i in range(len(PHASES))}
+    return f"{int(long.sum())}: " + ", ".join(f"{p} {c}" for p, c in sorted(counts.items(), key=lambda x: -x[1]) if c)
+
+
 def plant_late_ticks(bag: str, probe_path: str) -> tuple[int, int] | None:
     """The realtime plant's late ticks read from the bag, and how many fell in a gap of the machine
     probe at ``probe_path`` (soak.py's: SCHED_FIFO 90 on the plant's CPU, above every loop).
@@ -397,6 +415,7 @@ def _measure(out: str, hog: bool, run, storm: Storm | None = None, probe: bool =
     ctrl["stale_while_running"] = stale_while_running(os.path.join(out, "run"))
     ctrl["dds_policy"] = " / ".join(dds.seen.get(role, "–") for role in ("plant", "controller"))
     plant = _summary(os.path.join(out, "logs", "run_plant.log"))
+    plant["long_ticks"] = plant_long_ticks(os.path.join(out, "plant_ticks.npz"))
     if probes:
         plant["late_ticks_probe"] = plant_late_ticks(os.path.join(out, "run"),
                                                      os.path.join(out, f"machine_probe_cpu{PLANT_CPU}.txt"))
@@ -433,6 +452,7 @@ def run_variant(name: str, seconds: float, hog: bool, live: bool = False, probe:
     scenario = os.path.join(out, "scenario.yaml")
     with open(scenario, "w") as f:
         yaml.safe_dump(doc, f)
+    env = {**env, "TMD_BENCH_TICKS_FILE": os.path.join(out, "plant_ticks.npz")}  # the plant's every tick
     saved = {k: os.environ.get(k) for k in env}
     os.environ.update(env)
     port, client, result = _live_client(out) if live else (None, None, None)
@@ -548,6 +568,8 @@ def main() -> int:
          lambda r: f"{_f(r['plant'], 'period_err_p99_us')} / {_f(r['plant'], 'period_err_max_us')}"),
         ("plant rate [Hz] / overruns",
          lambda r: f"{_f(r['plant'], 'rate_hz', '{:.1f}')} / {_f(r['plant'], 'overruns')}"),
+        ("plant ticks longer than a period: count: the phase that took most of each",
+         lambda r: r["plant"].get("long_ticks", "–")),
         ("plant late ticks (bag) / of them in a machine stall (--probe: CPU-0 probe at SCHED_FIFO 90)",
          lambda r: "{} / {}".format(*r["plant"]["late_ticks_probe"]) if r["plant"].get("late_ticks_probe")
          else "–"),
