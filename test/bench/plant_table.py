@@ -7,8 +7,9 @@ the time to tabulate one block of 8, 16, 32, 64 and 256 steps (`tmd_plant_sim.pl
 what a realtime tick pays once per block after it published), p50 and max [µs] over N blocks and
 per step; the baseline (default d2df188, before the recurrence ran on s and ṡ together) is an
 unpacked `git archive` measured in the same run, the two trees alternating round by round. Each
-tree also checks its blocks equal the other's float for float (the optimisation changes no value).
-No ROS.
+tree also checks its blocks equal the other's float for float (the optimisation changes no value),
+and this tree prints the cost of each part of a block, as the realtime plant computes them one
+per tick (`PlantIntegrator.prepare`). No ROS.
 """
 from __future__ import annotations
 
@@ -43,6 +44,17 @@ for steps in %r:
     out["times"][steps] = ts
 tab = _StepTable(sim, 2000, 64)
 out["values"] = [tab.F, tab.z0, tab.v0, [[list(s) for s in st] for st in tab.stages]]
+if "at_once" in _StepTable.__init__.__code__.co_varnames:  # a tree whose realtime plant tabulates in parts
+    parts, k = [], 3000
+    for _ in range(int(sys.argv[2])):
+        tab, j = _StepTable(sim, k, 64, at_once=False), 0
+        while not tab.ready:
+            t0 = time.perf_counter()
+            tab.advance()
+            parts.append((j, time.perf_counter() - t0))
+            j += 1
+        k += 64
+    out["parts"] = parts
 print(json.dumps(out))
 """ % (BLOCKS,)
 
@@ -64,13 +76,15 @@ def main() -> int:
     trees = {"this tree": ROOT, a.baseline: checkout(a.baseline)}
     print(f"load average at start: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
     times = {name: {s: [] for s in BLOCKS} for name in trees}
-    values = {}
+    values, parts = {}, {}
     for _ in range(a.rounds):
         for name, root in trees.items():
             r = run_round(root, a.blocks)
             for s in BLOCKS:
                 times[name][s] += r["times"][str(s)]
             values[name] = r["values"]
+            for j, t in r.get("parts", []):
+                parts.setdefault((name, j), []).append(t)
     same = values["this tree"] == values[a.baseline]
     print(f"one block of disturbances (default scenario, 1 kHz), {a.rounds} x {a.blocks} blocks per size and tree:")
     print("| steps | " + " | ".join(f"{n}: p50 / max [µs] (per step)" for n in trees) + " |")
@@ -82,6 +96,13 @@ def main() -> int:
             p50 = ts[len(ts) // 2] * 1e6
             cells.append(f"{p50:.0f} / {ts[-1] * 1e6:.0f} ({p50 / s:.1f})")
         print(f"| {s} | " + " | ".join(cells) + " |")
+    for name in trees:
+        js = sorted(j for n, j in parts if n == name)
+        if js:
+            cells = [f"{sorted(parts[name, j])[len(parts[name, j]) // 2] * 1e6:.0f} / {max(parts[name, j]) * 1e6:.0f}"
+                     for j in js]
+            print(f"{name}: a 64-step block in the parts a realtime tick computes one at a time, p50 / max [µs]: "
+                  + ", ".join(cells))
     print(f"the two trees' 64-step blocks are {'equal float for float' if same else 'DIFFERENT'}")
     print(f"load average at end: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
     return 0 if same else 1
