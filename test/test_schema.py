@@ -193,21 +193,28 @@ def _design_file(tmp_path, name, value) -> str:
 def test_out_of_range_is_refused_offline_and_by_the_node_with_one_message(p, tmp_path, capsys):
     """tmd-design (its main, as the CLI runs it) and a ControllerNode given the same value as an override
     (what a params file or -p gives it) both refuse it, with the same words: name, value, range."""
+    value = _above(p)
+    offline, on_node = _refusals(tmp_path, capsys, p.name, value)
+    expected = f"{p.name} = {value:g}: must be in {'(' if p.above else '['}{p.range[0]:g}, {p.range[1]:g}]"
+    assert expected in offline
+    assert expected in on_node and on_node in offline
+
+
+def _refusals(tmp_path, capsys, name: str, value) -> tuple[str, str]:
+    """What tmd-design prints refusing a file with ``name: value`` (it must exit 1), and the message of
+    the ValueError a ControllerNode given the same value raises."""
     from tmd_control.ros.controller_node import ControllerNode
     from tmd_control.tools import design
 
-    value = _above(p)
-    assert design.main([_design_file(tmp_path, p.name, value)]) == 1
+    assert design.main([_design_file(tmp_path, name, value)]) == 1
     offline = capsys.readouterr().err
-    expected = f"{p.name} = {value:g}: must be in {'(' if p.above else '['}{p.range[0]:g}, {p.range[1]:g}]"
-    assert expected in offline
     ros = Ros()
     try:
         with pytest.raises(ValueError) as e:
-            ControllerNode(context=ros.context, parameter_overrides=overrides({**controller_params(), p.name: value}))
+            ControllerNode(context=ros.context, parameter_overrides=overrides({**controller_params(), name: value}))
     finally:
         ros.close()
-    assert expected in str(e.value) and str(e.value) in offline
+    return offline, str(e.value)
 
 
 CHOSEN = [p for p in CONTROLLER_ALL if p.choices is not None]
@@ -218,21 +225,11 @@ PLANT_CHOSEN = [p for p in PLANT_SIM if p.choices is not None]
 def test_a_string_outside_the_choices_is_refused_offline_and_by_the_node_with_one_message(p, tmp_path, capsys):
     """tmd-design and a ControllerNode given the same typo (realtime.tick: 'cc', control.mode: 'realtimee', ...)
     both refuse it at start with the same words: name, value, the allowed values."""
-    from tmd_control.ros.controller_node import ControllerNode
-    from tmd_control.tools import design
-
     value = _typo(p)
-    assert design.main([_design_file(tmp_path, p.name, value)]) == 1
-    offline = capsys.readouterr().err
+    offline, on_node = _refusals(tmp_path, capsys, p.name, value)
     expected = _not_one_of(p, value)
     assert expected in offline
-    ros = Ros()
-    try:
-        with pytest.raises(ValueError) as e:
-            ControllerNode(context=ros.context, parameter_overrides=overrides({**controller_params(), p.name: value}))
-    finally:
-        ros.close()
-    assert str(e.value) == expected and str(e.value) in offline
+    assert on_node == expected and on_node in offline
 
 
 @pytest.mark.parametrize("p", PLANT_CHOSEN, ids=lambda p: p.name)
