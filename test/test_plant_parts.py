@@ -237,3 +237,12 @@ def test_lockstep_run_ends_only_when_the_recorder_has_the_last_step():
                          timeout=0.05, stop=stop, logger=Log(), on_error=pytest.fail, flow=f)
     drv.run()
     assert drv.finished and rig.k == 10 and f.recorded_k == 9 and rec.written == 9  # 3 behind at the last step
+
+
+def test_recorder_flow_waits_for_the_recorders_word_before_step_0():
+    rec = Progress([None, None, -1])  # the recorder says it is ready (step -1: nothing written) at the 3rd look
+    f, log, clock = flow(rec)
+    assert f.wait_for_ready(2.0) and f.recorded_k == -1 and rec.takes == 3 and clock[0] == 0.5  # two waits of 0.25 s
+    silent = Progress([])
+    g, _, gclock = flow(silent)
+    assert not g.wait_for_ready(1.0) and gclock[0] == 1.0 and silent.takes == 5  # looks at 0, .25, .5, .75, 1 s

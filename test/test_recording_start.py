@@ -56,3 +56,20 @@ def test_every_topic_of_a_lockstep_bag_starts_at_step_0(procs, tmp_path, hogs):
         found.append(_problems(bag))
         print(f"run {i}: {found[-1] or 'every topic complete from step 0'}")
     assert found == [{}] * RUNS, found
+
+
+def test_the_recorder_is_ready_when_every_rig_topic_it_records_has_its_publishers():
+    from tmd_control.ros.recorder_node import KNOWN, unmatched_rig_topics
+
+    every = set(KNOWN)
+    two = {"clock", "ground_truth", "disturbance_force", "actuator_force", "relative_displacement",
+           "relative_velocity"}
+    assert unmatched_rig_topics(every, two) == []
+    assert unmatched_rig_topics(every, two - {"actuator_force"}) == ["actuator_force"]  # the controller's
+    assert unmatched_rig_topics(every, two - {"clock", "relative_velocity"}) == ["clock", "relative_velocity"]
+    one = {"clock", "ground_truth", "disturbance_force", "actuator_force", "joint_states"}  # sim.sensor_form
+    assert unmatched_rig_topics(every, one) == []
+    assert unmatched_rig_topics(every, one - {"joint_states"}) == ["relative_displacement", "relative_velocity"]
+    # a recorder of some topics waits for those only
+    assert unmatched_rig_topics({"ground_truth", "design"}, {"ground_truth"}) == []
+    assert unmatched_rig_topics({"ground_truth", "clock"}, set()) == ["clock", "ground_truth"]

@@ -55,6 +55,8 @@ SCHEMA = PLANT_SIM
 STATE_NAMES = ("main_mass", "tmd")
 TRUTH_NAMES = ("floor", "main_mass", "tmd")
 LOOP_THREAD = "tmd_plant_loop"  #: the realtime loop's thread (its OS name too)
+#: a recorder's own time [s, wall] to say it is ready for step 0 once the controller is matched
+RECORDER_READY_S = 5.0
 #: statistics rings: two minutes at 1 kHz for the run's mode, one sample for the other's
 WINDOW = 120_000
 
@@ -353,29 +355,66 @@ class PlantNode(Node):
             self.get_logger().info("actuator commands again: command watchdog cleared")
 
     # --- the peers ----------------------------------------------------------------------------
-    def _connected(self) -> bool:
-        """Our sensors' readers (the controller, and a recorder if waited for) and our own force
-        subscription's publisher are matched."""
-        readers = 2 if self.wait_recorder else 1
-        recorder = self.pub_truth.get_subscription_count() > 0 if self.wait_recorder else True
-        return (self.pub_disp.get_subscription_count() >= readers and self.pub_vel.get_subscription_count() >= readers
-                and self.poll_force.sub.get_publisher_count() > 0 and recorder)
+    def _unmatched(self) -> list[str]:
+        """The peers not matched yet, each named: our publishers with fewer readers matched than the
+        controller (and with sim.wait_for_recorder the recorder) need, or, waiting for a recorder,
+        than the ROS graph shows (a volatile writer gives a reader it matches late nothing), and our
+        actuator_force subscription while it has no publisher (the controller)."""
+        rec = 1 if self.wait_recorder else 0
+        sensors = [self.pub_disp] if self.pub_vel is self.pub_disp else [self.pub_disp, self.pub_vel]
+        need = [(p, 1 + rec) for p in sensors] + [(self.pub_truth, rec), (self.pub_dist, rec)]
+        if self.pub_clock is not None:
+            need.append((self.pub_clock, rec))
+        out = []
+        for pub, n in need:
+            if self.wait_recorder:
+                n = max(n, self.count_subscribers(pub.topic_name))
+            matched = pub.get_subscription_count()
+            if matched < n:
+                out.append(f"{pub.topic_name} ({matched} of {n} readers matched)")
+        if self.poll_force.sub.get_publisher_count() == 0:
+            out.append(f"{self.poll_force.sub.topic_name} (no publisher)")
+        return out
+
+    def _wait_unmatched(self, t_end: float) -> list[str]:
+        """Wait until every peer is matched or ``t_end`` (monotonic); what is still unmatched."""
+        while (left := self._unmatched()) and time.monotonic() < t_end:
+            if self._stop.wait(0.01):
+                return []
+        return left
 
     def _wait_for_controller(self) -> None:
-        """Wait for the peers before step 0; SIGINT (``interrupt``) ends the wait at once."""
+        """Wait for the peers before step 0 (at most sim.wait_for_controller; a recorder gets at least
+        RECORDER_READY_S of its own), so that every reader has every step; SIGINT (``interrupt``) ends
+        the wait at once. Lockstep with a recorder: also its word that it has matched the publishers of
+        every topic it records (the controller's force too, which only the recorder's side can see)."""
         if self.wait_connect <= 0:
             return
         t_end = time.monotonic() + self.wait_connect
-        while not self._connected() and time.monotonic() < t_end:
-            if self._stop.wait(0.01):
-                return
-        if self._connected():
-            time.sleep(0.1)  # let the other direction and other listeners match too
-            if self.wait_recorder and self.flow is not None:
-                self.flow.wait_for_publisher()
-        else:
-            self.get_logger().warning(f"no controller connected within {self.wait_connect:g} s; starting "
-                                      f"anyway ({'forces will be missed' if self.mode == 'lockstep' else 'passive'})")
+        left = self._wait_unmatched(t_end)
+        if self._stop.is_set():
+            return
+        if left:
+            self.get_logger().warning(f"peers not matched within {self.wait_connect:g} s: {', '.join(left)}; "
+                                      f"starting anyway ({'forces will be missed, ' if self.mode == 'lockstep' else ''}"
+                                      f"a bag may lack the first steps)")
+            return
+        time.sleep(0.1)  # let the other direction (the controller's force writer to our reader) match too
+        if not (self.wait_recorder and self.flow is not None):
+            return
+        t_rec = max(t_end, time.monotonic() + RECORDER_READY_S)
+        waited = t_rec - time.monotonic()
+        if not self.flow.wait_for_ready(waited):
+            if not self._stop.is_set():
+                self.get_logger().warning(
+                    f"no recorder said it is ready (its first recorder_progress: every topic it records matched) "
+                    f"within {waited:.1f} s; starting anyway: its bag may lack the first steps of some "
+                    f"topics (the recorder's log names them)")
+            return
+        left = self._wait_unmatched(t_rec)  # the recorder's readers the graph has shown since
+        if left:
+            self.get_logger().warning(f"the recorder is ready but not every reader is matched: {', '.join(left)}; "
+                                      f"starting anyway: a bag may lack the first steps of these")
 
     def _publish_diagnostics(self) -> None:
         rig = self.rig

@@ -77,14 +77,18 @@ class RecorderFlow:
         self._no_recorder_until = k + RETRY_STEPS
         self._stalled = stalled and not gone
 
-    def wait_for_publisher(self, timeout: float = 2.0) -> None:
-        """Before step 0: a recorder that listens must have its recorder_progress matched, or the
-        first steps would not be held for it."""
+    def wait_for_ready(self, timeout: float) -> bool:
+        """Before step 0: wait for the recorder's first recorder_progress, which it sends once its
+        readers have matched the publishers of every rig topic it records (step -1: nothing written
+        yet); True when it came within ``timeout`` [s] (False: timed out or stopped)."""
         t_end = self.clock() + timeout
-        while self.publisher_count() == 0 and self.clock() < t_end:
-            if self.stop.wait(0.01):
-                return
-        if self.publisher_count() == 0:
-            self.logger.warning(f"a recorder listens but publishes no recorder_progress within {timeout:g} s "
-                                f"(not a tmd_recorder?): steps are not held for it, so under load its bag "
-                                f"may miss some")
+        while not self.stop.is_set():
+            k = self.take_progress()
+            if k is not None:
+                self.recorded_k = k
+                return True
+            left = t_end - self.clock()
+            if left <= 0:
+                return False
+            self.wait(min(left, 0.1))
+        return False

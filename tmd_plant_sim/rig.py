@@ -42,8 +42,9 @@ SIM = [
       "(the drive holds the last force until its watchdog, actuator.command_timeout)", (0.0, 60.0)),
     P("sim.wait_for_controller", 10.0, "wait this long [s, wall] for a controller to connect before "
       "step 0 (then start anyway, with a warning); 0 = start at once", (0.0, 600.0), read_only=True),
-    P("sim.wait_for_recorder", False, "also wait for a recorder (a second subscriber of the sensors and "
-      "one of ground_truth) before step 0, so a bag holds the run from its start", read_only=True),
+    P("sim.wait_for_recorder", False, "also wait for a recorder before step 0 (every plant topic's readers "
+      "matched; lockstep: the recorder's word that it has matched every topic it records), so a bag holds "
+      "the run from its start", read_only=True),
     P("sim.recorder_lag", 50, "lockstep: publish step k only once a recorder has written step k - this "
       "(its recorder_progress), so no queue (100 deep) wraps and the bag holds every step; 0 = never "
       "wait for a recorder. Without a recorder it costs nothing; realtime never waits", (0, 90),

@@ -47,7 +47,7 @@ from tmd_control.ros.force_output import ForceOutput
 from tmd_control.ros.live_tuning import REPORT_THREAD, DesignReports, LiveTuning
 from tmd_control.ros.lockstep_responder import LockstepResponder
 from tmd_control.ros import qos as rq
-from tmd_control.ros.polling import LATCHED_QOS, SENSOR_QOS, Waiter, io_node
+from tmd_control.ros.polling import LATCHED_QOS, Waiter, io_node
 from tmd_control.ros.sensor_input import SensorInput, subscribe
 from tmd_control.ros.process import Interrupted, exit_process, run_node, stop_mark
 
@@ -134,7 +134,7 @@ class ControllerNode(LifecycleNode):
 
     def _create_publishers(self, design_text: str):
         """The design (latched, published now), /diagnostics; returns the actuator_force publisher."""
-        pub_force = rq.publisher(self, WrenchStamped, "actuator_force", SENSOR_QOS)
+        pub_force = rq.publisher(self, WrenchStamped, "actuator_force", rq.force_publisher(self.mode))
         self.pub_design = rq.publisher(self, String, "design", LATCHED_QOS)
         # before the sensor subscriptions: a lockstep plant starts when they match
         self.pub_design.publish(String(data=design_text))

@@ -33,6 +33,15 @@ SENSOR_SUBSCRIPTION = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFF
 #: ``recorder_progress`` (lockstep flow control, ``sim.recorder_lag``, which must stay below
 #: RELIABLE_DATA's depth): only the newest matters, and it must arrive (a waiting plant needs it)
 PROGRESS_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+#: the lockstep controller's ``actuator_force``: RELIABLE_DATA, transient local. Each force answers
+#: one simulated step, a record rather than live data, and no one but the controller's own process
+#: sees whether its writer has matched a recorder's reader yet (the recorder sees only its own side,
+#: the plant nothing): a reader matched after the first steps still gets them from the writer's
+#: history (up to its depth; the recorder's progress counts the force, so the plant never runs that
+#: far ahead). Volatile readers (the plant, a live view) match it and get nothing old. Realtime
+#: keeps RELIABLE_DATA: live commands, where a late reader wants only new ones.
+LOCKSTEP_FORCE = QoSProfile(depth=RELIABLE_DATA.depth, reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: latched topics (``design``): a late subscriber still gets the newest message
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: the policies a user may override on every topic (QoSOverridingOptions.with_default_policies)
@@ -42,6 +51,11 @@ OVERRIDABLE = (QoSPolicyKind.HISTORY, QoSPolicyKind.DEPTH, QoSPolicyKind.RELIABI
 def sensor_subscription(mode: str) -> QoSProfile:
     """The sensor subscriptions' profile in ``mode``: best effort in realtime, reliable in lockstep."""
     return SENSOR_SUBSCRIPTION if mode == "realtime" else RELIABLE_DATA
+
+
+def force_publisher(mode: str) -> QoSProfile:
+    """The controller's ``actuator_force`` publisher in ``mode``: LOCKSTEP_FORCE in lockstep, else RELIABLE_DATA."""
+    return LOCKSTEP_FORCE if mode == "lockstep" else RELIABLE_DATA
 
 
 def describe(q: QoSProfile) -> str:

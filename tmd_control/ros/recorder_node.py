@@ -24,7 +24,11 @@ that never reached the bag (a queue wrapped, the transport dropped it); it is wa
 per topic at the end and written in metadata.yaml's ``custom_data`` (``lost_messages``). In
 lockstep nothing is lost at all: after each poll the recorder publishes
 ``recorder_progress`` (the newest step it has written on every plant topic it records), and
-the plant holds step k until the recorder has written step k - ``sim.recorder_lag``. A
+the plant holds step k until the recorder has written step k - ``sim.recorder_lag``; before
+step 0 it waits for the recorder's word that its readers have matched the publishers of every rig
+topic it records (its first ``recorder_progress``, step -1), and with ``time: sim`` the
+controller's transient-local force is subscribed transient local, so forces its writer sent
+before it matched us still arrive (tmd_control.ros.qos.LOCKSTEP_FORCE). A
 realtime plant never waits (a physical plant does not): there a slow recorder loses
 messages, counted.
 """
@@ -80,6 +84,15 @@ PLANT_STEP = ("relative_displacement", "relative_velocity", "joint_states", "gro
               "clock")
 #: topics with one publisher each, whose sequence numbers are counted for gaps (lost messages)
 SEQUENCED = set(PLANT_STEP) | {"actuator_force"}
+#: a lockstep rig's topics with one message per step, the sensors aside (they come in one of
+#: SENSOR_FORMS): the recorder says it is ready for step 0 once it has matched the publishers of each
+RIG_STEP = ("clock", "ground_truth", "disturbance_force", "actuator_force")
+#: the sensors' two forms (sim.sensor_form, input.form): a rig publishes one of them
+SENSOR_FORMS = (("relative_displacement", "relative_velocity"), ("joint_states",))
+#: recorder_progress before any step is written: "ready, step -1" (-1 ns // Ts = -1)
+NOTHING_WRITTEN_NS = -1
+#: warn when a lockstep plant has waited this long [s] for the recorder to be ready
+UNREADY_WARN_S = 3.0
 SCHEMA = [
     rp.P("topics", list(KNOWN), "topics to record (of: " + ", ".join(KNOWN) + ")", read_only=True),
     rp.P("out", "", "bag directory; empty = bags/run_YYYYmmdd_HHMMSS", read_only=True),
@@ -114,6 +127,18 @@ def offered_qos(infos) -> list[dict]:
             for q in (info.qos_profile for info in infos)]
 
 
+def unmatched_rig_topics(recorded, matched) -> list[str]:
+    """The lockstep rig's topics among ``recorded`` (relative names) whose publishers are not all
+    matched yet (not in ``matched``): each of RIG_STEP, and the sensors of one of SENSOR_FORMS
+    (the form of which one has matched, else the first recorded)."""
+    missing = [t for t in RIG_STEP if t in recorded and t not in matched]
+    forms = [f for f in ([t for t in form if t in recorded] for form in SENSOR_FORMS) if f]
+    if forms and not any(all(t in matched for t in f) for f in forms):
+        started = [f for f in forms if any(t in matched for t in f)] or forms
+        missing += [t for t in started[0] if t not in matched]
+    return missing
+
+
 class RecorderNode(Node):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
@@ -139,6 +164,7 @@ class RecorderNode(Node):
             raise ValueError(str(e)) from None
         self.io = io_node(self)
         self.subs = []
+        self.rig: dict[str, PolledSubscription] = {}  #: relative name → subscription, of the rig's step topics
         self.sequenced: dict[str, PolledSubscription] = {}  #: topic → its subscription, counted for gaps
         self.shared: set[str] = set()  #: sequenced topics seen with more than one publisher: not counted
         self.newest: dict[str, int | None] = {}  #: plant topic → stamp of the newest message written [ns]
@@ -149,15 +175,20 @@ class RecorderNode(Node):
         for topic in values["topics"]:
             cls, has_header, sim_stamped = KNOWN[topic]
             latched = topic in LATCHED
+            # simulated time records a lockstep rig, whose controller's force is transient local
+            # (tmd_control.ros.qos.LOCKSTEP_FORCE): its first steps reach us even if we match it late
+            durable = latched or (self.sim_time and topic == "actuator_force")
             qos = QoSProfile(depth=1 if latched else 1000, reliability=ReliabilityPolicy[reliability.upper()]
                              if topic in SENSORS else ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE)
             sub = PolledSubscription(self.io, cls, topic, qos)
             name = sub.sub.topic_name
             self.subs.append((name, sub, has_header, sim_stamped, cls is Clock))
             if topic in SEQUENCED:
                 self.sequenced[name] = sub
-            if topic in PLANT_STEP:
+            if topic in SEQUENCED | {"joint_states"}:
+                self.rig[topic] = sub
+            if topic in PLANT_STEP or topic == "actuator_force":
                 self.newest[name] = None
             self.types[name] = _type_name(cls)
             if latched:
@@ -167,9 +198,14 @@ class RecorderNode(Node):
             except BagError as e:
                 raise ValueError(str(e)) from None
         # lockstep flow control: the plant waits on it (only when someone listens, so realtime pays nothing)
-        self.pub_progress = rq.publisher(self, Clock, "recorder_progress", PROGRESS_QOS) if self.newest else None
+        self.pub_progress = rq.publisher(self, Clock, "recorder_progress", PROGRESS_QOS) \
+            if any(t in PLANT_STEP for t in values["topics"]) else None
         rq.refuse_unknown_overrides(self)  # every topic exists now
         self._progress_listened = False
+        self._listeners = 0  # recorder_progress subscriptions matched (lockstep plants)
+        self._announced = False  # the listening plant was told we are ready (NOTHING_WRITTEN_NS)
+        self._awaited: set[str] = set()  # the step topics matched when we said so: progress counts each
+        self._unready_since: float | None = None
         self._progress_sent: int | None = None
         self.clock_ns = 0
         self._matched: set[str] = set()
@@ -192,7 +228,8 @@ class RecorderNode(Node):
 
     def _poll(self, k: int, deadline: float) -> None:
         with self._lock:
-            if k % 50 == 0:
+            # every 20 ms while a lockstep plant waits for us to be ready for step 0, else every 0.1 s
+            if k % (10 if self._progress_listened and not self._announced else 50) == 0:
                 self._report_matches()
             for name, sub, has_header, sim_stamped, is_clock in self.subs:
                 counted = name in self.sequenced and name not in self.shared
@@ -204,9 +241,12 @@ class RecorderNode(Node):
             self._report_lost()
 
     def _publish_progress(self) -> None:
-        """recorder_progress: the stamp of the newest step written on every plant topic that has
-        sent one (the lockstep plant holds its next steps on it)."""
-        if not self._progress_listened:
+        """recorder_progress: the stamp of the newest step written on every step topic matched when we
+        said we were ready (the controller's force too), once each has one, else on every one that has
+        (the lockstep plant holds its next steps on it); before the first, once: ready."""
+        if not self._progress_listened or not self._announced:
+            return
+        if any(self.newest[n] is None for n in self._awaited):
             return
         written = [t for t in self.newest.values() if t is not None]
         if not written:
@@ -246,7 +286,38 @@ class RecorderNode(Node):
                     self.shared.discard(name)
                     sub.forget_sequence()
         if self.pub_progress is not None:
-            self._progress_listened = self.pub_progress.get_subscription_count() > 0
+            listeners = self.pub_progress.get_subscription_count()
+            if listeners > self._listeners:  # a new lockstep plant: it starts from nothing written
+                self._announced, self._progress_sent, self._unready_since = False, None, None
+                self.newest = dict.fromkeys(self.newest)
+            self._listeners = listeners
+            self._progress_listened = listeners > 0
+            if self._progress_listened and not self._announced:
+                self._announce_ready()
+
+    def _announce_ready(self) -> None:
+        """Tell the listening lockstep plant that we are ready for step 0 (recorder_progress of step
+        -1, nothing written) once our readers have matched every publisher the graph shows of each
+        rig topic we record, the controller's force included: the plant holds step 0 until then, as
+        a volatile writer gives a reader it matches late nothing (only the writer's own process can
+        see its side of the match; the plant checks its own writers, this side covers the controller's)."""
+        matched = {t for t, sub in self.rig.items()
+                   if sub.sub.get_publisher_count() >= max(1, self.io.count_publishers(sub.sub.topic_name))}
+        missing = unmatched_rig_topics(set(self.rig), matched)
+        if not missing:
+            self._awaited = {self.rig[t].sub.topic_name for t in matched} & set(self.newest)
+            self.pub_progress.publish(cdr.encode_clock(NOTHING_WRITTEN_NS))
+            self._announced = True
+            self.get_logger().info("every rig topic's publishers matched: told the lockstep plant we are "
+                                   "ready for step 0")
+            return
+        now = time.monotonic()
+        if self._unready_since is None:
+            self._unready_since = now
+        elif now - self._unready_since > UNREADY_WARN_S:
+            self.get_logger().warning(f"a lockstep plant waits for this recorder, which has matched no publisher "
+                                      f"yet of {missing} (is the controller running, in this namespace?)")
+            self._unready_since = float("inf")  # once
 
     def _add_topic(self, name: str) -> None:
         """Enter a topic in the bag with its publishers' offered QoS (rosbag2: at discovery)."""
