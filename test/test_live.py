@@ -107,20 +107,15 @@ def decoded_bag(data: dict, schemas: dict) -> dict:
 
 
 def same_but_edges(a: list, b: list, tail: int) -> bool:
-    """a and b are the same messages, bytes and order, but that either may lack the other's first
-    message and up to ``tail`` of its last ones. Two lockstep runs of one scenario give the same
-    bytes, but the rig's bag at its edges is a race, with or without the bridge: step 0 is
-    published once the plant's sensor writers have matched the readers, but the /clock and the
-    controller's force writers may match the recorder's readers later (a volatile writer keeps
-    nothing for a reader it has not matched yet); at the end the plant waits until the recorder
-    has written its last step (RecorderFlow.drain), but the last force races the recorder's stop.
-    A message changed, added or reordered anywhere else is still a difference (each has its own stamp)."""
-    for sa, sb in ((0, 0), (1, 0), (0, 1)):  # never both: that would hide a changed first message
-        x, y = a[sa:], b[sb:]
-        n = min(len(x), len(y))
-        if abs(len(x) - len(y)) <= tail and x[:n] == y[:n]:
-            return True
-    return False
+    """a and b are the same messages, bytes and order, but that either may lack up to ``tail`` of the
+    other's last ones. Two lockstep runs of one scenario give the same bytes from step 0 (the plant
+    starts once every writer has matched the recorder, and the recorder's word says the controller's
+    force is matched too: test_recording_start); at the end the plant waits until the recorder has
+    written its last step (RecorderFlow.drain), but the controller's final zero force, sent as it
+    stops, races the recorder's stop. A message changed, added, lost or reordered anywhere else is a
+    difference (each has its own stamp)."""
+    n = min(len(a), len(b))
+    return abs(len(a) - len(b)) <= tail and a[:n] == b[:n]
 
 
 def key(topic, m):
@@ -143,7 +138,7 @@ def test_client_sees_the_bags_values_and_the_bag_is_the_same_without_the_bridge(
     assert leftovers(tmp_path) == []
 
     # the rig is unaffected: bridge, client and bad clients or not, the lockstep bag is the same
-    # (but for a topic's first or last message, which a rig's bag may lack either way: same_but_edges)
+    # (but for the stop's force, which races the recorder's stop: same_but_edges)
     tail = 1  # the stop's force
     plain_data, _ = read_bag(tmp_path / "plain" / "run")
     live_data, schemas = read_bag(tmp_path / "live" / "run")
@@ -172,8 +167,8 @@ def test_client_sees_the_bags_values_and_the_bag_is_the_same_without_the_bridge(
         in_bag = [key(topic, m) in want for m in got]
         if topic == "/diagnostics":  # published with depth 10, no flow control: at load 16 the bag once
             assert sum(in_bag) >= 0.9 * len(got), (sum(in_bag), len(got))  # lacked one the bridge forwarded
-        else:  # a message the bag lacks only at the first or the last (same_but_edges)
-            assert all(in_bag[1:-1]), (topic, in_bag.count(False))
+        else:  # a message the bag lacks only at the last (same_but_edges)
+            assert all(in_bag[:-1]), (topic, in_bag.count(False))
         if topic not in ("/diagnostics", "/design"):  # one message per step: nearly all of them arrive
             assert len(got) >= 0.5 * len(bag[topic]), (topic, len(got), len(bag[topic]))
     # the bad clients were answered or dropped, and the bridge kept serving afterwards
