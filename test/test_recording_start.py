@@ -73,3 +73,24 @@ def test_the_recorder_is_ready_when_every_rig_topic_it_records_has_its_publisher
     # a recorder of some topics waits for those only
     assert unmatched_rig_topics({"ground_truth", "design"}, {"ground_truth"}) == []
     assert unmatched_rig_topics({"ground_truth", "clock"}, set()) == ["clock", "ground_truth"]
+
+
+def test_without_a_recorder_the_plant_waits_its_bound_and_names_what_did_not_match(procs):
+    import re
+    import time
+
+    ctrl = procs("tmd-controller", "--params-file", CTRL_YAML, "-p", "control.mode:=lockstep")
+    assert wait_for(lambda: "design valid" in ctrl.text(), 30), ctrl.text()
+    t0 = time.monotonic()
+    plant = procs("tmd-plant-sim", "--params-file", PLANT_YAML, "-p", "sim.mode:=lockstep", "-p", "sim.duration:=0.05",
+                  "-p", "sim.wait_for_recorder:=true", "-p", "sim.wait_for_controller:=4.0")
+    assert plant.wait(60) == 0, plant.text()
+    took = time.monotonic() - t0
+    text = plant.text()
+    # no recorder: each topic a recorder must read is named with its readers (the controller's, if
+    # discovery found it within the bound, is one of the sensors' two)
+    assert re.search(r"peers not matched within 4 s: /relative_displacement \([01] of 2 readers matched\), "
+                     r"/relative_velocity \([01] of 2 readers matched\), /ground_truth \(0 of 1 readers matched\)",
+                     text), text
+    assert "after 50 steps" in text
+    assert took < 25, took  # the 4 s bound, the process's start and at most a few missed forces: no hang

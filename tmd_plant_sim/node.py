@@ -357,14 +357,15 @@ class PlantNode(Node):
     # --- the peers ----------------------------------------------------------------------------
     def _unmatched(self) -> list[str]:
         """The peers not matched yet, each named: our publishers with fewer readers matched than the
-        controller (and with sim.wait_for_recorder the recorder) need, or, waiting for a recorder,
-        than the ROS graph shows (a volatile writer gives a reader it matches late nothing), and our
+        controller (and with sim.wait_for_recorder a recorder: the sensors and ground_truth) need, or,
+        waiting for a recorder, than the ROS graph shows (a volatile writer gives a reader it matches
+        late nothing; a recorder of some topics only is not waited for on the others), and our
         actuator_force subscription while it has no publisher (the controller)."""
         rec = 1 if self.wait_recorder else 0
         sensors = [self.pub_disp] if self.pub_vel is self.pub_disp else [self.pub_disp, self.pub_vel]
-        need = [(p, 1 + rec) for p in sensors] + [(self.pub_truth, rec), (self.pub_dist, rec)]
+        need = [(p, 1 + rec) for p in sensors] + [(self.pub_truth, rec), (self.pub_dist, 0)]
         if self.pub_clock is not None:
-            need.append((self.pub_clock, rec))
+            need.append((self.pub_clock, 0))
         out = []
         for pub, n in need:
             if self.wait_recorder:
@@ -395,9 +396,11 @@ class PlantNode(Node):
         if self._stop.is_set():
             return
         if left:
-            self.get_logger().warning(f"peers not matched within {self.wait_connect:g} s: {', '.join(left)}; "
-                                      f"starting anyway ({'forces will be missed, ' if self.mode == 'lockstep' else ''}"
-                                      f"a bag may lack the first steps)")
+            no_controller = self.poll_force.sub.get_publisher_count() == 0
+            self.get_logger().warning(
+                f"peers not matched within {self.wait_connect:g} s: {', '.join(left)}; starting anyway ("
+                + ("no controller: " + ("forces will be missed" if self.mode == "lockstep" else "passive")
+                   if no_controller else "a reader matched later misses the first steps") + ")")
             return
         time.sleep(0.1)  # let the other direction (the controller's force writer to our reader) match too
         if not (self.wait_recorder and self.flow is not None):
