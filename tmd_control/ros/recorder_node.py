@@ -96,8 +96,8 @@ UNREADY_WARN_S = 3.0
 SCHEMA = [
     rp.P("topics", list(KNOWN), "topics to record (of: " + ", ".join(KNOWN) + ")", read_only=True),
     rp.P("out", "", "bag directory; empty = bags/run_YYYYmmdd_HHMMSS", read_only=True),
-    rp.P("time", "wall", "log_time source: wall (receive time) | sim (simulated time, lockstep)",
-         read_only=True),
+    rp.P("time", "wall", "log_time source: wall (receive time) | sim (simulated time, lockstep: actuator_force "
+         "is then subscribed transient local, as the lockstep controller publishes it)", read_only=True),
     rp.P("sensor_reliability", "auto", "the sensor topics' subscriptions: auto (best_effort with time wall: a "
          "realtime rig, any driver matches; reliable with time sim: lockstep, every step) | reliable | "
          "best_effort; per topic: the qos_overrides.<topic>.subscription.* parameters", read_only=True),
@@ -299,8 +299,10 @@ class RecorderNode(Node):
         """Tell the listening lockstep plant that we are ready for step 0 (recorder_progress of step
         -1, nothing written) once our readers have matched every publisher the graph shows of each
         rig topic we record, the controller's force included: the plant holds step 0 until then, as
-        a volatile writer gives a reader it matches late nothing (only the writer's own process can
-        see its side of the match; the plant checks its own writers, this side covers the controller's)."""
+        a volatile writer gives a reader it matches late nothing. Only a writer's own process sees its
+        side of a match: the plant checks its own writers; the controller's may match us after its
+        first forces, which its transient-local history then delivers (qos.LOCKSTEP_FORCE), and
+        counting the force in our progress keeps the plant from running past that history."""
         matched = {t for t, sub in self.rig.items()
                    if sub.sub.get_publisher_count() >= max(1, self.io.count_publishers(sub.sub.topic_name))}
         missing = unmatched_rig_topics(set(self.rig), matched)
