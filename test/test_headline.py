@@ -58,8 +58,8 @@ def test_ida_pbc_attenuates_z1_rms_by_10_db_against_the_passive_tmd(tmp_path):
                 p.kill()
                 p.wait(10)
     passive, ida = (z1_from_bag(tmp_path / law / "run", f"/{law}/ground_truth") for law in ("passive", "ida_pbc"))
-    # lockstep: every step of the scenario's 20 s at 1 kHz is in both bags, the same count
-    assert len(passive) == len(ida) and len(passive) >= 19_000, (len(passive), len(ida))
+    # lockstep: every step of the scenario's 20 s at 1 kHz is in both bags (config/run_default.yaml, plant.yaml)
+    assert (len(passive), len(ida)) == (20_000, 20_000)
     rms = {name: math.sqrt(np.mean(z ** 2)) for name, z in (("passive", passive), ("ida_pbc", ida))}
     db = 20 * math.log10(rms["ida_pbc"] / rms["passive"])
     print(f"z1 RMS: passive {rms['passive'] * 1e3:.2f} mm, IDA-PBC {rms['ida_pbc'] * 1e3:.2f} mm: {db:+.1f} dB")
