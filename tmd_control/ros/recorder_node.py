@@ -229,7 +229,7 @@ class RecorderNode(Node):
     def _poll(self, k: int, deadline: float) -> None:
         with self._lock:
             # every 20 ms while a lockstep plant waits for us to be ready for step 0, else every 0.1 s
-            if k % (10 if self._progress_listened and not self._announced else 50) == 0:
+            if k % (10 if self._progress_listened and self._progress_sent is None else 50) == 0:
                 self._report_matches()
             for name, sub, has_header, sim_stamped, is_clock in self.subs:
                 counted = name in self.sequenced and name not in self.shared
@@ -294,6 +294,10 @@ class RecorderNode(Node):
             self._progress_listened = listeners > 0
             if self._progress_listened and not self._announced:
                 self._announce_ready()
+            elif self._progress_listened and self._progress_sent is None:
+                # again until the first step is written: a word sent before the plant's reader had
+                # matched our writer (it matches its own side later) would otherwise not reach it
+                self.pub_progress.publish(cdr.encode_clock(NOTHING_WRITTEN_NS))
 
     def _announce_ready(self) -> None:
         """Tell the listening lockstep plant that we are ready for step 0 (recorder_progress of step
