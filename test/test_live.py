@@ -165,8 +165,16 @@ def test_client_sees_the_bags_values_and_the_bag_is_the_same_without_the_bridge(
         assert got, topic
         assert all(want[key(topic, m)] == m for m in got if key(topic, m) in want), topic
         in_bag = [key(topic, m) in want for m in got]
-        if topic == "/diagnostics":  # published with depth 10, no flow control: at load 16 the bag once
-            assert sum(in_bag) >= 0.9 * len(got), (sum(in_bag), len(got))  # lacked one the bridge forwarded
+        if topic == "/diagnostics":
+            # volatile, 1 Hz per node: the bridge gets a node's first ones before the run starts, the recorder
+            # from when its reader matched that node's writer (the run's topics, not diagnostics, are what
+            # it waits for); from each node's first one in the bag on, published with depth 10 and no flow
+            # control (at load 16 the bag once lacked one the bridge forwarded)
+            first = {}
+            for k in want:
+                first[k[1]] = min(first.get(k[1], k[0]), k[0])
+            in_bag = [ok for m, ok in zip(got, in_bag) if key(topic, m)[0] >= first.get(key(topic, m)[1], 2**63)]
+            assert in_bag and sum(in_bag) >= 0.9 * len(in_bag), (sum(in_bag), len(in_bag))
         else:  # a message the bag lacks only at the last (same_but_edges)
             assert all(in_bag[:-1]), (topic, in_bag.count(False))
         if topic not in ("/diagnostics", "/design"):  # one message per step: nearly all of them arrive
