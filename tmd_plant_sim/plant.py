@@ -241,8 +241,9 @@ class PlantIntegrator:
             self._Bu, self._Bv = Bd[:, 0], Bd[:, 1]
         self._table: _StepTable | None = None
         self._next: _StepTable | None = None  #: the block after _table, begun by prepare()
-        #: steps of disturbance tabulated at once: :data:`REALTIME_TABLE_STEPS` in real time (a short
-        #: burst in one tick), :data:`TABLE_STEPS` offline and in lockstep (the values are the same)
+        #: steps of disturbance per table block: :data:`REALTIME_TABLE_STEPS` in real time (each block
+        #: computed ahead by :meth:`prepare`, a part a tick), :data:`TABLE_STEPS` offline and in lockstep
+        #: (the values are the same)
         self.table_steps = REALTIME_TABLE_STEPS
 
     @property

@@ -19,8 +19,8 @@ from tmd_control.runtime.rate_loop import PhaseTimes, Ring
 #: how long a late tick waits for the commands sent meanwhile (RealtimeDriver.await_sent_commands)
 CATCH_UP_DELIVERY_S = 0.02
 #: where a tick's time goes: catch-up (late ticks' missed periods), encode (four CDR messages),
-#: publish (four), take (the forces waiting), integrate (one RK4 period), tabulate (the next
-#: block of disturbances, once every table block, after publishing)
+#: publish (four), take (the forces waiting), integrate (one RK4 period), tabulate (a part of the
+#: next block of disturbances, after publishing: PlantIntegrator.prepare)
 PHASES = ("catch_up", "encode", "publish", "take", "integrate", "tabulate")
 
 
