@@ -194,6 +194,27 @@ def test_invalid_design_fails_configure(ros):
     assert node.core is None
 
 
+def test_a_configure_refused_after_the_publishers_exist_destroys_them_in_the_spin_thread(ros):
+    """A QoS override that matches nothing is refused once every topic exists, so the force, design and
+    diagnostics publishers are destroyed again. Configure runs in the main thread (as autostart's does)
+    while the executor spins the node in another: destroyed there, a publisher can vanish while the
+    executor adds its events to a wait set (InvalidHandle in the spin thread, seen once in 30 runs), so
+    the executor's own thread destroys them."""
+    node = make_controller(ros, **{"qos_overrides./relative_displacment.subscription.depth": 3})
+    destroyed_in = []
+    destroy = node.destroy_publisher
+
+    def recording(pub):
+        destroyed_in.append(threading.current_thread())
+        return destroy(pub)
+    node.destroy_publisher = recording
+    assert node.trigger_configure() != TransitionCallbackReturn.SUCCESS
+    assert len(destroyed_in) == 3  # actuator_force, design, /diagnostics
+    assert all(t is not threading.main_thread() for t in destroyed_in)
+    assert node.output is None and node.io is None and node.core is None
+    assert not [p for p in node.publishers if p.topic_name in ("/actuator_force", "/design", "/diagnostics")]
+
+
 def latched_design(ros) -> dict:
     """The design object a listener that joins after activation receives on the latched topic."""
     import json

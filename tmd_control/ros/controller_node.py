@@ -59,6 +59,7 @@ DIAG_THREAD = "tmd_control_diag"
 HELPER_THREADS = ("ros_spin", DIAG_THREAD, REPORT_THREAD)
 #: the realtime loop's OS thread: the Python tick's FixedRateLoop, the C tick's (ctick_src/loop.h)
 LOOP_THREADS = ("tmd_control_loop", "tmd_ctick_loop")
+SPIN_TASK_WAIT_S = 5.0  #: how long the main thread waits for the spinning executor to run a task it gave it
 
 
 def design_line(active: Active, mode: str) -> str:
@@ -124,7 +125,7 @@ class ControllerNode(LifecycleNode):
             self._create_parts(self._create_inputs())
         except ValueError as e:  # input.* or a QoS override that matches nothing
             self.get_logger().error(str(e))
-            self._destroy_interfaces()
+            self._in_spin_thread(self._destroy_interfaces)
             return TransitionCallbackReturn.FAILURE
         self.get_logger().info(design_line(active, self.mode))
         return TransitionCallbackReturn.SUCCESS
@@ -262,6 +263,25 @@ class ControllerNode(LifecycleNode):
             self.responder.stop()
         self.diagnostics.stop()
         self.reports.stop()
+
+    def _in_spin_thread(self, fn, timeout: float = SPIN_TASK_WAIT_S) -> None:
+        """Run ``fn`` in the thread that spins this node when called from the main thread while an
+        executor spins it in another (autostart's transitions under run_node): rclpy's executor fails
+        in its own thread (InvalidHandle) when a publisher whose events it is adding to its wait set
+        is destroyed meanwhile. From any other thread (a lifecycle request, in the spin thread), with
+        no executor, or when the executor has not run it within ``timeout`` (not spinning), here."""
+        executor = self.executor
+        if executor is not None and threading.current_thread() is threading.main_thread():
+            task = executor.create_task(fn)
+            end = time.monotonic() + timeout
+            while not task.done() and time.monotonic() < end:
+                time.sleep(0.005)
+            if task.done():
+                return
+            task.cancel()
+            self.get_logger().warning(f"the executor ran no task within {timeout:g} s (not spinning?): "
+                                      f"cleaning up in the main thread")
+        fn()
 
     def _destroy_interfaces(self) -> None:
         """Threads stopped, then the io node and the publishers; nothing left to tune."""
